@@ -1,0 +1,51 @@
+"""torchrl_delay: random observation and action delays, and the conservative agent, for TorchRL."""
+
+from torchrl_delay.agents import (
+    conservative_agent,
+    constant_delay_agent,
+    latest_agent,
+    normal_agent,
+)
+from torchrl_delay.delays import (
+    ConstantDelay,
+    CorrelatedDelay,
+    DelayProcess,
+    EmpiricalDelay,
+    LogNormalDelay,
+    TraceDelay,
+    TruncatedPoissonDelay,
+    UniformDelay,
+)
+from torchrl_delay.policy_keys import check_policy_keys
+from torchrl_delay.transforms import (
+    ConservativeRule,
+    DelayedAction,
+    DelayedObservation,
+    LateStateError,
+    LatestRule,
+    NormalRule,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConservativeRule",
+    "ConstantDelay",
+    "CorrelatedDelay",
+    "DelayProcess",
+    "DelayedAction",
+    "DelayedObservation",
+    "EmpiricalDelay",
+    "LateStateError",
+    "LatestRule",
+    "LogNormalDelay",
+    "NormalRule",
+    "TraceDelay",
+    "TruncatedPoissonDelay",
+    "UniformDelay",
+    "check_policy_keys",
+    "conservative_agent",
+    "constant_delay_agent",
+    "latest_agent",
+    "normal_agent",
+]

@@ -1,0 +1,22 @@
+"""TorchRL transforms for delayed environments."""
+
+from torchrl_delay.transforms.action_delay import DelayedAction
+from torchrl_delay.transforms.observation_delay import WARMUP_ACTIONS, DelayedObservation
+from torchrl_delay.transforms.rules import (
+    ConservativeRule,
+    LateStateError,
+    LatestRule,
+    NormalRule,
+    UsageRule,
+)
+
+__all__ = [
+    "WARMUP_ACTIONS",
+    "ConservativeRule",
+    "DelayedAction",
+    "DelayedObservation",
+    "LateStateError",
+    "LatestRule",
+    "NormalRule",
+    "UsageRule",
+]
