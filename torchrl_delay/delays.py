@@ -162,8 +162,8 @@ class PmfDelay(DelayProcess):
     def sample(self, batch, generator, state=None):
         device = generator.device
         uniform = torch.rand(batch, generator=generator, device=device)
-        delays = torch.searchsorted(self._cdf(device), uniform, right=True)
-        return delays.clamp_max_(self.max_delay), state
+        # uniform < 1 = cdf[-1], so the index never passes max_delay.
+        return torch.searchsorted(self._cdf(device), uniform, right=True), state
 
 
 class ConstantDelay(PmfDelay):

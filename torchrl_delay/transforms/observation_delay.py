@@ -3,30 +3,34 @@
 Timing contract (``DESIGN.md``): reset generates s_0; at step t the agent sends a_t and the
 environment generates s_{t+1}, r_t and the done flags of that transition. Every generated
 state s_n draws a delay d_n and arrives at step n + d_n; its reward and done flags travel
-with it. A usage rule (``rules.py``) picks the used index u_t among the arrived states, and
-the policy sees
+with it. A usage rule (``rules.py``) picks the used state s_u among the arrived ones, and the
+policy sees
 
-- ``in_key`` (e.g. ``"observation"``): s_{u_t}, the used state (zeros while nothing is usable);
-- ``"action_history"``: the last H executed actions a_{t-H}, ..., a_{t-1} (H = Δ for the
-  conservative rule, the process's maximum delay otherwise), oldest first;
-- ``"action_history_mask"``: which of those belong to the augmented state (a_u, ..., a_{t-1});
-- ``"state_age"``: t - u_t;
-- ``"augmented_state"``: x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) flattened into one vector
-  (masked actions zeroed for the variable-length rules).
+- ``in_key`` (e.g. ``"observation"``): s_u, the used state (zeros while nothing is usable);
+- ``"action_history"``: the last H executed actions a_{t-H}, ..., a_{t-1}, oldest first
+  (H = Δ for the conservative rule, the process's maximum delay for the others);
+- ``"action_history_mask"``: which of them belong to the augmented state (a_u, ..., a_{t-1});
+- ``"state_age"``: t - u (0 while nothing is usable);
+- ``"augmented_state"``: x_t = (s_u, a_u, ..., a_{t-1}) as one flat vector, the history's
+  masked entries zeroed (for the conservative rule exactly (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1})).
 
 The true current state s_t stays under ``("true", in_key)`` for learners (BPQL's beta critic);
-policies must not read it (:func:`torchrl_delay.check_policy_keys`). Rewards and done flags are
-left on time under their usual keys: the episode ends when the environment ends, and learners
-must respect causality through the replay writer. The reward and done that arrived with the
-used state are under ``("delay", "reward")`` and ``("delay", "done")``.
+policies must not read it (:func:`torchrl_delay.check_policy_keys`). Rewards and done flags stay
+on time under their usual keys: the episode ends when the environment ends, and learners keep
+causality through the replay writer. What arrived with the used state is under the info group
+``"delay"``: ``used_step`` (u, -1 if none), ``used_delay`` (d_u), ``reward`` (r_{u-1}),
+``done``, ``warmup`` (the policy's action was replaced) and ``late_count`` (this episode).
 
 While nothing is usable (the conservative warm-up t < Δ, or before s_0 arrives) the policy's
-action is replaced by a no-op or a uniformly random action (``warmup_action``), and the
-executed action is what enters the history.
+action is replaced by a no-op or a uniformly random action (``warmup_action``); the executed
+action is what enters the history.
 
-State lives on the module (as ``CatFrames`` keeps its buffers), not in the tensordict: a
-Δ = 20 queue copied into every stored frame would multiply the replay buffer's size by 21.
-The queue is a ring indexed by generation step mod (window): O(1) writes and reads a step.
+Where the state lives: on the module (as ``CatFrames`` keeps its buffers), not in the
+tensordict, since a Δ = 20 queue copied into every stored frame would multiply a replay
+buffer's size by 21. The ring is indexed by a tick shared by the whole batch (one per
+``env.step``), so the conservative rule reads every environment's s_{t-Δ} with one slice:
+O(1) a step, no gather, and no Python loop over environments or over the queue. Partial resets
+record the tick at which each environment's episode started.
 """
 
 from __future__ import annotations
@@ -34,22 +38,29 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
 from torchrl_delay.delays import DelayProcess, check_non_negative_int
-from torchrl_delay.transforms.rules import UsageRule, make_rule
+from torchrl_delay.transforms._queue import ArrivalQueue
+from torchrl_delay.transforms.rules import ConservativeRule, RuleStep, UsageRule, make_rule
 
-__all__ = ["WARMUP_ACTIONS", "DelayedObservation"]
+__all__ = ["DEFAULT_INFO", "INFO_ENTRIES", "WARMUP_ACTIONS", "DelayedObservation"]
 
 WARMUP_ACTIONS = ("noop", "random")
-_NEVER = torch.iinfo(torch.long).max // 4  # the arrival step of a slot with no state in it
+INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "warmup", "late_count")
+DEFAULT_INFO = ("warmup",)
+_FEEDBACK_ENTRIES = ("used_delay", "reward", "done")
 
 
 def _as_key_tuple(key: NestedKey) -> tuple[str, ...]:
     return (key,) if isinstance(key, str) else tuple(key)
+
+
+def _trailing_ones(tensor: torch.Tensor, dims: int) -> torch.Tensor:
+    return tensor.reshape(*tensor.shape, *([1] * dims))
 
 
 class DelayedObservation(Transform):
@@ -60,27 +71,39 @@ class DelayedObservation(Transform):
         rule: ``"conservative"`` (default), ``"normal"``, ``"latest"`` or a
             :class:`~torchrl_delay.transforms.rules.UsageRule`.
         max_delay: the conservative agent's Δ. Defaults to ``delay.max_delay``. A smaller
-            value is a pseudo-maximum (paper Appendix A.2) and needs ``late="reuse"``
-            unless the process never exceeds it. Not used by the other rules.
-        late: ``"raise"`` (default) or ``"reuse"`` when a due state has not arrived.
+            value is a pseudo-maximum (paper Appendix A.2): a state that arrives after its
+            step is late, and ``late`` says what happens. Ignored by the other rules.
+        late: ``"raise"`` (default) or ``"reuse"`` the last used state when a due state has
+            not arrived. Every late state is counted (``late_states``, ``late_count``).
         in_keys: observation entries to delay. Defaults to ``["observation"]``.
         warmup_action: ``"noop"`` (default) or ``"random"``: the action executed while nothing
             is usable.
         noop_action: the no-op, broadcast to the action's shape; defaults to zeros clipped
             into the action bounds.
-        true_group: where the true current states go, ``(true_group, in_key)``.
-        info_group: where the bookkeeping entries go (``used_step``, ``used_delay``,
-            ``warmup``, ``late_count``, ``reward``, ``done``).
+        true_group: the true current states go to ``(true_group, in_key)``.
+        info_group: the group of the bookkeeping entries.
+        info: which bookkeeping entries to emit, among :data:`INFO_ENTRIES`, or ``"all"``.
+            Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
+            be late. Each entry costs time on every step; the feedback entries (``used_delay``,
+            ``reward``, ``done``) also a ring each.
+        variable_length: emit ``state_age`` and ``action_history_mask`` (the normal and
+            latest rules' variable-length augmented state). Defaults to ``True`` for those
+            rules and ``False`` for the conservative one, whose x_t has a fixed length.
         history_key, history_mask_key, age_key, augmented_key: output entry names.
-        seed: seeds the transform's own generator (delays and random warm-up actions).
-            Defaults to a draw from torch's global generator at the first reset.
-            Give each worker of a ``ParallelEnv`` its own seed, or put the transform outside
-            the batched environment.
 
-    Attributes (running totals since construction, int64 tensors of shape (B,)):
+    When nothing the agent or the learner reads can depend on the delays (the conservative
+    rule, a process that never exceeds Δ, and no feedback entry requested), no delays are
+    drawn: by Proposition 3.1 they could not change any output. Ask for ``info="all"`` to
+    simulate and inspect every arrival.
+        seed: seeds the transform's own generator (delays and random warm-up actions);
+            defaults to a draw from torch's global generator at the first reset. Inside a
+            ``ParallelEnv`` give each worker its own seed, or put the transform outside.
+
+    Attributes (running totals since the first reset, int64 tensors of shape (B,)):
         late_states: due states that had not arrived (conservative rule).
         skipped_states: states overtaken by a newer arrival and never used (latest rule).
-        unused_at_episode_end: states generated after the last used one when an episode ended.
+        unused_at_episode_end: states generated after the last decided one when an episode
+            ended (still in flight, or not yet due).
     """
 
     invertible = True
@@ -97,6 +120,8 @@ class DelayedObservation(Transform):
         noop_action: float | torch.Tensor | None = None,
         true_group: str = "true",
         info_group: str = "delay",
+        info: Sequence[str] | str | None = None,
+        variable_length: bool | None = None,
         history_key: NestedKey = "action_history",
         history_mask_key: NestedKey = "action_history_mask",
         age_key: NestedKey = "state_age",
@@ -107,9 +132,9 @@ class DelayedObservation(Transform):
             raise ValueError(
                 f"delay must be a torchrl_delay.delays.DelayProcess; got {type(delay).__name__}"
             )
-        if max_delay is None:
-            max_delay = delay.max_delay
-        max_delay = check_non_negative_int(max_delay, "max_delay")
+        max_delay = check_non_negative_int(
+            delay.max_delay if max_delay is None else max_delay, "max_delay"
+        )
         if warmup_action not in WARMUP_ACTIONS:
             raise ValueError(
                 f"warmup_action must be one of {WARMUP_ACTIONS}; got {warmup_action!r}"
@@ -120,30 +145,46 @@ class DelayedObservation(Transform):
         super().__init__(in_keys=in_keys, out_keys=list(in_keys))
         self.delay = delay
         self.rule = make_rule(rule, max_delay, late=late)
+        if isinstance(self.rule, ConservativeRule):
+            # A process that never exceeds Δ cannot produce a late state: skip the check.
+            self.rule.check_arrivals = delay.max_delay > self.rule.max_delay
+            max_delay = self.rule.max_delay
         self.max_delay = max_delay
         self.history_length = self.rule.history_length(delay.max_delay)
         self.window = self.rule.window(delay.max_delay)
         self.warmup_action = warmup_action
         self.noop_action = noop_action
+        self.true_group = true_group
         self.true_keys = [(true_group, *_as_key_tuple(k)) for k in self.in_keys]
+        if info is None:
+            can_be_late = isinstance(self.rule, ConservativeRule) and self.rule.check_arrivals
+            info = (*DEFAULT_INFO, "late_count") if can_be_late else DEFAULT_INFO
+        info = INFO_ENTRIES if info == "all" else tuple(info)
+        unknown = [name for name in info if name not in INFO_ENTRIES]
+        if unknown:
+            raise ValueError(f"info entries must be among {INFO_ENTRIES} or 'all'; got {unknown}")
+        self.info = info
         self.info_group = info_group
+        self.info_keys = {name: (info_group, name) for name in info}
         self.history_key = history_key
         self.history_mask_key = history_mask_key
         self.age_key = age_key
+        if variable_length is None:
+            variable_length = not isinstance(self.rule, ConservativeRule)
+        self.variable_length = bool(variable_length)
+        # Delays are observable unless the conservative rule can never see a late state and
+        # no entry reports them.
+        self.draws_delays = not (
+            isinstance(self.rule, ConservativeRule)
+            and not self.rule.check_arrivals
+            and not any(name in self.info for name in _FEEDBACK_ENTRIES)
+        )
         self.augmented_key = augmented_key
         self._seed = seed
         self._generator: torch.Generator | None = None
-        self._queue_ready = False
-        self._warmup: torch.Tensor | None = None
+        self._ready = False
 
-    # ----------------------------------------------------------------- keys and specs
-    def _info(self, name: str) -> tuple[str, str]:
-        return (self.info_group, name)
-
-    @property
-    def action_key(self) -> NestedKey:
-        return self.parent.action_key
-
+    # ----------------------------------------------------------------- specs
     def set_seed(self, seed: int) -> None:
         """Reseeds the delays and random warm-up actions (takes effect immediately)."""
         self._seed = int(seed)
@@ -151,27 +192,37 @@ class DelayedObservation(Transform):
             self._generator.manual_seed(self._seed)
 
     def _action_spec(self):
-        return self.parent.full_action_spec[self.action_key]
+        return self.parent.full_action_spec[self.parent.action_key]
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch = observation_spec.shape
+        available = list(observation_spec.keys(True, True))
         for in_key, true_key in zip(self.in_keys, self.true_keys, strict=True):
-            if in_key not in observation_spec.keys(True, True):
+            if in_key not in available:
                 raise KeyError(
                     f"in_keys entry {in_key!r} is not an observation of the environment; "
-                    f"available: {list(observation_spec.keys(True, True))}"
+                    f"available: {available}"
                 )
             observation_spec[true_key] = observation_spec[in_key].clone()
         action_spec = self._action_spec()
         action_shape = action_spec.shape[len(batch) :]
-        history_shape = (*batch, self.history_length, *action_shape)
         device = action_spec.device
+        history_shape = (*batch, self.history_length, *action_shape)
+
+        def counter():
+            return Unbounded(shape=(*batch, 1), dtype=torch.long, device=device)
+
+        def flag():
+            return Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device)
+
         if isinstance(action_spec, Bounded):
-            low = action_spec.space.low.unsqueeze(-len(action_shape) - 1).expand(history_shape)
-            high = action_spec.space.high.unsqueeze(-len(action_shape) - 1).expand(history_shape)
+
+            def widen(bound):
+                return bound.unsqueeze(-len(action_shape) - 1).expand(history_shape).clone()
+
             observation_spec[self.history_key] = Bounded(
-                low.clone(),
-                high.clone(),
+                widen(action_spec.space.low),
+                widen(action_spec.space.high),
                 shape=history_shape,
                 dtype=action_spec.dtype,
                 device=device,
@@ -180,284 +231,283 @@ class DelayedObservation(Transform):
             observation_spec[self.history_key] = Unbounded(
                 shape=history_shape, dtype=action_spec.dtype, device=device
             )
-        observation_spec[self.history_mask_key] = Binary(
-            n=self.history_length,
-            shape=(*batch, self.history_length),
-            dtype=torch.bool,
-            device=device,
-        )
-        observation_spec[self.age_key] = Unbounded(
-            shape=(*batch, 1), dtype=torch.long, device=device
-        )
-        flat_size, flat_dtype = 0, action_spec.dtype
+        if self.variable_length:
+            observation_spec[self.history_mask_key] = Binary(
+                n=self.history_length,
+                shape=(*batch, self.history_length),
+                dtype=torch.bool,
+                device=device,
+            )
+            observation_spec[self.age_key] = counter()
+        flat_size, flat_dtype = self.history_length * action_shape.numel(), action_spec.dtype
         for in_key in self.in_keys:
             spec = observation_spec[in_key]
             flat_size += spec.shape[len(batch) :].numel()
             flat_dtype = torch.promote_types(flat_dtype, spec.dtype)
-        flat_size += self.history_length * action_shape.numel()
         observation_spec[self.augmented_key] = Unbounded(
             shape=(*batch, flat_size), dtype=flat_dtype, device=device
         )
-        info = {
-            "used_step": Unbounded(shape=(*batch, 1), dtype=torch.long, device=device),
-            "used_delay": Unbounded(shape=(*batch, 1), dtype=torch.long, device=device),
-            "late_count": Unbounded(shape=(*batch, 1), dtype=torch.long, device=device),
-            "warmup": Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device),
-        }
+
         reward_spec = self.parent.full_reward_spec[self.parent.reward_key]
-        info["reward"] = Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device)
-        info["done"] = Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device)
-        for name, spec in info.items():
-            observation_spec[self._info(name)] = spec
+        info = {
+            "used_step": counter(),
+            "used_delay": counter(),
+            "late_count": counter(),
+            "warmup": flag(),
+            "done": flag(),
+            "reward": Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device),
+        }
+        for name in self.info:
+            observation_spec[self.info_keys[name]] = info[name]
         return observation_spec
 
-    # ----------------------------------------------------------------- queue state
-    def _allocate(self, data: TensorDictBase) -> None:
-        """Creates the ring buffers for this batch (called at the first reset)."""
-        batch_shape = data.batch_size
-        device = data.device
-        if device is None:
-            device = data.get(self.in_keys[0]).device
-        self._batch_shape = batch_shape
-        n_envs = batch_shape.numel()
-        self._rows = torch.arange(n_envs, device=device)
-        action_spec = self._action_spec()
-        action_shape = action_spec.shape[len(batch_shape) :]
-        self._action_shape = action_shape
-        self._states = [
-            torch.zeros(
-                n_envs,
-                self.window,
-                *data.get(k).shape[len(batch_shape) :],
-                dtype=data.get(k).dtype,
-                device=device,
-            )
-            for k in self.in_keys
+    def _inv_drops_key(self, key: NestedKey) -> bool:
+        return key in self._added_keys
+
+    @property
+    def _added_keys(self) -> list[NestedKey]:
+        """Entries this transform adds to the root tensordict (dropped before the base env)."""
+        return [
+            self.history_key,
+            self.history_mask_key,
+            self.age_key,
+            self.augmented_key,
+            self.true_keys[0][0],
+            self.info_group,
         ]
-        reward_spec = self.parent.full_reward_spec[self.parent.reward_key]
-        self._reward_ring = torch.zeros(
-            n_envs,
-            self.window,
-            *reward_spec.shape[len(batch_shape) :],
-            dtype=reward_spec.dtype,
-            device=device,
-        )
-        self._done_ring = torch.zeros(n_envs, self.window, dtype=torch.bool, device=device)
-        self._delay_ring = torch.zeros(n_envs, self.window, dtype=torch.long, device=device)
-        self._arrival = torch.full((n_envs, self.window), _NEVER, dtype=torch.long, device=device)
-        self._step_index = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self._used = torch.full((n_envs,), -1, dtype=torch.long, device=device)
-        self._history = torch.zeros(
-            n_envs, self.history_length, *action_shape, dtype=action_spec.dtype, device=device
-        )
-        self._late_count = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self.late_states = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self.skipped_states = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self.unused_at_episode_end = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self._last_used_states = [torch.zeros_like(ring[:, 0]) for ring in self._states]
-        self._process_state = self.delay.initial_state(n_envs, device)
-        if self._generator is None or self._generator.device != torch.device(device):
+
+    # the running totals live on the queue
+    @property
+    def late_states(self) -> torch.Tensor:
+        return self._queue.late_states
+
+    @property
+    def skipped_states(self) -> torch.Tensor:
+        return self._queue.skipped_states
+
+    @property
+    def unused_at_episode_end(self) -> torch.Tensor:
+        return self._queue.unused_at_episode_end
+
+    # ----------------------------------------------------------------- set-up
+    def _allocate(self, data: TensorDictBase) -> None:
+        """Creates the queue for this batch (at the first reset)."""
+        batch_shape = data.batch_size
+        n_envs = batch_shape.numel()
+        action_spec = self._action_spec()
+        self._batch_shape, self._n_envs = batch_shape, n_envs
+        self._flat_batch = len(batch_shape) == 1  # outputs need no reshape
+        self._action_key, self._reward_key = self.parent.action_key, self.parent.reward_key
+        self._action_shape = action_spec.shape[len(batch_shape) :]
+        self._action_dims = len(self._action_shape)
+        states = [self._flat(data.get(k)) for k in self.in_keys]
+        device = states[0].device
+        reward_spec = self.parent.full_reward_spec[self._reward_key]
+        self._reward_shape = reward_spec.shape[len(batch_shape) :]
+        if self._generator is None or self._generator.device != device:
             seed = self._seed
             if seed is None:
                 seed = int(torch.randint(0, 2**62, (), dtype=torch.long))
             self._generator = torch.Generator(device=device)
             self._generator.manual_seed(seed)
+        self._queue = ArrivalQueue(
+            self.window,
+            self.history_length,
+            states,
+            torch.zeros(n_envs, *self._action_shape, dtype=action_spec.dtype, device=device),
+            torch.zeros(n_envs, *self._reward_shape, dtype=reward_spec.dtype, device=device),
+            self.delay,
+            self._generator,
+            feedback=any(name in self.info for name in _FEEDBACK_ENTRIES),
+        )
         self._flat_dtype = action_spec.dtype
-        for ring in self._states:
-            self._flat_dtype = torch.promote_types(self._flat_dtype, ring.dtype)
-        self._reward_key = self.parent.reward_key
-        self._done_key = "done"
-        self._decided = torch.full((n_envs,), -1, dtype=torch.long, device=device)
-        self._noop = self._make_noop(action_spec, action_shape, device)
-        self._warmup = torch.ones(n_envs, dtype=torch.bool, device=device)
-        self._sent_action: torch.Tensor | None = None
-        self._queue_ready = True
+        for state in states:
+            self._flat_dtype = torch.promote_types(self._flat_dtype, state.dtype)
+        self._noop, self._action_low, self._action_high = self._warmup_bounds(action_spec, device)
+        # Constant outputs of the conservative steady state: expanded 0-d tensors, so no copy
+        # is made and nobody can write into them in place.
+        self._full_mask = torch.ones((), dtype=torch.bool, device=device).expand(
+            n_envs, self.history_length
+        )
+        self._no_warmup = torch.zeros((), dtype=torch.bool, device=device).expand(n_envs)
+        self._constant_age = torch.tensor(self.max_delay, device=device).expand(n_envs)
+        self._ready = True
 
-    def _make_noop(self, action_spec, action_shape, device) -> torch.Tensor:
+    def _warmup_bounds(self, action_spec, device):
+        shape = self._action_shape
+        low = high = None
+        if isinstance(action_spec, Bounded):
+            low = action_spec.space.low.reshape(-1, *shape)[0].to(device)
+            high = action_spec.space.high.reshape(-1, *shape)[0].to(device)
+        elif self.warmup_action == "random":
+            raise ValueError(
+                "warmup_action='random' needs a bounded action spec (Bounded); got "
+                f"{type(action_spec).__name__}. Use warmup_action='noop'."
+            )
         if self.noop_action is None:
-            noop = torch.zeros(action_shape, dtype=action_spec.dtype, device=device)
-            if isinstance(action_spec, Bounded):
-                low = action_spec.space.low.reshape(-1, *action_shape)[0].to(device)
-                high = action_spec.space.high.reshape(-1, *action_shape)[0].to(device)
+            noop = torch.zeros(shape, dtype=action_spec.dtype, device=device)
+            if low is not None:
                 noop = torch.maximum(torch.minimum(noop, high), low)
         else:
             noop = torch.as_tensor(self.noop_action, dtype=action_spec.dtype, device=device)
-            noop = noop.expand(action_shape).clone()
-        if self.warmup_action == "random" and not isinstance(action_spec, Bounded):
-            raise ValueError(
-                "warmup_action='random' needs a bounded action spec (Bounded); "
-                f"got {type(action_spec).__name__}. Use warmup_action='noop'."
-            )
-        return noop
+            noop = noop.expand(shape).clone()
+        return noop, low, high
 
-    def _draw_delays(self) -> torch.Tensor:
-        delays, self._process_state = self.delay.sample(
-            self._rows.numel(), self._generator, self._process_state
-        )
-        return delays
+    # ----------------------------------------------------------------- batch layout
+    def _flat(self, value: torch.Tensor) -> torch.Tensor:
+        """(*batch, *shape) -> (B, *shape)."""
+        if self._flat_batch:
+            return value
+        return value.reshape(self._n_envs, *value.shape[len(self._batch_shape) :])
 
-    def _write(
-        self,
-        data: TensorDictBase,
-        slot: torch.Tensor,
-        arrival: torch.Tensor,
-        delays: torch.Tensor,
-        rows: torch.Tensor,
-        reward,
-        done,
-    ) -> None:
-        """Stores the newly generated states of ``rows`` in their ring slot."""
-        n_envs = self._rows.numel()
-        for ring, key in zip(self._states, self.in_keys, strict=True):
-            value = data.get(key)
-            ring[rows, slot] = value.reshape(n_envs, *ring.shape[2:])[rows]
-        self._arrival[rows, slot] = arrival
-        self._delay_ring[rows, slot] = delays
-        self._reward_ring[rows, slot] = reward
-        self._done_ring[rows, slot] = done
+    def _unflat(self, value: torch.Tensor) -> torch.Tensor:
+        """(B, *shape) -> (*batch, *shape)."""
+        if self._flat_batch:
+            return value
+        return value.reshape(*self._batch_shape, *value.shape[1:])
 
     # ----------------------------------------------------------------- outputs
-    def _emit(self, data: TensorDictBase, late: torch.Tensor | None) -> TensorDictBase:
-        """Writes the policy's view of step t (after the rule chose ``self._used``)."""
-        batch = self._batch_shape
-        used, step, rows = self._used, self._step_index, self._rows
-        has_used = used >= 0
-        slot = used % self.window
-        flat_parts = []
-        for index, (ring, key, true_key) in enumerate(
-            zip(self._states, self.in_keys, self.true_keys, strict=True)
+    def _emit(self, data: TensorDictBase, decision: RuleStep) -> TensorDictBase:
+        """Writes the policy's view of this tick and the bookkeeping entries."""
+        queue, unflat = self._queue, self._unflat
+        used, no_state = decision.used, decision.no_state
+        flat_parts, true_states = [], {}
+        for key, true_key, state in zip(
+            self.in_keys, self.true_keys, queue.used_states(decision), strict=True
         ):
-            data.set(true_key, data.get(key))
-            state = ring[rows, slot]
-            if late is not None and self.rule.reuses_late_states:
-                keep = late.reshape(-1, *([1] * (state.ndim - 1)))
-                state = torch.where(keep, self._last_used_states[index], state)
-                self._last_used_states[index] = state
-            data.set(key, state.reshape(*batch, *state.shape[1:]))
-            flat_parts.append(state.reshape(state.shape[0], -1))
-        history_steps = (
-            step[:, None]
-            - self.history_length
-            + torch.arange(self.history_length, device=step.device)
-        )
-        mask = has_used[:, None] & (history_steps >= used[:, None]) & (history_steps >= 0)
-        history = self._history
-        data.set(self.history_key, history.reshape(*batch, *history.shape[1:]))
-        data.set(self.history_mask_key, mask.reshape(*batch, self.history_length))
-        data.set(self.age_key, torch.where(has_used, step - used, 0).reshape(*batch, 1))
-        masked = history * mask.reshape(*mask.shape, *([1] * len(self._action_shape)))
-        flat_parts.append(masked.reshape(masked.shape[0], -1))
-        flat = torch.cat([part.to(self._flat_dtype) for part in flat_parts], dim=-1)
-        data.set(self.augmented_key, flat.reshape(*batch, flat.shape[-1]))
-        data.set(self._info("used_step"), used.reshape(*batch, 1))
-        data.set(
-            self._info("used_delay"),
-            torch.where(has_used, self._delay_ring[rows, slot], 0).reshape(*batch, 1),
-        )
-        data.set(self._info("late_count"), self._late_count.reshape(*batch, 1))
-        data.set(self._info("warmup"), self._warmup.reshape(*batch, 1))
-        reward = self._reward_ring[rows, slot]
-        data.set(self._info("reward"), reward.reshape(*batch, *reward.shape[1:]))
-        data.set(self._info("done"), self._done_ring[rows, slot].reshape(*batch, 1))
+            true_states[true_key[1:]] = data.get(key)
+            data.set(key, unflat(state))
+            flat_parts.append(state.reshape(self._n_envs, -1))
+        # One sub-tensordict per group: cheaper than nested sets.
+        data.set(self.true_group, TensorDict(true_states, batch_size=self._batch_shape))
+        history = queue.history
+        mask, age, used_step, full_history = self._augmented_indices(decision)
+        data.set(self.history_key, unflat(history))
+        if self.variable_length:
+            data.set(self.history_mask_key, unflat(mask))
+            data.set(self.age_key, unflat(age.unsqueeze(-1)))
+        if not full_history:
+            history = history * mask.reshape(*mask.shape, *([1] * self._action_dims))
+        flat_parts.append(history.reshape(self._n_envs, -1))
+        flat = torch.cat(flat_parts, dim=-1)
+        if flat.dtype != self._flat_dtype:
+            flat = flat.to(self._flat_dtype)
+        data.set(self.augmented_key, unflat(flat))
+        if self.info:
+            data.set(self.info_group, self._info(used, no_state, used_step))
         return data
 
-    def _apply_rule(self) -> torch.Tensor | None:
-        decision = self.rule.step(self._step_index, self._used, self._arrival, self._rows)
-        self._used = decision.used
-        self._decided = decision.decided
-        self._warmup = decision.used < 0
-        if decision.late is not None:
-            self._late_count = self._late_count + decision.late
-            self.late_states += decision.late
-        if decision.skipped is not None:
-            self.skipped_states += decision.skipped
-        return decision.late
+    def _info(self, used, no_state, used_step) -> TensorDict:
+        queue, wanted, info = self._queue, self.info, {}
+        if "used_step" in wanted:
+            info["used_step"] = used_step.unsqueeze(-1)
+        if "warmup" in wanted:
+            info["warmup"] = (self._no_warmup if no_state is None else no_state).unsqueeze(-1)
+        if "late_count" in wanted:
+            info["late_count"] = queue.late_count.unsqueeze(-1)
+        if queue.feedback:
+            feedback = {
+                "used_delay": queue.read(queue.delays, used).unsqueeze(-1),
+                "reward": queue.read(queue.rewards, used),
+                "done": queue.read(queue.dones, used).unsqueeze(-1),
+            }
+            for name in _FEEDBACK_ENTRIES:
+                if name in wanted:
+                    value = feedback[name]
+                    if no_state is not None:  # nothing was used: report zeros
+                        value = torch.where(
+                            no_state.reshape(-1, *([1] * (value.ndim - 1))), 0, value
+                        )
+                    info[name] = value
+        if not self._flat_batch:
+            info = {name: self._unflat(value) for name, value in info.items()}
+        return TensorDict(info, batch_size=self._batch_shape)
+
+    def _augmented_indices(self, decision: RuleStep):
+        """(history mask, age t - u, used index u, whether the whole history is in x_t)."""
+        queue = self._queue
+        used, no_state, length = decision.used, decision.no_state, self.history_length
+        start = queue.start
+        if isinstance(used, int) and no_state is None:
+            # Conservative steady state: the full history, age Δ, u = t - Δ.
+            return self._full_mask, self._constant_age, used - start, True
+        used_tick = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        # History entry j holds the action executed at tick (tick - length + j).
+        action_tick = queue.tick - length + torch.arange(length, device=start.device)
+        mask = action_tick >= torch.maximum(used_tick, start)[:, None]
+        age = queue.tick - used_tick
+        used_step = used_tick - start
+        if no_state is not None:
+            mask = mask & ~no_state[:, None]
+            age = torch.where(no_state, 0, age)
+            used_step = torch.where(no_state, -1, used_step)
+        return mask, age, used_step, False
 
     # ----------------------------------------------------------------- hooks
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        first = not self._queue_ready or tensordict_reset.batch_size != self._batch_shape
+        first = not self._ready or tensordict_reset.batch_size != self._batch_shape
+        mask = None if first or tensordict is None else tensordict.get("_reset", None)
         if first:
             self._allocate(tensordict_reset)
-            reset = torch.ones_like(self._step_index, dtype=torch.bool)
+        queue = self._queue
+        if mask is None:
+            reset = torch.ones(self._n_envs, dtype=torch.bool, device=queue.start.device)
         else:
-            reset = tensordict.get("_reset", None) if tensordict is not None else None
-            if reset is None:
-                reset = torch.ones_like(self._step_index, dtype=torch.bool)
-            else:
-                reset = reset.reshape(self._rows.numel(), -1).any(-1)
-        rows = self._rows[reset]
-        if not first:
-            self.unused_at_episode_end[rows] += (self._step_index - self._decided)[rows]
-        self._step_index = torch.where(reset, 0, self._step_index)
-        self._used = torch.where(reset, -1, self._used)
-        self._decided = torch.where(reset, -1, self._decided)
-        self._late_count = torch.where(reset, 0, self._late_count)
-        self._arrival[rows] = _NEVER
-        for ring in self._states:
-            ring[rows] = 0
-        self._history = torch.where(
-            reset.reshape(-1, *([1] * (self._history.ndim - 1))), 0, self._history
-        )
-        self._process_state = self.delay.reset_state(self._process_state, reset)
-        delays = self._draw_delays()
-        zero_reward = torch.zeros_like(self._reward_ring[rows, 0])
-        self._write(
-            tensordict_reset,
-            torch.zeros_like(rows),
-            delays[rows],
-            delays[rows],
-            rows,
-            zero_reward,
-            False,
-        )
-        late = self._apply_rule()
-        return self._emit(tensordict_reset, late)
+            reset = mask.reshape(self._n_envs, -1).any(-1)
+        rows = queue.begin_episodes(reset, first)
+        delays = queue.draw_delays(reset)[rows] if self.draws_delays else None
+        states = [self._flat(tensordict_reset.get(k)) for k in self.in_keys]
+        queue.record(states, delays, 0, False, rows=rows)
+        return self._emit(tensordict_reset, queue.decide(self.rule, reset))
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(self.action_key)
-        if self._warmup is None:
+        if not self._ready:
             raise RuntimeError("DelayedObservation: reset the environment before stepping it")
-        n_envs = self._rows.numel()
-        flat_action = action.reshape(n_envs, *self._action_shape)
-        warmup = self._warmup.reshape(-1, *([1] * len(self._action_shape)))
-        if self.warmup_action == "noop":
-            replacement = self._noop
-        else:
-            spec = self._action_spec()
-            low = spec.space.low.reshape(-1, *self._action_shape)[0].to(action.device)
-            high = spec.space.high.reshape(-1, *self._action_shape)[0].to(action.device)
-            uniform = torch.rand(
-                flat_action.shape,
-                generator=self._generator,
-                device=action.device,
-                dtype=action.dtype,
+        if tensordict.get("_step", None) is not None:
+            raise ValueError(
+                "DelayedObservation does not support partial steps ('_step' masks): every "
+                "environment of the batch must step at every tick"
             )
-            replacement = low + (high - low) * uniform
-        executed = torch.where(warmup, replacement, flat_action)
-        self._sent_action = executed
-        tensordict.set(self.action_key, executed.reshape(action.shape))
-        return tensordict
+        action = tensordict.get(self._action_key)
+        executed = self._flat(action)
+        no_state = self._queue.no_state
+        if no_state is not None:
+            if self.warmup_action == "noop":
+                replacement = self._noop
+            else:
+                uniform = torch.rand(
+                    executed.shape,
+                    generator=self._generator,
+                    device=executed.device,
+                    dtype=executed.dtype,
+                )
+                replacement = self._action_low + (self._action_high - self._action_low) * uniform
+            no_state = no_state.reshape(-1, *([1] * self._action_dims))
+            executed = torch.where(no_state, replacement, executed)
+            tensordict.set(self._action_key, self._unflat(executed))
+        self._queue.sent_action = executed
+        # The base env needs none of the entries added here; batched envs split every entry
+        # of their input per worker, so dropping them saves that work.
+        return tensordict.exclude(*self._added_keys)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        executed = self._sent_action
-        if executed is None:
-            executed = tensordict.get(self.action_key).reshape(
-                self._rows.numel(), *self._action_shape
-            )
-        self._sent_action = None
-        if self.history_length:
-            self._history = torch.cat([self._history[:, 1:], executed[:, None]], dim=1)
-        self._step_index = self._step_index + 1
-        step, rows = self._step_index, self._rows
-        delays = self._draw_delays()
-        n_envs = rows.numel()
-        reward = next_tensordict.get(self._reward_key).reshape(n_envs, *self._reward_ring.shape[2:])
-        done = next_tensordict.get(self._done_key).reshape(n_envs, -1).any(-1)
-        self._write(next_tensordict, step % self.window, step + delays, delays, rows, reward, done)
-        late = self._apply_rule()
-        return self._emit(next_tensordict, late)
+        queue = self._queue
+        executed = queue.sent_action
+        if executed is None:  # _inv_call was bypassed: the root holds the executed action
+            executed = self._flat(tensordict.get(self._action_key))
+        queue.sent_action = None
+        queue.push_action(executed)
+        queue.tick += 1
+        reward = done = None
+        if queue.feedback:
+            reward = self._flat(next_tensordict.get(self._reward_key))
+            done = self._flat(next_tensordict.get("done")).reshape(self._n_envs, -1).any(-1)
+        states = [self._flat(next_tensordict.get(k)) for k in self.in_keys]
+        delays = queue.draw_delays() if self.draws_delays else None
+        queue.record(states, delays, reward, done)
+        return self._emit(next_tensordict, queue.decide(self.rule))
 
     def __repr__(self) -> str:
         return (

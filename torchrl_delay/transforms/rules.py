@@ -1,13 +1,14 @@
 """Usage rules: which arrived state an agent feeds its policy at step t.
 
-Each rule is a pure function of the per-environment queue (arrival steps in a ring indexed by
-generation step mod ``window``), the current step t and the previously used index u_{t-1}.
-It returns the used index u_t (-1 while nothing is usable) and the per-environment events
-that the transform counts. All of it is vectorised over the batch: no loop over environments
-and none over the queue.
+The transform keeps its queue in a ring indexed by a *tick* that all environments of a batch
+share (one tick per ``env.step``). Environment i's episode started at tick ``start[i]``, so its
+state s_n was generated at tick start[i] + n and sits in slot (start[i] + n) mod window. A rule
+maps (tick, per-environment starts, previously used ticks, arrival ticks) to the tick of the
+state it uses now. Vectorised over the batch: no loop over environments, none over the queue.
 
-- :class:`ConservativeRule` (paper Section 3.1): u_t = t - Δ for t >= Δ. A state that has
-  not arrived by then is *late*: raise, or reuse the last used state (Appendix A.2).
+- :class:`ConservativeRule` (paper Section 3.1): uses s_{t-Δ} for t >= Δ. Every environment
+  uses the state of tick - Δ, so the read is one slice of the ring: O(1) and no gather. A state
+  that has not arrived by then is *late*: raise, or reuse the last used state (Appendix A.2).
 - :class:`NormalRule` (paper Definition 1, eq. 8): states are used in generation order, at
   most one new state a step: u_t = u_{t-1} + 1 if s_{u_{t-1}+1} has arrived, else u_{t-1}.
 - :class:`LatestRule` (as DC/AC's code): the most recently generated state that has arrived.
@@ -24,6 +25,8 @@ import torch
 from torchrl_delay.delays import check_non_negative_int
 
 __all__ = [
+    "LATE_POLICIES",
+    "RULES",
     "ConservativeRule",
     "LateStateError",
     "LatestRule",
@@ -34,6 +37,7 @@ __all__ = [
 ]
 
 LATE_POLICIES = ("raise", "reuse")
+RULES = ("conservative", "normal", "latest")
 
 
 class LateStateError(RuntimeError):
@@ -42,16 +46,24 @@ class LateStateError(RuntimeError):
 
 @dataclass
 class RuleStep:
-    """What a rule decided at one step, per environment (all shape (B,))."""
+    """What a rule decided at one tick.
 
-    used: torch.Tensor  # int64 generation index of the used state, -1 if none
-    decided: torch.Tensor  # int64: every state up to this index was used, late or skipped
-    late: torch.Tensor | None = None  # bool: the due state had not arrived (conservative)
-    skipped: torch.Tensor | None = None  # int64: states jumped over this step (latest)
+    ``used`` is the tick of the used state: a Python int when every environment uses the
+    same tick (the conservative rule), else an int64 tensor of shape (B,). ``no_state`` marks
+    environments with nothing usable (``None``: none of them). ``decided`` is the tick up to
+    which every generated state was used, late or skipped.
+    """
+
+    used: int | torch.Tensor
+    decided: int | torch.Tensor
+    no_state: torch.Tensor | None = None
+    late: torch.Tensor | None = None  # bool (B,): the due state had not arrived
+    reused: torch.Tensor | None = None  # bool (B,): the last used state is used again
+    skipped: torch.Tensor | None = None  # int64 (B,): states jumped over this tick
 
 
 class UsageRule(ABC):
-    """Chooses u_t from the arrival ring. ``window`` ring slots hold s_{t-window+1}..s_t."""
+    """Chooses the used state from the arrival ring (``window`` slots, ticks mod window)."""
 
     name: str
 
@@ -61,17 +73,18 @@ class UsageRule(ABC):
 
     @abstractmethod
     def window(self, process_max_delay: int) -> int:
-        """Ring slots the rule needs: it reads s_{t-k} for k < window."""
+        """Ring slots the rule needs: it reads states at most window - 1 ticks old."""
 
     @abstractmethod
     def step(
-        self, step: torch.Tensor, used: torch.Tensor, arrival: torch.Tensor, rows: torch.Tensor
+        self,
+        tick: int,
+        start: torch.Tensor,
+        latest_start: int,
+        used: int | torch.Tensor,
+        arrival: torch.Tensor,
     ) -> RuleStep:
-        """Decides u_t. ``arrival`` is (B, window) int64, ``rows`` is arange(B)."""
-
-    @property
-    def reuses_late_states(self) -> bool:
-        return False
+        """Decides the used tick. ``arrival`` is (window, B) int64 arrival ticks, slot-major."""
 
 
 class ConservativeRule(UsageRule):
@@ -81,15 +94,18 @@ class ConservativeRule(UsageRule):
         max_delay: the agent's Δ (Δmax, or a pseudo-maximum below the process's maximum).
         late: what to do when s_{t-Δ} has not arrived at t: ``"raise"`` a
             :class:`LateStateError`, or ``"reuse"`` the state used at t - 1.
+        check_arrivals: compare arrival ticks at all. The transform turns it off when the
+            delay process can never exceed Δ, since then no state can be late.
     """
 
     name = "conservative"
 
-    def __init__(self, max_delay: int, late: str = "raise"):
+    def __init__(self, max_delay: int, late: str = "raise", check_arrivals: bool = True):
         self.max_delay = check_non_negative_int(max_delay, "max_delay")
         if late not in LATE_POLICIES:
             raise ValueError(f"late must be one of {LATE_POLICIES}; got {late!r}")
         self.late = late
+        self.check_arrivals = check_arrivals
 
     def history_length(self, process_max_delay: int) -> int:
         return self.max_delay
@@ -97,28 +113,32 @@ class ConservativeRule(UsageRule):
     def window(self, process_max_delay: int) -> int:
         return self.max_delay + 1
 
-    @property
-    def reuses_late_states(self) -> bool:
-        return self.late == "reuse"
-
-    def step(self, step, used, arrival, rows):
-        due_index = step - self.max_delay
-        due = due_index >= 0
-        arrived = arrival[rows, due_index % arrival.shape[1]] <= step
-        late = due & ~arrived
+    def step(self, tick, start, latest_start, used, arrival):
+        due = tick - self.max_delay
+        # Environments whose episode started after tick - Δ are still warming up.
+        warming = start > due if latest_start > due else None
+        if not self.check_arrivals:
+            return RuleStep(used=due, decided=due, no_state=warming)
+        late = arrival[due % arrival.shape[0]] > tick
+        if warming is not None:
+            late = late & ~warming
         if self.late == "raise":
             if bool(late.any()):
                 env = int(torch.nonzero(late)[0])
                 raise LateStateError(
-                    f"state s_{int(due_index[env])} of environment {env} had not arrived at step "
-                    f"{int(step[env])} (max_delay={self.max_delay}): the delay process exceeds "
-                    "the agent's max_delay. Pass late='reuse' to reuse the last used state, or "
-                    "raise max_delay."
+                    f"state s_{due - int(start[env])} of environment {env} had not arrived at "
+                    f"step {tick - int(start[env])} (max_delay={self.max_delay}): the delay "
+                    "process exceeds the agent's max_delay. Pass late='reuse' to reuse the last "
+                    "used state, or raise max_delay."
                 )
-            new_used = torch.where(due, due_index, -1)
-        else:
-            new_used = torch.where(due & arrived, due_index, torch.where(due, used, -1))
-        return RuleStep(used=new_used, decided=torch.where(due, due_index, -1), late=late)
+            return RuleStep(used=due, decided=due, no_state=warming, late=late)
+        # Reuse: a late state keeps the previous used tick (if there is none, nothing is usable).
+        previous = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        used_now = torch.where(late, previous, due)
+        no_state = late & (previous < start)
+        if warming is not None:
+            no_state = no_state | warming
+        return RuleStep(used=used_now, decided=due, no_state=no_state, late=late, reused=late)
 
     def __repr__(self) -> str:
         return f"ConservativeRule(max_delay={self.max_delay}, late={self.late!r})"
@@ -127,8 +147,8 @@ class ConservativeRule(UsageRule):
 class NormalRule(UsageRule):
     """In generation order, at most one new state a step (paper Definition 1, eq. 8).
 
-    Its age t - u never exceeds the process's maximum delay, so the ring and the padded action
-    history are sized by that maximum.
+    Its age t - u never exceeds the process's maximum delay D (the next state s_{u+1} is at
+    most D steps late), so the ring and the padded action history are sized by D.
     """
 
     name = "normal"
@@ -139,12 +159,13 @@ class NormalRule(UsageRule):
     def window(self, process_max_delay: int) -> int:
         return process_max_delay + 1
 
-    def step(self, step, used, arrival, rows):
-        candidate = used + 1
-        arrived = arrival[rows, candidate % arrival.shape[1]] <= step
-        advance = (candidate <= step) & arrived
-        new_used = used + advance.long()
-        return RuleStep(used=new_used, decided=new_used)
+    def step(self, tick, start, latest_start, used, arrival):
+        used = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        candidate = torch.maximum(used + 1, start)
+        arrived = arrival.gather(0, (candidate % arrival.shape[0])[None])[0] <= tick
+        advance = arrived & (candidate <= tick)
+        used_now = torch.where(advance, candidate, used)
+        return RuleStep(used=used_now, decided=used_now, no_state=used_now < start)
 
     def __repr__(self) -> str:
         return "NormalRule()"
@@ -161,32 +182,29 @@ class LatestRule(UsageRule):
     def window(self, process_max_delay: int) -> int:
         return process_max_delay + 1
 
-    def step(self, step, used, arrival, rows):
-        window = arrival.shape[1]
-        slots = torch.arange(window, device=step.device)
-        # Slot j holds the generation index n = t - ((t - j) mod window); stale slots (from
-        # before the episode) carry an arrival step beyond any t, so they never count.
-        generation = step[:, None] - (step[:, None] - slots) % window
-        arrived = arrival <= step[:, None]
-        newest = torch.where(arrived, generation, -1).amax(dim=1)
-        new_used = torch.maximum(newest, used)
-        skipped = torch.where(new_used > used, new_used - used - 1, 0)
-        return RuleStep(used=new_used, decided=new_used, skipped=skipped)
+    def step(self, tick, start, latest_start, used, arrival):
+        window = arrival.shape[0]
+        used = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        # Slot j holds the state of tick tick - ((tick - j) mod window); slots from before the
+        # episode carry an arrival tick beyond any tick, so they never count as arrived.
+        slot_tick = tick - (tick - torch.arange(window, device=start.device)) % window
+        arrived_tick = torch.where(arrival <= tick, slot_tick[:, None], -1).amax(dim=0)
+        used_now = torch.maximum(arrived_tick, used)
+        no_state = used_now < start
+        skipped = torch.where(no_state, 0, used_now - torch.maximum(used, start - 1) - 1).clamp_min(
+            0
+        )
+        return RuleStep(used=used_now, decided=used_now, no_state=no_state, skipped=skipped)
 
     def __repr__(self) -> str:
         return "LatestRule()"
 
 
-RULES = ("conservative", "normal", "latest")
-
-
-def make_rule(rule: str | UsageRule, max_delay: int | None, late: str = "raise") -> UsageRule:
+def make_rule(rule: str | UsageRule, max_delay: int, late: str = "raise") -> UsageRule:
     """Builds a rule from its name (``"conservative"``, ``"normal"``, ``"latest"``)."""
     if isinstance(rule, UsageRule):
         return rule
     if rule == "conservative":
-        if max_delay is None:
-            raise ValueError("max_delay is required for rule='conservative'")
         return ConservativeRule(max_delay, late=late)
     if rule == "normal":
         return NormalRule()
