@@ -16,7 +16,7 @@ from torchrl_delay.delays import (
     TruncatedPoissonDelay,
     UniformDelay,
 )
-from torchrl_delay.policy_keys import check_policy_keys
+from torchrl_delay.policy_keys import check_policy_keys, true_state_keys
 from torchrl_delay.transforms import (
     ConservativeRule,
     DelayedAction,
@@ -48,4 +48,5 @@ __all__ = [
     "constant_delay_agent",
     "latest_agent",
     "normal_agent",
+    "true_state_keys",
 ]

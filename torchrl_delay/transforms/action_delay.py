@@ -11,7 +11,7 @@ no-ops before the episode started). Under a constant delay D the pair (s_t, pend
 exactly the augmented state x_{t+D} of the observation-delay MDP with delay D: that is the
 equivalence of observation and action delay the paper cites (tested in
 ``tests/test_action_delay.py``). The action the environment applied at step t is written to
-``("action_delay", "applied_action")`` of the next tensordict.
+``"applied_action"`` of the next tensordict.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class DelayedAction(Transform):
         initial_action: applied until the first action arrives; defaults to zeros clipped
             into the action bounds.
         pending_key: where the last D sent actions go.
-        info_group: the group of ``applied_action``.
+        applied_key: where the action the environment applied goes (next tensordict).
         seed: seeds the transform's generator (see ``DelayedObservation``).
     """
 
@@ -50,7 +50,7 @@ class DelayedAction(Transform):
         *,
         initial_action: float | torch.Tensor | None = None,
         pending_key: NestedKey = "pending_actions",
-        info_group: str = "action_delay",
+        applied_key: NestedKey = "applied_action",
         seed: int | None = None,
     ):
         if not isinstance(delay, DelayProcess):
@@ -63,7 +63,7 @@ class DelayedAction(Transform):
         self.pending_length = delay.max_delay
         self.initial_action = initial_action
         self.pending_key = pending_key
-        self.applied_key = (info_group, "applied_action")
+        self.applied_key = applied_key
         self._seed = seed
         self._generator: torch.Generator | None = None
         self._ready = False

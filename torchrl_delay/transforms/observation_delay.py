@@ -14,12 +14,13 @@ policy sees
 - ``"augmented_state"``: x_t = (s_u, a_u, ..., a_{t-1}) as one flat vector, the history's
   masked entries zeroed (for the conservative rule exactly (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1})).
 
-The true current state s_t stays under ``("true", in_key)`` for learners (BPQL's beta critic);
+The true current state s_t stays under ``"true_" + in_key`` for learners (BPQL's beta critic);
 policies must not read it (:func:`torchrl_delay.check_policy_keys`). Rewards and done flags stay
 on time under their usual keys: the episode ends when the environment ends, and learners keep
-causality through the replay writer. What arrived with the used state is under the info group
-``"delay"``: ``used_step`` (u, -1 if none), ``used_delay`` (d_u), ``reward`` (r_{u-1}),
-``done``, ``warmup`` (the policy's action was replaced) and ``late_count`` (this episode).
+causality through the replay writer. Bookkeeping entries (prefix ``"delay_"``, see
+``info``): ``warmup`` (the policy's action was replaced), ``late_count`` (this episode),
+``used_step`` (u, -1 if none), and what arrived with the used state: ``used_delay`` (d_u),
+``reward`` (r_{u-1}) and ``done``.
 
 While nothing is usable (the conservative warm-up t < Δ, or before s_0 arrives) the policy's
 action is replaced by a no-op or a uniformly random action (``warmup_action``); the executed
@@ -38,7 +39,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs.transforms import Transform
@@ -55,8 +56,10 @@ DEFAULT_INFO = ("warmup",)
 _FEEDBACK_ENTRIES = ("used_delay", "reward", "done")
 
 
-def _as_key_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
+def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
+    if isinstance(key, str):
+        return prefix + key
+    return (*key[:-1], prefix + key[-1])
 
 
 def _trailing_ones(tensor: torch.Tensor, dims: int) -> torch.Tensor:
@@ -80,8 +83,11 @@ class DelayedObservation(Transform):
             is usable.
         noop_action: the no-op, broadcast to the action's shape; defaults to zeros clipped
             into the action bounds.
-        true_group: the true current states go to ``(true_group, in_key)``.
-        info_group: the group of the bookkeeping entries.
+        true_prefix: the true current state of ``in_key`` goes to ``true_prefix + in_key``
+            (``"true_observation"``; for a nested key the prefix goes on its last part).
+        info_prefix: the prefix of the bookkeeping entries (``"delay_warmup"``, ...).
+            Flat keys, not nested groups: each nested group costs TorchRL's step loop about
+            45 us a step on a 2-core CPU, against about 10 us for a flat entry.
         info: which bookkeeping entries to emit, among :data:`INFO_ENTRIES`, or ``"all"``.
             Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
             be late. Each entry costs time on every step; the feedback entries (``used_delay``,
@@ -118,8 +124,8 @@ class DelayedObservation(Transform):
         in_keys: Sequence[NestedKey] | None = None,
         warmup_action: str = "noop",
         noop_action: float | torch.Tensor | None = None,
-        true_group: str = "true",
-        info_group: str = "delay",
+        true_prefix: str = "true_",
+        info_prefix: str = "delay_",
         info: Sequence[str] | str | None = None,
         variable_length: bool | None = None,
         history_key: NestedKey = "action_history",
@@ -154,8 +160,7 @@ class DelayedObservation(Transform):
         self.window = self.rule.window(delay.max_delay)
         self.warmup_action = warmup_action
         self.noop_action = noop_action
-        self.true_group = true_group
-        self.true_keys = [(true_group, *_as_key_tuple(k)) for k in self.in_keys]
+        self.true_keys = [_prefixed(true_prefix, k) for k in self.in_keys]
         if info is None:
             can_be_late = isinstance(self.rule, ConservativeRule) and self.rule.check_arrivals
             info = (*DEFAULT_INFO, "late_count") if can_be_late else DEFAULT_INFO
@@ -164,8 +169,7 @@ class DelayedObservation(Transform):
         if unknown:
             raise ValueError(f"info entries must be among {INFO_ENTRIES} or 'all'; got {unknown}")
         self.info = info
-        self.info_group = info_group
-        self.info_keys = {name: (info_group, name) for name in info}
+        self.info_keys = {name: info_prefix + name for name in info}
         self.history_key = history_key
         self.history_mask_key = history_mask_key
         self.age_key = age_key
@@ -272,8 +276,8 @@ class DelayedObservation(Transform):
             self.history_mask_key,
             self.age_key,
             self.augmented_key,
-            self.true_keys[0][0],
-            self.info_group,
+            *self.true_keys,
+            *self.info_keys.values(),
         ]
 
     # the running totals live on the queue
@@ -371,15 +375,13 @@ class DelayedObservation(Transform):
         """Writes the policy's view of this tick and the bookkeeping entries."""
         queue, unflat = self._queue, self._unflat
         used, no_state = decision.used, decision.no_state
-        flat_parts, true_states = [], {}
+        flat_parts = []
         for key, true_key, state in zip(
             self.in_keys, self.true_keys, queue.used_states(decision), strict=True
         ):
-            true_states[true_key[1:]] = data.get(key)
+            data.set(true_key, data.get(key))
             data.set(key, unflat(state))
             flat_parts.append(state.reshape(self._n_envs, -1))
-        # One sub-tensordict per group: cheaper than nested sets.
-        data.set(self.true_group, TensorDict(true_states, batch_size=self._batch_shape))
         history = queue.history
         mask, age, used_step, full_history = self._augmented_indices(decision)
         data.set(self.history_key, unflat(history))
@@ -394,10 +396,11 @@ class DelayedObservation(Transform):
             flat = flat.to(self._flat_dtype)
         data.set(self.augmented_key, unflat(flat))
         if self.info:
-            data.set(self.info_group, self._info(used, no_state, used_step))
+            for name, value in self._info(used, no_state, used_step).items():
+                data.set(self.info_keys[name], unflat(value))
         return data
 
-    def _info(self, used, no_state, used_step) -> TensorDict:
+    def _info(self, used, no_state, used_step) -> dict[str, torch.Tensor]:
         queue, wanted, info = self._queue, self.info, {}
         if "used_step" in wanted:
             info["used_step"] = used_step.unsqueeze(-1)
@@ -414,14 +417,15 @@ class DelayedObservation(Transform):
             for name in _FEEDBACK_ENTRIES:
                 if name in wanted:
                     value = feedback[name]
-                    if no_state is not None:  # nothing was used: report zeros
-                        value = torch.where(
-                            no_state.reshape(-1, *([1] * (value.ndim - 1))), 0, value
+                    if no_state is not None:  # nothing was used: report zeros (False)
+                        nothing = no_state.reshape(-1, *([1] * (value.ndim - 1)))
+                        value = (
+                            value & ~nothing
+                            if value.dtype == torch.bool
+                            else torch.where(nothing, 0, value)
                         )
                     info[name] = value
-        if not self._flat_batch:
-            info = {name: self._unflat(value) for name, value in info.items()}
-        return TensorDict(info, batch_size=self._batch_shape)
+        return info
 
     def _augmented_indices(self, decision: RuleStep):
         """(history mask, age t - u, used index u, whether the whole history is in x_t)."""
