@@ -162,9 +162,8 @@ class ArrivalQueue:
                 value = torch.full_like(start, value)
             setattr(self, name, torch.where(reset, tick - 1, value))
         self.late_count = torch.where(reset, 0, self.late_count)
-        self.arrival[:, rows] = NEVER
-        for ring in self.states:
-            ring[:, rows] = 0
+        # Slots still hold the previous episode's states and arrivals: the rules only read
+        # ticks >= start, so they need no clearing.
         self.history = torch.where(_trailing_ones(reset, self.history.ndim - 1), 0, self.history)
         self.process_state = self.delay.reset_state(self.process_state, reset)
         return rows

@@ -1,0 +1,50 @@
+"""Shared helpers: a per-environment table of delays and a rollout with a known policy."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_delay.delays import DelayProcess
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+torch.set_num_threads(1)
+
+
+class TableDelay(DelayProcess):
+    """Environment i draws table[i][0], table[i][1], ... (one entry per generated state)."""
+
+    def __init__(self, table: list[list[int]], max_delay: int | None = None):
+        self.table = torch.as_tensor(table, dtype=torch.long)
+        self.max_delay = int(self.table.max()) if max_delay is None else max_delay
+
+    def pmf(self) -> torch.Tensor:
+        counts = torch.bincount(self.table.flatten(), minlength=self.max_delay + 1).double()
+        return counts / counts.sum()
+
+    def initial_state(self, batch, device="cpu"):
+        assert batch == self.table.shape[0], "one table row per environment"
+        return torch.zeros(batch, dtype=torch.long, device=device)
+
+    def sample(self, batch, generator, state=None):
+        rows = torch.arange(batch)
+        return self.table[rows, state], state + 1
+
+
+def wanted_action(step: torch.Tensor) -> torch.Tensor:
+    """The test policy's action at episode step t: 0.01 (t + 1), never the no-op 0."""
+    return 0.01 * (step + 1.0)
+
+
+def step_policy(td: TensorDictBase) -> TensorDictBase:
+    """A *test* policy that reads the true step to choose a known action (not an agent)."""
+    return td.set("action", wanted_action(td.get("true_observation")))
+
+
+@pytest.fixture
+def seed():
+    torch.manual_seed(0)
+    return 0
