@@ -87,7 +87,7 @@ def test_transform_matches_reference_simulator(scenario):
     rollout = env.rollout(steps, step_policy, break_when_any_done=False)
     history_length = transform.history_length
     expected = expected_views(rule, max_delay, history_length, lengths, table, steps)
-    for env_index, (views, counts) in enumerate(expected):
+    for env_index, (views, _) in enumerate(expected):
         got = rollout[env_index]
         assert got["delay_used_step"][:, 0].tolist() == [v.used for v in views]
         assert got["observation"][:, 0].tolist() == [float(max(v.used, 0)) for v in views]
@@ -98,7 +98,8 @@ def test_transform_matches_reference_simulator(scenario):
         history = torch.tensor([v.history for v in views]).reshape(steps, history_length, 1)
         torch.testing.assert_close(got["action_history"], history, rtol=0, atol=1e-6)
         flat = [
-            [float(max(v.used, 0))] + [h if m else 0.0 for h, m in zip(v.history, v.mask)]
+            [float(max(v.used, 0))]
+            + [h if m else 0.0 for h, m in zip(v.history, v.mask, strict=True)]
             for v in views
         ]
         torch.testing.assert_close(got["augmented_state"], torch.tensor(flat), rtol=0, atol=1e-6)
