@@ -103,7 +103,7 @@ class ArrivalQueue:
         self.decided: int | torch.Tensor = -1
         self.no_state: torch.Tensor | None = None
         self.last_decision: RuleStep | None = None
-        self.last_used_states = [torch.zeros_like(r[0]) for r in self.states]
+        self.last_used: list[torch.Tensor] = []  # copies of the last used entries (reuse)
         self.late_count = torch.zeros(n_envs, dtype=torch.long, device=device)
         self.late_states = torch.zeros(n_envs, dtype=torch.long, device=device)
         self.skipped_states = torch.zeros(n_envs, dtype=torch.long, device=device)
@@ -116,6 +116,12 @@ class ArrivalQueue:
     def draw_delays(self, reset: torch.Tensor | None = None) -> torch.Tensor:
         """One delay per environment; at a reset only the reset rows' process memory moves."""
         delays, state = self.delay.sample(self.n_envs, self.generator, self.process_state)
+        if delays.shape != (self.n_envs,):
+            raise ValueError(
+                f"delay process {self.delay!r} returned delays of shape {tuple(delays.shape)}; "
+                f"the batch has {self.n_envs} environments, so (n_envs,) = ({self.n_envs},) "
+                "is required"
+            )
         if reset is not None and state is not None:
             state = torch.where(reset, state, self.process_state)
         self.process_state = state
@@ -197,16 +203,30 @@ class ArrivalQueue:
             return ring[used % self.window].clone()
         return ring[used % self.window, self.rows]
 
-    def used_states(self, decision: RuleStep) -> list[torch.Tensor]:
-        """s_u for each delayed entry: reused copies where the rule reused, zeros if none."""
-        states = []
-        for index, ring in enumerate(self.states):
-            state = self.read(ring, decision.used)
+    def used_values(self, decision: RuleStep) -> list[torch.Tensor]:
+        """Each ring's entry for the used state: the delayed entries, then (if kept) its delay,
+        reward and done flag. Reused copies where the rule reused a state (the ring slot may
+        have been overwritten since), zeros (False) where nothing is usable."""
+        rings = (
+            self.states
+            if not self.feedback
+            else [*self.states, self.delays, self.rewards, self.dones]
+        )
+        if decision.reused is not None and len(self.last_used) != len(rings):
+            self.last_used = [torch.zeros_like(r[0]) for r in rings]
+        values = []
+        for index, ring in enumerate(rings):
+            value = self.read(ring, decision.used)
             if decision.reused is not None:
-                reused = _trailing_ones(decision.reused, state.ndim - 1)
-                state = torch.where(reused, self.last_used_states[index], state)
-                self.last_used_states[index] = state
+                reused = _trailing_ones(decision.reused, value.ndim - 1)
+                value = torch.where(reused, self.last_used[index], value)
+                self.last_used[index] = value
             if decision.no_state is not None:
-                state = torch.where(_trailing_ones(decision.no_state, state.ndim - 1), 0, state)
-            states.append(state)
-        return states
+                nothing = _trailing_ones(decision.no_state, value.ndim - 1)
+                value = (
+                    value & ~nothing
+                    if value.dtype == torch.bool
+                    else torch.where(nothing, 0, value)
+                )
+            values.append(value)
+        return values

@@ -304,6 +304,12 @@ class DelayedObservation(Transform):
         self._action_key, self._reward_key = self.parent.action_key, self.parent.reward_key
         self._action_shape = action_spec.shape[len(batch_shape) :]
         self._action_dims = len(self._action_shape)
+        missing = [k for k in self.in_keys if data.get(k, None) is None]
+        if missing:
+            raise KeyError(
+                f"in_keys entries {missing} are not observations of the environment; "
+                f"available: {list(data.keys(True, True))}"
+            )
         states = [self._flat(data.get(k)) for k in self.in_keys]
         device = states[0].device
         reward_spec = self.parent.full_reward_spec[self._reward_key]
@@ -354,7 +360,13 @@ class DelayedObservation(Transform):
                 noop = torch.maximum(torch.minimum(noop, high), low)
         else:
             noop = torch.as_tensor(self.noop_action, dtype=action_spec.dtype, device=device)
-            noop = noop.expand(shape).clone()
+            try:
+                noop = noop.expand(shape).clone()
+            except RuntimeError as error:
+                raise ValueError(
+                    f"noop_action of shape {tuple(noop.shape)} does not broadcast to the "
+                    f"action shape {tuple(shape)}; pass a scalar or a tensor of that shape"
+                ) from error
         return noop, low, high
 
     # ----------------------------------------------------------------- batch layout
@@ -374,11 +386,11 @@ class DelayedObservation(Transform):
     def _emit(self, data: TensorDictBase, decision: RuleStep) -> TensorDictBase:
         """Writes the policy's view of this tick and the bookkeeping entries."""
         queue, unflat = self._queue, self._unflat
-        used, no_state = decision.used, decision.no_state
+        no_state = decision.no_state
         flat_parts = []
-        for key, true_key, state in zip(
-            self.in_keys, self.true_keys, queue.used_states(decision), strict=True
-        ):
+        values = queue.used_values(decision)
+        states, feedback = values[: len(self.in_keys)], values[len(self.in_keys) :]
+        for key, true_key, state in zip(self.in_keys, self.true_keys, states, strict=True):
             data.set(true_key, data.get(key))
             data.set(key, unflat(state))
             flat_parts.append(state.reshape(self._n_envs, -1))
@@ -396,11 +408,11 @@ class DelayedObservation(Transform):
             flat = flat.to(self._flat_dtype)
         data.set(self.augmented_key, unflat(flat))
         if self.info:
-            for name, value in self._info(used, no_state, used_step).items():
+            for name, value in self._info(no_state, used_step, feedback).items():
                 data.set(self.info_keys[name], unflat(value))
         return data
 
-    def _info(self, used, no_state, used_step) -> dict[str, torch.Tensor]:
+    def _info(self, no_state, used_step, feedback) -> dict[str, torch.Tensor]:
         queue, wanted, info = self._queue, self.info, {}
         if "used_step" in wanted:
             info["used_step"] = used_step.unsqueeze(-1)
@@ -408,22 +420,14 @@ class DelayedObservation(Transform):
             info["warmup"] = (self._no_warmup if no_state is None else no_state).unsqueeze(-1)
         if "late_count" in wanted:
             info["late_count"] = queue.late_count.unsqueeze(-1)
-        if queue.feedback:
-            feedback = {
-                "used_delay": queue.read(queue.delays, used).unsqueeze(-1),
-                "reward": queue.read(queue.rewards, used),
-                "done": queue.read(queue.dones, used).unsqueeze(-1),
-            }
-            for name in _FEEDBACK_ENTRIES:
+        if feedback:
+            used_delay, reward, done = feedback
+            for name, value in (
+                ("used_delay", used_delay.unsqueeze(-1)),
+                ("reward", reward),
+                ("done", done.unsqueeze(-1)),
+            ):
                 if name in wanted:
-                    value = feedback[name]
-                    if no_state is not None:  # nothing was used: report zeros (False)
-                        nothing = no_state.reshape(-1, *([1] * (value.ndim - 1)))
-                        value = (
-                            value & ~nothing
-                            if value.dtype == torch.bool
-                            else torch.where(nothing, 0, value)
-                        )
                     info[name] = value
         return info
 
@@ -497,6 +501,12 @@ class DelayedObservation(Transform):
         return tensordict.exclude(*self._added_keys)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if next_tensordict.batch_size != self._batch_shape:
+            raise ValueError(
+                f"the step's batch size {tuple(next_tensordict.batch_size)} does not match the "
+                f"batch size {tuple(self._batch_shape)} the queue was built for at reset; use "
+                "one DelayedObservation per environment"
+            )
         queue = self._queue
         executed = queue.sent_action
         if executed is None:  # _inv_call was bypassed: the root holds the executed action
