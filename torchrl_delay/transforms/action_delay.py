@@ -11,7 +11,7 @@ no-ops before the episode started). Under a constant delay D the pair (s_t, pend
 exactly the augmented state x_{t+D} of the observation-delay MDP with delay D: that is the
 equivalence of observation and action delay the paper cites (tested in
 ``tests/test_action_delay.py``). The action the environment applied at step t is written to
-``"applied_action"`` of the next tensordict.
+``"actuator_action"`` (the initial action at reset).
 """
 
 from __future__ import annotations
@@ -23,11 +23,10 @@ from torchrl.data import Bounded, Unbounded
 from torchrl.envs.transforms import Transform
 
 from torchrl_delay.delays import DelayProcess
+from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms.rules import LatestRule
 
 __all__ = ["DelayedAction"]
-
-_NEVER = torch.iinfo(torch.long).max // 4
 
 
 class DelayedAction(Transform):
@@ -38,7 +37,7 @@ class DelayedAction(Transform):
         initial_action: applied until the first action arrives; defaults to zeros clipped
             into the action bounds.
         pending_key: where the last D sent actions go.
-        applied_key: where the action the environment applied goes (next tensordict).
+        applied_key: where the action the environment applied goes.
         seed: seeds the transform's generator (see ``DelayedObservation``).
     """
 
@@ -50,7 +49,7 @@ class DelayedAction(Transform):
         *,
         initial_action: float | torch.Tensor | None = None,
         pending_key: NestedKey = "pending_actions",
-        applied_key: NestedKey = "applied_action",
+        applied_key: NestedKey = "actuator_action",
         seed: int | None = None,
     ):
         if not isinstance(delay, DelayProcess):
@@ -102,15 +101,8 @@ class DelayedAction(Transform):
         device = action_spec.device
         n_envs = batch_shape.numel()
         action_shape = action_spec.shape[len(batch_shape) :]
-        self._batch_shape, self._action_shape = batch_shape, action_shape
+        self._batch_shape, self._action_shape, self._n_envs = batch_shape, action_shape, n_envs
         self._action_key = self.parent.action_key
-        self._rows = torch.arange(n_envs, device=device)
-        self._ring = torch.zeros(
-            n_envs, self.window, *action_shape, dtype=action_spec.dtype, device=device
-        )
-        self._arrival = torch.full((n_envs, self.window), _NEVER, dtype=torch.long, device=device)
-        self._step_index = torch.zeros(n_envs, dtype=torch.long, device=device)
-        self._applied_index = torch.full((n_envs,), -1, dtype=torch.long, device=device)
         if self.initial_action is None:
             initial = torch.zeros(action_shape, dtype=action_spec.dtype, device=device)
             if isinstance(action_spec, Bounded):
@@ -121,69 +113,72 @@ class DelayedAction(Transform):
             initial = torch.as_tensor(self.initial_action, dtype=action_spec.dtype, device=device)
             initial = initial.expand(action_shape).clone()
         self._initial = initial
-        self._applied = initial.expand(n_envs, *action_shape).clone()
-        self._pending = initial.expand(n_envs, self.pending_length, *action_shape).clone()
-        self._process_state = self.delay.initial_state(n_envs, device)
         if self._generator is None:
             seed = self._seed
             if seed is None:
                 seed = int(torch.randint(0, 2**62, (), dtype=torch.long))
             self._generator = torch.Generator(device=device)
             self._generator.manual_seed(seed)
-        self._last_applied: torch.Tensor | None = None
+        template = torch.zeros(n_envs, *action_shape, dtype=action_spec.dtype, device=device)
+        # Sent actions queue like generated states: the same ring, ticks and latest rule.
+        self._queue = ArrivalQueue(
+            self.window,
+            self.pending_length,
+            [template],
+            template,
+            torch.zeros(n_envs, 1, device=device),
+            self.delay,
+            self._generator,
+            feedback=False,
+        )
         self._ready = True
 
     def _emit_pending(self, data: TensorDictBase) -> TensorDictBase:
-        data.set(
-            self.pending_key, self._pending.reshape(*self._batch_shape, *self._pending.shape[1:])
-        )
+        pending = self._queue.history
+        data.set(self.pending_key, pending.reshape(*self._batch_shape, *pending.shape[1:]))
         return data
 
     def _reset(self, tensordict, tensordict_reset):
-        if not self._ready or tensordict_reset.batch_size != self._batch_shape:
+        first = not self._ready or tensordict_reset.batch_size != self._batch_shape
+        mask = None if first or tensordict is None else tensordict.get("_reset", None)
+        if first:
             self._allocate(tensordict_reset)
-            reset = torch.ones_like(self._step_index, dtype=torch.bool)
+        queue = self._queue
+        if mask is None:
+            reset = torch.ones(self._n_envs, dtype=torch.bool, device=queue.start.device)
         else:
-            reset = tensordict.get("_reset", None) if tensordict is not None else None
-            if reset is None:
-                reset = torch.ones_like(self._step_index, dtype=torch.bool)
-            else:
-                reset = reset.reshape(self._rows.numel(), -1).any(-1)
-        expand = reset.reshape(-1, *([1] * len(self._action_shape)))
-        self._step_index = torch.where(reset, 0, self._step_index)
-        self._applied_index = torch.where(reset, -1, self._applied_index)
-        self._arrival[reset] = _NEVER
-        self._applied = torch.where(expand, self._initial, self._applied)
-        self._pending = torch.where(expand[:, None], self._initial, self._pending)
-        self._process_state = self.delay.reset_state(self._process_state, reset)
+            reset = mask.reshape(self._n_envs, -1).any(-1)
+        queue.begin_episodes(reset, first)
+        # Before the episode, the pending actions are the initial action.
+        queue.history = torch.where(
+            reset.reshape(-1, *([1] * (queue.history.ndim - 1))), self._initial, queue.history
+        )
+        initial = self._initial.expand(*self._batch_shape, *self._action_shape).clone()
+        tensordict_reset.set(self.applied_key, initial)
         return self._emit_pending(tensordict_reset)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._ready:
             raise RuntimeError("DelayedAction: reset the environment before stepping it")
+        queue = self._queue
         action = tensordict.get(self._action_key)
-        sent = action.reshape(self._rows.numel(), *self._action_shape)
-        step, rows = self._step_index, self._rows
-        delays, self._process_state = self.delay.sample(
-            rows.numel(), self._generator, self._process_state
-        )
-        slot = step % self.window
-        self._ring[rows, slot] = sent
-        self._arrival[rows, slot] = step + delays
-        previous = self._applied_index
-        decision = self._arrival_rule.step(step, previous, self._arrival, rows)
-        newer = (decision.used > previous).reshape(-1, *([1] * len(self._action_shape)))
-        applied = torch.where(newer, self._ring[rows, decision.used % self.window], self._applied)
-        self._applied_index, self._applied = decision.used, applied
-        if self.pending_length:
-            self._pending = torch.cat([self._pending[:, 1:], sent[:, None]], dim=1)
+        sent = action.reshape(self._n_envs, *self._action_shape)
+        queue.record([sent], queue.draw_delays(), None, None)
+        decision = queue.decide(self._arrival_rule)
+        (applied,) = queue.used_values(decision)
+        if decision.no_state is not None:  # nothing arrived yet: the initial action
+            nothing = decision.no_state.reshape(-1, *([1] * len(self._action_shape)))
+            applied = torch.where(nothing, self._initial, applied)
+        queue.push_action(sent)
+        queue.applied = applied
         tensordict.set(self._action_key, applied.reshape(action.shape))
-        return tensordict
+        return tensordict.exclude(self.pending_key, self.applied_key)
 
     def _step(self, tensordict, next_tensordict):
-        self._step_index = self._step_index + 1
+        self._queue.tick += 1
+        applied = self._queue.applied
         next_tensordict.set(
-            self.applied_key, self._applied.reshape(*self._batch_shape, *self._action_shape)
+            self.applied_key, applied.reshape(*self._batch_shape, *self._action_shape)
         )
         return self._emit_pending(next_tensordict)
 
