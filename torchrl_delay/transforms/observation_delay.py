@@ -339,8 +339,8 @@ class DelayedObservation(Transform):
         self._full_mask = torch.ones((), dtype=torch.bool, device=device).expand(
             n_envs, self.history_length
         )
-        self._no_warmup = torch.zeros((), dtype=torch.bool, device=device).expand(n_envs)
-        self._constant_age = torch.tensor(self.max_delay, device=device).expand(n_envs)
+        self._no_warmup = torch.zeros((), dtype=torch.bool, device=device).expand(n_envs, 1)
+        self._constant_age = torch.tensor(self.max_delay, device=device).expand(n_envs, 1)
         self._ready = True
 
     def _warmup_bounds(self, action_spec, device):
@@ -393,13 +393,13 @@ class DelayedObservation(Transform):
         for key, true_key, state in zip(self.in_keys, self.true_keys, states, strict=True):
             data.set(true_key, data.get(key))
             data.set(key, unflat(state))
-            flat_parts.append(state.reshape(self._n_envs, -1))
+            flat_parts.append(state if state.ndim == 2 else state.reshape(self._n_envs, -1))
         history = queue.history
-        mask, age, used_step, full_history = self._augmented_indices(decision)
+        mask, age, full_history = self._augmented_indices(decision)
         data.set(self.history_key, unflat(history))
         if self.variable_length:
             data.set(self.history_mask_key, unflat(mask))
-            data.set(self.age_key, unflat(age.unsqueeze(-1)))
+            data.set(self.age_key, unflat(age))
         if not full_history:
             history = history * mask.reshape(*mask.shape, *([1] * self._action_dims))
         flat_parts.append(history.reshape(self._n_envs, -1))
@@ -408,16 +408,19 @@ class DelayedObservation(Transform):
             flat = flat.to(self._flat_dtype)
         data.set(self.augmented_key, unflat(flat))
         if self.info:
-            for name, value in self._info(no_state, used_step, feedback).items():
+            for name, value in self._info(decision, feedback).items():
                 data.set(self.info_keys[name], unflat(value))
         return data
 
-    def _info(self, no_state, used_step, feedback) -> dict[str, torch.Tensor]:
-        queue, wanted, info = self._queue, self.info, {}
-        if "used_step" in wanted:
+    def _info(self, decision: RuleStep, feedback) -> dict[str, torch.Tensor]:
+        queue, wanted, info, no_state = self._queue, self.info, {}, decision.no_state
+        if "used_step" in wanted:  # u = used tick - start, -1 if nothing is used
+            used_step = decision.used - queue.start
+            if no_state is not None:
+                used_step = torch.where(no_state, -1, used_step)
             info["used_step"] = used_step.unsqueeze(-1)
         if "warmup" in wanted:
-            info["warmup"] = (self._no_warmup if no_state is None else no_state).unsqueeze(-1)
+            info["warmup"] = self._no_warmup if no_state is None else no_state.unsqueeze(-1)
         if "late_count" in wanted:
             info["late_count"] = queue.late_count.unsqueeze(-1)
         if feedback:
@@ -432,24 +435,22 @@ class DelayedObservation(Transform):
         return info
 
     def _augmented_indices(self, decision: RuleStep):
-        """(history mask, age t - u, used index u, whether the whole history is in x_t)."""
+        """(history mask, age t - u of shape (B, 1), whether the whole history is in x_t)."""
         queue = self._queue
         used, no_state, length = decision.used, decision.no_state, self.history_length
         start = queue.start
         if isinstance(used, int) and no_state is None:
-            # Conservative steady state: the full history, age Δ, u = t - Δ.
-            return self._full_mask, self._constant_age, used - start, True
+            # Conservative steady state: the full history and age Δ.
+            return self._full_mask, self._constant_age, True
         used_tick = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
         # History entry j holds the action executed at tick (tick - length + j).
         action_tick = queue.tick - length + torch.arange(length, device=start.device)
         mask = action_tick >= torch.maximum(used_tick, start)[:, None]
         age = queue.tick - used_tick
-        used_step = used_tick - start
         if no_state is not None:
             mask = mask & ~no_state[:, None]
             age = torch.where(no_state, 0, age)
-            used_step = torch.where(no_state, -1, used_step)
-        return mask, age, used_step, False
+        return mask, age.unsqueeze(-1), False
 
     # ----------------------------------------------------------------- hooks
     def _reset(
