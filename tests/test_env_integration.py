@@ -328,3 +328,19 @@ def test_partial_steps_are_refused_with_a_clear_message():
     td["_step"] = torch.tensor([True, False])
     with pytest.raises(ValueError, match="does not support partial steps"):
         env.step(step_policy(td))
+
+
+def test_works_under_a_torchrl_collector_with_partial_resets():
+    from torchrl.collectors import Collector
+
+    env = TransformedEnv(StepIndexEnv(batch_size=(2,), episode_length=[4, 7]),
+                         conservative_agent(UniformDelay(0, 2), seed=0, info=["used_step"]))
+    collector = Collector(env, step_policy, frames_per_batch=20, total_frames=40)
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    for batch in batches:
+        steps = batch["true_observation"][..., 0].long()
+        used = batch["delay_used_step"][..., 0]
+        assert torch.equal(used, torch.where(steps >= 2, steps - 2, -1))

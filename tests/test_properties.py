@@ -142,3 +142,23 @@ def test_every_generated_state_is_used_late_skipped_or_counted_unused(scenario):
             + int(transform.unused_at_episode_end[env_index])
         )
         assert total == generated, (env_index, total, generated)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios())
+def test_normal_agent_age_never_decreases_so_it_ends_up_conservative(scenario):
+    """Under Definition 1 / eq. 8 the age t - u grows by one whenever s_{u+1} is late and never
+    shrinks, and it is at most the largest delay D. So once a state has been D steps late, the
+    normal agent uses s_{t-D} at every later step of the episode: the conservative agent's
+    state. (The paper notes the monotone dimension; the consequence is ours to test.)"""
+    max_delay, batch, steps, lengths, table, _ = scenario
+    transform = DelayedObservation(TableDelay(table, max_delay=max_delay), "normal")
+    env = TransformedEnv(StepIndexEnv(batch_size=(batch,), episode_length=lengths), transform)
+    rollout = env.rollout(steps, step_policy, break_when_any_done=False)
+    age = rollout["state_age"][..., 0]
+    new_episode = rollout["true_observation"][..., 0] == 0
+    warm = rollout["delay_warmup"][..., 0]
+    grows = age[:, 1:] - age[:, :-1]
+    same_episode = ~new_episode[:, 1:] & ~warm[:, :-1]
+    assert ((grows[same_episode] == 0) | (grows[same_episode] == 1)).all()
+    assert (age <= max_delay).all()

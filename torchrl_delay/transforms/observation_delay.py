@@ -19,8 +19,9 @@ policies must not read it (:func:`torchrl_delay.check_policy_keys`). Rewards and
 on time under their usual keys: the episode ends when the environment ends, and learners keep
 causality through the replay writer. Bookkeeping entries (prefix ``"delay_"``, see
 ``info``): ``warmup`` (the policy's action was replaced), ``late_count`` (this episode),
-``used_step`` (u, -1 if none), and what arrived with the used state: ``used_delay`` (d_u),
-``reward`` (r_{u-1}) and ``done``.
+``used_step`` (u, -1 if none), what arrived with the used state: ``used_delay`` (d_u),
+``reward`` (r_{u-1}) and ``done``, and ``drawn``: the delay d_t drawn for the state generated
+at this step (instrumentation: the agent cannot know it).
 
 While nothing is usable (the conservative warm-up t < Δ, or before s_0 arrives) the policy's
 action is replaced by a no-op or a uniformly random action (``warmup_action``); the executed
@@ -51,9 +52,9 @@ from torchrl_delay.transforms.rules import ConservativeRule, RuleStep, UsageRule
 __all__ = ["DEFAULT_INFO", "INFO_ENTRIES", "WARMUP_ACTIONS", "DelayedObservation"]
 
 WARMUP_ACTIONS = ("noop", "random")
-INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "warmup", "late_count")
+INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "warmup", "late_count", "drawn")
 DEFAULT_INFO = ("warmup",)
-_FEEDBACK_ENTRIES = ("used_delay", "reward", "done")
+_FEEDBACK_ENTRIES = ("used_delay", "reward", "done", "drawn")
 
 
 def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
@@ -256,6 +257,7 @@ class DelayedObservation(Transform):
         info = {
             "used_step": counter(),
             "used_delay": counter(),
+            "drawn": counter(),
             "late_count": counter(),
             "warmup": flag(),
             "done": flag(),
@@ -425,10 +427,12 @@ class DelayedObservation(Transform):
             info["late_count"] = queue.late_count.unsqueeze(-1)
         if feedback:
             used_delay, reward, done = feedback
+            drawn = queue.delays[queue.tick % queue.window].clone()
             for name, value in (
                 ("used_delay", used_delay.unsqueeze(-1)),
                 ("reward", reward),
                 ("done", done.unsqueeze(-1)),
+                ("drawn", drawn.unsqueeze(-1)),
             ):
                 if name in wanted:
                     info[name] = value

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Sets up torchrl_delay in a virtual environment (default .venv), from nothing.
+#
+# torch comes first and pinned: asking pip for an open torch range with no torch installed
+# can pull a multi-GB CUDA build; 2.13.0 is the CPU build this project is tested with.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV="${VENV:-.venv}"
+PYTHON="${PYTHON:-python3}"
+if [ ! -x "$VENV/bin/python" ]; then
+  "$PYTHON" -m venv "$VENV"
+fi
+"$VENV/bin/python" -m pip install --quiet --upgrade pip
+"$VENV/bin/python" -m pip install --quiet "torch==2.13.0"
+"$VENV/bin/python" -m pip install --quiet -e ".[test]"
+"$VENV/bin/python" -c "import torch, torchrl, tensordict, gymnasium, mujoco, torchrl_delay; \
+print('torchrl_delay', torchrl_delay.__version__, '| torch', torch.__version__, \
+'| torchrl', torchrl.__version__, '| mujoco', mujoco.__version__)"
