@@ -55,13 +55,17 @@ def main() -> None:
     )
     conservative = rollout(
         DelayedObservation(delays, "conservative", info="all", seed=args.seed),
-        conservative_policy, args.steps, args.seed,
+        conservative_policy,
+        args.steps,
+        args.seed,
     )
     normal = rollout(
         DelayedObservation(delays, "normal", info="all", seed=args.seed),
-        TensorDictModule(lambda s: torch.tanh(s[..., :6]).float(), in_keys=["observation"],
-                         out_keys=["action"]),
-        args.steps, args.seed,
+        TensorDictModule(
+            lambda s: torch.tanh(s[..., :6]).float(), in_keys=["observation"], out_keys=["action"]
+        ),
+        args.steps,
+        args.seed,
     )
     drawn = conservative["delay_drawn"][:, 0].tolist()
     arrivals = defaultdict(list)
@@ -77,20 +81,26 @@ def main() -> None:
     for t in range(args.steps):
         generated = f"s_{t} (d={drawn[t]}, @{t + drawn[t]})"
         arrived = ", ".join(f"s_{n}" for n in sorted(arrivals.get(t, []))) or "-"
-        print(f"{t:>3}  {generated:<16}{arrived:<22}{used(conservative, t):<19}"
-              f"{used(normal, t)} (age {int(normal['state_age'][t, 0])})")
+        print(
+            f"{t:>3}  {generated:<16}{arrived:<22}{used(conservative, t):<19}"
+            f"{used(normal, t)} (age {int(normal['state_age'][t, 0])})"
+        )
     warmup = int(conservative["delay_warmup"].sum())
-    print(f"\nThe conservative agent waited {warmup} warm-up steps (no-op actions), then used "
-          f"s_{{t-{delta}}} at every step; the normal agent's age varied in "
-          f"{sorted(set(normal['state_age'][:, 0].tolist()))}.")
+    print(
+        f"\nThe conservative agent waited {warmup} warm-up steps (no-op actions), then used "
+        f"s_{{t-{delta}}} at every step; the normal agent's age varied in "
+        f"{sorted(set(normal['state_age'][:, 0].tolist()))}."
+    )
 
     constant = rollout(constant_delay_agent(delta), conservative_policy, args.steps, args.seed)
     same = all(
         torch.equal(conservative[k], constant[k])
         for k in ("observation", "action_history", "augmented_state", "action")
     )
-    print(f"Proposition 3.1: inputs under random delays == inputs under constant delay {delta}: "
-          f"{'bitwise identical' if same else 'DIFFERENT'}")
+    print(
+        f"Proposition 3.1: inputs under random delays == inputs under constant delay {delta}: "
+        f"{'bitwise identical' if same else 'DIFFERENT'}"
+    )
     if not same:
         raise SystemExit(1)
 

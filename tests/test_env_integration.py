@@ -333,8 +333,10 @@ def test_partial_steps_are_refused_with_a_clear_message():
 def test_works_under_a_torchrl_collector_with_partial_resets():
     from torchrl.collectors import Collector
 
-    env = TransformedEnv(StepIndexEnv(batch_size=(2,), episode_length=[4, 7]),
-                         conservative_agent(UniformDelay(0, 2), seed=0, info=["used_step"]))
+    env = TransformedEnv(
+        StepIndexEnv(batch_size=(2,), episode_length=[4, 7]),
+        conservative_agent(UniformDelay(0, 2), seed=0, info=["used_step"]),
+    )
     collector = Collector(env, step_policy, frames_per_batch=20, total_frames=40)
     try:
         batches = list(collector)

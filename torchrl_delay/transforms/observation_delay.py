@@ -335,6 +335,11 @@ class DelayedObservation(Transform):
         self._flat_dtype = action_spec.dtype
         for state in states:
             self._flat_dtype = torch.promote_types(self._flat_dtype, state.dtype)
+        self._state_sizes = [state[0].numel() for state in states]
+        # One vector-valued entry whose dtype x_t keeps: the used state can be a view of x_t.
+        self._single_flat_state = (
+            len(states) == 1 and states[0].ndim == 2 and states[0].dtype == self._flat_dtype
+        )
         self._noop, self._action_low, self._action_high = self._warmup_bounds(action_spec, device)
         # Constant outputs of the conservative steady state: expanded 0-d tensors, so no copy
         # is made and nobody can write into them in place.
@@ -388,26 +393,37 @@ class DelayedObservation(Transform):
     def _emit(self, data: TensorDictBase, decision: RuleStep) -> TensorDictBase:
         """Writes the policy's view of this tick and the bookkeeping entries."""
         queue, unflat = self._queue, self._unflat
-        no_state = decision.no_state
-        flat_parts = []
-        values = queue.used_values(decision)
-        states, feedback = values[: len(self.in_keys)], values[len(self.in_keys) :]
+        history = queue.history
+        mask, age, full_history = self._augmented_indices(decision)
+        if not full_history:
+            history = history * mask.reshape(*mask.shape, *([1] * self._action_dims))
+        flat_history = history.reshape(self._n_envs, -1)
+        feedback: list[torch.Tensor] = []
+        if (
+            self._single_flat_state
+            and isinstance(decision.used, int)
+            and (decision.no_state is None and decision.reused is None)
+        ):
+            # Steady conservative step: concatenate straight from the ring slot; the used
+            # state is then a view of x_t (one copy instead of two).
+            flat = torch.cat([queue.states[0][decision.used % self.window], flat_history], -1)
+            states = [flat[:, : self._state_sizes[0]]]
+            if queue.feedback:
+                feedback = queue.used_values(decision)[1:]
+        else:
+            values = queue.used_values(decision)
+            states, feedback = values[: len(self.in_keys)], values[len(self.in_keys) :]
+            flat_parts = [s if s.ndim == 2 else s.reshape(self._n_envs, -1) for s in states]
+            flat = torch.cat([*flat_parts, flat_history], dim=-1)
+        if flat.dtype != self._flat_dtype:
+            flat = flat.to(self._flat_dtype)
         for key, true_key, state in zip(self.in_keys, self.true_keys, states, strict=True):
             data.set(true_key, data.get(key))
             data.set(key, unflat(state))
-            flat_parts.append(state if state.ndim == 2 else state.reshape(self._n_envs, -1))
-        history = queue.history
-        mask, age, full_history = self._augmented_indices(decision)
-        data.set(self.history_key, unflat(history))
+        data.set(self.history_key, unflat(queue.history))
         if self.variable_length:
             data.set(self.history_mask_key, unflat(mask))
             data.set(self.age_key, unflat(age))
-        if not full_history:
-            history = history * mask.reshape(*mask.shape, *([1] * self._action_dims))
-        flat_parts.append(history.reshape(self._n_envs, -1))
-        flat = torch.cat(flat_parts, dim=-1)
-        if flat.dtype != self._flat_dtype:
-            flat = flat.to(self._flat_dtype)
         data.set(self.augmented_key, unflat(flat))
         if self.info:
             for name, value in self._info(decision, feedback).items():
