@@ -92,16 +92,11 @@ class DelayedObservation(Transform):
         info: which bookkeeping entries to emit, among :data:`INFO_ENTRIES`, or ``"all"``.
             Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
             be late. Each entry costs time on every step; the feedback entries (``used_delay``,
-            ``reward``, ``done``) also a ring each.
+            ``reward``, ``done``, ``drawn``) also a ring.
         variable_length: emit ``state_age`` and ``action_history_mask`` (the normal and
             latest rules' variable-length augmented state). Defaults to ``True`` for those
             rules and ``False`` for the conservative one, whose x_t has a fixed length.
         history_key, history_mask_key, age_key, augmented_key: output entry names.
-
-    When nothing the agent or the learner reads can depend on the delays (the conservative
-    rule, a process that never exceeds Δ, and no feedback entry requested), no delays are
-    drawn: by Proposition 3.1 they could not change any output. Ask for ``info="all"`` to
-    simulate and inspect every arrival.
         seed: seeds the transform's own generator (delays and random warm-up actions);
             defaults to a draw from torch's global generator at the first reset. Inside a
             ``ParallelEnv`` give each worker its own seed, or put the transform outside.
@@ -111,6 +106,11 @@ class DelayedObservation(Transform):
         skipped_states: states overtaken by a newer arrival and never used (latest rule).
         unused_at_episode_end: states generated after the last decided one when an episode
             ended (still in flight, or not yet due).
+
+    When nothing the agent or the learner reads can depend on the delays (the conservative
+    rule, a process that never exceeds Δ, and no feedback entry requested), no delays are
+    drawn: by Proposition 3.1 they could not change any output. Ask for ``info="all"`` to
+    simulate and inspect every arrival.
     """
 
     invertible = True
