@@ -346,3 +346,35 @@ def test_works_under_a_torchrl_collector_with_partial_resets():
         steps = batch["true_observation"][..., 0].long()
         used = batch["delay_used_step"][..., 0]
         assert torch.equal(used, torch.where(steps >= 2, steps - 2, -1))
+
+
+def test_observation_and_action_delay_compose():
+    from torchrl.envs import Compose
+
+    env = TransformedEnv(
+        StepIndexEnv(batch_size=(2,), episode_length=[5, 9]),
+        Compose(DelayedAction(ConstantDelay(1)),
+                DelayedObservation(UniformDelay(0, 2), info="all", seed=0)),
+    )
+    check_env_specs(env)
+    rollout = env.rollout(12, step_policy, break_when_any_done=False)
+    # the actuator lags the agent's executed action by one step
+    executed = rollout["next", "action_history"][..., -1, 0]
+    applied = rollout["next", "actuator_action"][..., 0]
+    same_episode = rollout["true_observation"][..., 1:, 0] > 0
+    assert torch.equal(applied[:, 1:][same_episode], executed[:, :-1][same_episode])
+
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("rule", RULES)
+def test_runs_on_the_environment_device(device, rule):
+    """Device-agnostic: the queue lives where the environment's tensors live (CUDA when the
+    machine has it; CI has only the CPU)."""
+    env = TransformedEnv(StepIndexEnv(batch_size=(3,), episode_length=[4, 6, 9], device=device),
+                         DelayedObservation(UniformDelay(0, 3), rule, info="all", seed=0))
+    rollout = env.rollout(10, step_policy, break_when_any_done=False)
+    assert rollout["augmented_state"].device.type == device
+    assert env.transform._queue.arrival.device.type == device
