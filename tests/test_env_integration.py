@@ -353,8 +353,10 @@ def test_observation_and_action_delay_compose():
 
     env = TransformedEnv(
         StepIndexEnv(batch_size=(2,), episode_length=[5, 9]),
-        Compose(DelayedAction(ConstantDelay(1)),
-                DelayedObservation(UniformDelay(0, 2), info="all", seed=0)),
+        Compose(
+            DelayedAction(ConstantDelay(1)),
+            DelayedObservation(UniformDelay(0, 2), info="all", seed=0),
+        ),
     )
     check_env_specs(env)
     rollout = env.rollout(12, step_policy, break_when_any_done=False)
@@ -373,8 +375,10 @@ DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 def test_runs_on_the_environment_device(device, rule):
     """Device-agnostic: the queue lives where the environment's tensors live (CUDA when the
     machine has it; CI has only the CPU)."""
-    env = TransformedEnv(StepIndexEnv(batch_size=(3,), episode_length=[4, 6, 9], device=device),
-                         DelayedObservation(UniformDelay(0, 3), rule, info="all", seed=0))
+    env = TransformedEnv(
+        StepIndexEnv(batch_size=(3,), episode_length=[4, 6, 9], device=device),
+        DelayedObservation(UniformDelay(0, 3), rule, info="all", seed=0),
+    )
     rollout = env.rollout(10, step_policy, break_when_any_done=False)
     assert rollout["augmented_state"].device.type == device
     assert env.transform._queue.arrival.device.type == device

@@ -19,17 +19,22 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Bounded, Unbounded
-from torchrl.envs.transforms import Transform
 
 from torchrl_delay.delays import DelayProcess
+from torchrl_delay.transforms._common import (
+    SeededTransform,
+    action_history_spec,
+    default_action,
+    reset_rows_mask,
+    seeded_generator,
+)
 from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms.rules import LatestRule
 
 __all__ = ["DelayedAction"]
 
 
-class DelayedAction(Transform):
+class DelayedAction(SeededTransform):
     """Random (or constant) action delays with a most-recent-arrival actuator.
 
     Args:
@@ -68,30 +73,12 @@ class DelayedAction(Transform):
         self._ready = False
         self._arrival_rule = LatestRule()
 
-    def set_seed(self, seed: int) -> None:
-        """Reseeds the delays (takes effect immediately)."""
-        self._seed = int(seed)
-        if self._generator is not None:
-            self._generator.manual_seed(self._seed)
-
-    def _action_spec(self):
-        return self.parent.full_action_spec[self.parent.action_key]
-
     def transform_observation_spec(self, observation_spec):
         batch = observation_spec.shape
         action_spec = self._action_spec()
-        action_shape = action_spec.shape[len(batch) :]
-        shape = (*batch, self.pending_length, *action_shape)
-        if isinstance(action_spec, Bounded):
-            low = action_spec.space.low.unsqueeze(-len(action_shape) - 1).expand(shape).clone()
-            high = action_spec.space.high.unsqueeze(-len(action_shape) - 1).expand(shape).clone()
-            observation_spec[self.pending_key] = Bounded(
-                low, high, shape=shape, dtype=action_spec.dtype, device=action_spec.device
-            )
-        else:
-            observation_spec[self.pending_key] = Unbounded(
-                shape=shape, dtype=action_spec.dtype, device=action_spec.device
-            )
+        observation_spec[self.pending_key] = action_history_spec(
+            action_spec, batch, self.pending_length
+        )
         observation_spec[self.applied_key] = action_spec.clone()
         return observation_spec
 
@@ -103,22 +90,10 @@ class DelayedAction(Transform):
         action_shape = action_spec.shape[len(batch_shape) :]
         self._batch_shape, self._action_shape, self._n_envs = batch_shape, action_shape, n_envs
         self._action_key = self.parent.action_key
-        if self.initial_action is None:
-            initial = torch.zeros(action_shape, dtype=action_spec.dtype, device=device)
-            if isinstance(action_spec, Bounded):
-                low = action_spec.space.low.reshape(-1, *action_shape)[0]
-                high = action_spec.space.high.reshape(-1, *action_shape)[0]
-                initial = torch.maximum(torch.minimum(initial, high), low)
-        else:
-            initial = torch.as_tensor(self.initial_action, dtype=action_spec.dtype, device=device)
-            initial = initial.expand(action_shape).clone()
-        self._initial = initial
-        if self._generator is None:
-            seed = self._seed
-            if seed is None:
-                seed = int(torch.randint(0, 2**62, (), dtype=torch.long))
-            self._generator = torch.Generator(device=device)
-            self._generator.manual_seed(seed)
+        self._initial = default_action(
+            action_spec, action_shape, device, self.initial_action, "initial_action"
+        )
+        self._generator = seeded_generator(self._generator, self._seed, device)
         template = torch.zeros(n_envs, *action_shape, dtype=action_spec.dtype, device=device)
         # Sent actions queue like generated states: the same ring, ticks and latest rule.
         self._queue = ArrivalQueue(
@@ -140,14 +115,10 @@ class DelayedAction(Transform):
 
     def _reset(self, tensordict, tensordict_reset):
         first = not self._ready or tensordict_reset.batch_size != self._batch_shape
-        mask = None if first or tensordict is None else tensordict.get("_reset", None)
         if first:
             self._allocate(tensordict_reset)
         queue = self._queue
-        if mask is None:
-            reset = torch.ones(self._n_envs, dtype=torch.bool, device=queue.start.device)
-        else:
-            reset = mask.reshape(self._n_envs, -1).any(-1)
+        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
         queue.begin_episodes(reset, first)
         # Before the episode, the pending actions are the initial action.
         queue.history = torch.where(

@@ -42,10 +42,17 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Binary, Bounded, Composite, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.data import Binary, Composite, Unbounded
 
 from torchrl_delay.delays import DelayProcess, check_non_negative_int
+from torchrl_delay.transforms._common import (
+    SeededTransform,
+    action_bounds,
+    action_history_spec,
+    default_action,
+    reset_rows_mask,
+    seeded_generator,
+)
 from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms.rules import ConservativeRule, RuleStep, UsageRule, make_rule
 
@@ -67,7 +74,7 @@ def _trailing_ones(tensor: torch.Tensor, dims: int) -> torch.Tensor:
     return tensor.reshape(*tensor.shape, *([1] * dims))
 
 
-class DelayedObservation(Transform):
+class DelayedObservation(SeededTransform):
     """Random observation delays and the agent that copes with them, as one transform.
 
     Args:
@@ -190,15 +197,6 @@ class DelayedObservation(Transform):
         self._ready = False
 
     # ----------------------------------------------------------------- specs
-    def set_seed(self, seed: int) -> None:
-        """Reseeds the delays and random warm-up actions (takes effect immediately)."""
-        self._seed = int(seed)
-        if self._generator is not None:
-            self._generator.manual_seed(self._seed)
-
-    def _action_spec(self):
-        return self.parent.full_action_spec[self.parent.action_key]
-
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch = observation_spec.shape
         available = list(observation_spec.keys(True, True))
@@ -212,7 +210,6 @@ class DelayedObservation(Transform):
         action_spec = self._action_spec()
         action_shape = action_spec.shape[len(batch) :]
         device = action_spec.device
-        history_shape = (*batch, self.history_length, *action_shape)
 
         def counter():
             return Unbounded(shape=(*batch, 1), dtype=torch.long, device=device)
@@ -220,22 +217,9 @@ class DelayedObservation(Transform):
         def flag():
             return Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device)
 
-        if isinstance(action_spec, Bounded):
-
-            def widen(bound):
-                return bound.unsqueeze(-len(action_shape) - 1).expand(history_shape).clone()
-
-            observation_spec[self.history_key] = Bounded(
-                widen(action_spec.space.low),
-                widen(action_spec.space.high),
-                shape=history_shape,
-                dtype=action_spec.dtype,
-                device=device,
-            )
-        else:
-            observation_spec[self.history_key] = Unbounded(
-                shape=history_shape, dtype=action_spec.dtype, device=device
-            )
+        observation_spec[self.history_key] = action_history_spec(
+            action_spec, batch, self.history_length
+        )
         if self.variable_length:
             observation_spec[self.history_mask_key] = Binary(
                 n=self.history_length,
@@ -316,12 +300,7 @@ class DelayedObservation(Transform):
         device = states[0].device
         reward_spec = self.parent.full_reward_spec[self._reward_key]
         self._reward_shape = reward_spec.shape[len(batch_shape) :]
-        if self._generator is None or self._generator.device != device:
-            seed = self._seed
-            if seed is None:
-                seed = int(torch.randint(0, 2**62, (), dtype=torch.long))
-            self._generator = torch.Generator(device=device)
-            self._generator.manual_seed(seed)
+        self._generator = seeded_generator(self._generator, self._seed, device)
         self._queue = ArrivalQueue(
             self.window,
             self.history_length,
@@ -351,29 +330,15 @@ class DelayedObservation(Transform):
         self._ready = True
 
     def _warmup_bounds(self, action_spec, device):
+        """(no-op action, low, high) for the warm-up replacement."""
         shape = self._action_shape
-        low = high = None
-        if isinstance(action_spec, Bounded):
-            low = action_spec.space.low.reshape(-1, *shape)[0].to(device)
-            high = action_spec.space.high.reshape(-1, *shape)[0].to(device)
-        elif self.warmup_action == "random":
+        low, high = action_bounds(action_spec, shape, device)
+        if low is None and self.warmup_action == "random":
             raise ValueError(
                 "warmup_action='random' needs a bounded action spec (Bounded); got "
                 f"{type(action_spec).__name__}. Use warmup_action='noop'."
             )
-        if self.noop_action is None:
-            noop = torch.zeros(shape, dtype=action_spec.dtype, device=device)
-            if low is not None:
-                noop = torch.maximum(torch.minimum(noop, high), low)
-        else:
-            noop = torch.as_tensor(self.noop_action, dtype=action_spec.dtype, device=device)
-            try:
-                noop = noop.expand(shape).clone()
-            except RuntimeError as error:
-                raise ValueError(
-                    f"noop_action of shape {tuple(noop.shape)} does not broadcast to the "
-                    f"action shape {tuple(shape)}; pass a scalar or a tensor of that shape"
-                ) from error
+        noop = default_action(action_spec, shape, device, self.noop_action, "noop_action")
         return noop, low, high
 
     # ----------------------------------------------------------------- batch layout
@@ -477,14 +442,10 @@ class DelayedObservation(Transform):
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         first = not self._ready or tensordict_reset.batch_size != self._batch_shape
-        mask = None if first or tensordict is None else tensordict.get("_reset", None)
         if first:
             self._allocate(tensordict_reset)
         queue = self._queue
-        if mask is None:
-            reset = torch.ones(self._n_envs, dtype=torch.bool, device=queue.start.device)
-        else:
-            reset = mask.reshape(self._n_envs, -1).any(-1)
+        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
         rows = queue.begin_episodes(reset, first)
         delays = queue.draw_delays(reset)[rows] if self.draws_delays else None
         states = [self._flat(tensordict_reset.get(k)) for k in self.in_keys]
