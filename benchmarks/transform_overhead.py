@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -118,6 +119,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    threads_requested = torch.get_num_threads()
     if args.quick:
         rows = run(2, {1: 200, 16: 30}, [5])
     else:
@@ -125,8 +127,9 @@ def main() -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {
         "benchmark": "transform_overhead",
-        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), "
-        f"torch {torch.__version__}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+        f"{threads_requested} torch thread requested ({torch.get_num_threads()} reported "
+        "after the run: TorchRL's batched envs reset it)",
         "command": "python benchmarks/transform_overhead.py" + (" --quick" if args.quick else ""),
     }
     name = "transform_overhead" + ("_quick" if args.quick else "")
