@@ -1,0 +1,32 @@
+"""The recipes run end to end and print what they promise (the README's main job included)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args: str) -> str:
+    result = subprocess.run(
+        [sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result.stdout
+
+
+def test_demo_timeline_prints_the_timeline_and_the_proposition_check():
+    out = run("recipes/demo_timeline.py", "--steps", "12", "--max-delay", "3")
+    assert "conservative uses" in out and "normal uses" in out
+    assert "bitwise identical" in out
+    # the conservative agent uses s_{t-3} from t = 3 on: row t = 7 names s_4
+    row = next(line for line in out.splitlines() if line.strip().startswith("7 "))
+    assert "s_4" in row
+
+
+def test_theory_guidance_prints_the_bounds_and_the_exact_gap():
+    out = run("recipes/theory_guidance.py", "--max-delay", "3", "--states", "3")
+    assert "Theorem 3.3" in out and "Theorem 3.4" in out and "not a valid bound" in out
+    assert "J_meta =" in out and "gap =" in out
