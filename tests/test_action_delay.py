@@ -4,6 +4,9 @@ action delay is equivalent to the same constant observation delay."""
 from __future__ import annotations
 
 import torch
+from conftest import TableDelay
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -93,3 +96,36 @@ def test_action_delay_resets_per_environment():
     # env 0 restarts at step 3: the first two actions of its new episode are no-ops again
     torch.testing.assert_close(applied[0], torch.tensor([0, 0, wanted[0, 0], 0, 0, wanted[0, 3]]))
     torch.testing.assert_close(applied[1, 2:], wanted[1, :4])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_actuator_matches_a_reference_over_random_delays_and_resets(data):
+    max_delay = data.draw(st.integers(0, 10))
+    batch = data.draw(st.integers(1, 5))
+    steps = data.draw(st.integers(1, 40))
+    lengths = data.draw(st.lists(st.integers(1, 15), min_size=batch, max_size=batch))
+    table = data.draw(
+        st.lists(
+            st.lists(st.integers(0, max_delay), min_size=steps, max_size=steps),
+            min_size=batch,
+            max_size=batch,
+        )
+    )
+    env = TransformedEnv(
+        StepIndexEnv(batch_size=(batch,), episode_length=lengths),
+        DelayedAction(TableDelay(table, max_delay=max_delay)),
+    )
+    rollout = env.rollout(steps, step_like, break_when_any_done=False)
+    for i in range(batch):
+        step = rollout["observation"][i, :, 0].long().tolist()
+        applied = rollout["next", "applied_action"][i, :, 0]
+        expected, sent, arrival = [], [], []
+        for k, t in enumerate(step):  # k: rollout step (one delay drawn per sent action)
+            if t == 0:
+                sent, arrival = [], []
+            sent.append(0.01 * (t + 1))
+            arrival.append(t + table[i][k])
+            arrived = [n for n in range(t + 1) if arrival[n] <= t]
+            expected.append(sent[max(arrived)] if arrived else 0.0)
+        torch.testing.assert_close(applied, torch.tensor(expected), rtol=0, atol=1e-6)
