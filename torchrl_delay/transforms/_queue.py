@@ -161,7 +161,8 @@ class ArrivalQueue:
             # reach the agent: count them.
             self.unused_at_episode_end[rows] += (tick - torch.maximum(decided, start - 1))[rows]
         self.start = torch.where(reset, tick, start)
-        self.latest_start = tick
+        if rows.numel():
+            self.latest_start = tick
         for name in ("used", "decided"):
             value = getattr(self, name)
             if not isinstance(value, torch.Tensor):

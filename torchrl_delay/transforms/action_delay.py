@@ -106,6 +106,8 @@ class DelayedAction(SeededTransform):
             self._generator,
             feedback=False,
         )
+        # What the actuator applied at the last step (written by the inverse pass).
+        self._queue.applied = self._initial.expand(n_envs, *action_shape)
         self._ready = True
 
     def _emit_pending(self, data: TensorDictBase) -> TensorDictBase:
