@@ -103,9 +103,8 @@ def test_partial_resets_are_the_same_inside_and_outside_a_serial_env():
     assert (a["true_observation"][:, :, 0] == 0).sum(1).tolist() == [7, 4, 3]
 
 
-@pytest.mark.slow
 def test_parallel_env_with_the_transform_outside_matches_serial():
-    """Covered fast by the serial test above; here the real multiprocess ParallelEnv."""
+    """The real multiprocess ParallelEnv under the transform gives what SerialEnv gives."""
 
     def make(batched):
         base = batched(2, lambda: StepIndexEnv(episode_length=6))
