@@ -40,8 +40,12 @@ def wanted_action(step: torch.Tensor) -> torch.Tensor:
 
 
 def step_policy(td: TensorDictBase) -> TensorDictBase:
-    """A *test* policy that reads the true step to choose a known action (not an agent)."""
-    return td.set("action", wanted_action(td.get("true_observation")))
+    """A *test* policy that reads the true step to choose a known action (not an agent).
+
+    For StepIndexEnv: every action dimension gets 0.01 (t + 1).
+    """
+    action = wanted_action(td.get("true_observation"))
+    return td.set("action", action.expand_as(td.get("applied_action")).clone())
 
 
 @pytest.fixture

@@ -3,6 +3,8 @@ the policy-key guard, and the errors bad arguments raise."""
 
 from __future__ import annotations
 
+from functools import partial
+
 import pytest
 import torch
 from conftest import TableDelay, step_policy
@@ -107,7 +109,7 @@ def test_parallel_env_with_the_transform_outside_matches_serial():
     """The real multiprocess ParallelEnv under the transform gives what SerialEnv gives."""
 
     def make(batched):
-        base = batched(2, lambda: StepIndexEnv(episode_length=6))
+        base = batched(2, partial(StepIndexEnv, episode_length=6))
         return TransformedEnv(base, DelayedObservation(UniformDelay(0, 3), info="all", seed=5))
 
     parallel = make(ParallelEnv)
@@ -124,20 +126,16 @@ def test_parallel_env_with_the_transform_outside_matches_serial():
         assert torch.equal(a[key], b[key]), key
 
 
-def test_parallel_env_with_the_transform_inside_each_worker():
-    env = ParallelEnv(
-        2,
-        [
-            lambda: TransformedEnv(
-                StepIndexEnv(episode_length=5),
-                DelayedObservation(UniformDelay(0, 2), info="all", seed=1),
-            ),
-            lambda: TransformedEnv(
-                StepIndexEnv(episode_length=7),
-                DelayedObservation(UniformDelay(0, 2), info="all", seed=2),
-            ),
-        ],
+def delayed_worker(episode_length: int, seed: int) -> TransformedEnv:
+    """One ParallelEnv worker with its own transform and its own seed (picklable)."""
+    return TransformedEnv(
+        StepIndexEnv(episode_length=episode_length),
+        DelayedObservation(UniformDelay(0, 2), info="all", seed=seed),
     )
+
+
+def test_parallel_env_with_the_transform_inside_each_worker():
+    env = ParallelEnv(2, [partial(delayed_worker, 5, 1), partial(delayed_worker, 7, 2)])
     try:
         check_env_specs(env)
         rollout = env.rollout(12, step_policy, break_when_any_done=False)
@@ -286,14 +284,26 @@ def test_a_noop_of_the_wrong_shape_is_refused():
         env.reset()
 
 
-def test_random_warmup_needs_bounded_actions():
+def test_random_warmup_executes_random_actions_within_bounds():
     env = TransformedEnv(
-        GymEnv("HalfCheetah-v5"),
-        DelayedObservation(UniformDelay(0, 2), warmup_action="random", seed=0),
+        StepIndexEnv(action_dim=3),
+        DelayedObservation(ConstantDelay(4), warmup_action="random", seed=0),
     )
-    rollout = env.rollout(4)
-    actions = rollout["next", "true_observation"]  # the env moved: random torques were applied
-    assert actions.abs().sum() > 0
+    rollout = env.rollout(6, step_policy)
+    applied = rollout["next", "applied_action"]
+    warmup, after = applied[:4], applied[4:]
+    assert (warmup.abs() <= 1).all() and warmup.std() > 0.1  # uniform on [-1, 1]
+    torch.testing.assert_close(after[:, 0], torch.tensor([0.05, 0.06]))
+
+
+def test_random_warmup_needs_bounded_actions():
+    from torchrl.data import Unbounded
+
+    base = StepIndexEnv()
+    base.action_spec = Unbounded(shape=(1,), dtype=torch.float32)
+    env = TransformedEnv(base, DelayedObservation(UniformDelay(0, 2), warmup_action="random"))
+    with pytest.raises(ValueError, match="warmup_action='random' needs a bounded action spec"):
+        env.reset()
 
 
 def test_a_batch_that_does_not_match_the_queue_is_refused():
@@ -319,6 +329,15 @@ def test_a_delay_process_that_returns_the_wrong_batch_is_refused():
     )
     with pytest.raises(ValueError, match=r"returned delays of shape \(4,\)"):
         env.reset()
+
+
+def test_an_action_of_the_wrong_shape_is_refused():
+    env = TransformedEnv(
+        StepIndexEnv(batch_size=(2,), action_dim=3), DelayedObservation(UniformDelay(0, 2))
+    )
+    td = env.reset()
+    with pytest.raises(ValueError, match=r"the action has shape \(2, 1\)"):
+        env.step(td.set("action", torch.zeros(2, 1)))
 
 
 def test_partial_steps_are_refused_with_a_clear_message():

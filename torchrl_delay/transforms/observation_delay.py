@@ -461,6 +461,11 @@ class DelayedObservation(SeededTransform):
                 "environment of the batch must step at every tick"
             )
         action = tensordict.get(self._action_key)
+        if action.shape[len(self._batch_shape) :] != self._action_shape:
+            raise ValueError(
+                f"the action has shape {tuple(action.shape)}; the action spec asks for "
+                f"{(*self._batch_shape, *self._action_shape)}"
+            )
         executed = self._flat(action)
         no_state = self._queue.no_state
         if no_state is not None:
