@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import pytest
 import torch
+from hypothesis import strategies as st
 from tensordict import TensorDictBase
+from torchrl.envs import TransformedEnv
 
 from torchrl_delay.delays import DelayProcess
+from torchrl_delay.testing import StepIndexEnv
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 torch.set_num_threads(1)
@@ -52,3 +56,36 @@ def step_policy(td: TensorDictBase) -> TensorDictBase:
 def seed():
     torch.manual_seed(0)
     return 0
+
+
+@dataclass
+class Scenario:
+    """A batch of instrumented environments with per-environment delays and episode lengths."""
+
+    max_delay: int
+    batch: int
+    steps: int
+    lengths: list[int]
+    table: list[list[int]]  # delays of env i, one per generated state (or sent action)
+
+    def delays(self) -> TableDelay:
+        return TableDelay(self.table, max_delay=self.max_delay)
+
+    def env(self, transform, **env_kwargs) -> TransformedEnv:
+        base = StepIndexEnv(batch_size=(self.batch,), episode_length=self.lengths, **env_kwargs)
+        return TransformedEnv(base, transform)
+
+
+@st.composite
+def scenarios(draw, max_delay=20, max_batch=8, max_steps=45, max_length=25) -> Scenario:
+    """Random delays <= a random Δmax, batch sizes, rollout lengths and episode lengths (so
+    environments reset at different steps)."""
+    delta = draw(st.integers(0, max_delay))
+    batch = draw(st.integers(1, max_batch))
+    steps = draw(st.integers(1, max_steps))
+    lengths = draw(st.lists(st.integers(1, max_length), min_size=batch, max_size=batch))
+    # Enough delays for every state any environment can generate (resets included).
+    n_delays = 2 * steps + 2
+    row = st.lists(st.integers(0, delta), min_size=n_delays, max_size=n_delays)
+    table = draw(st.lists(row, min_size=batch, max_size=batch))
+    return Scenario(delta, batch, steps, lengths, table)

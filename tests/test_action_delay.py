@@ -4,9 +4,8 @@ action delay is equivalent to the same constant observation delay."""
 from __future__ import annotations
 
 import torch
-from conftest import TableDelay
+from conftest import scenarios
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -99,23 +98,10 @@ def test_action_delay_resets_per_environment():
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.data())
-def test_actuator_matches_a_reference_over_random_delays_and_resets(data):
-    max_delay = data.draw(st.integers(0, 10))
-    batch = data.draw(st.integers(1, 5))
-    steps = data.draw(st.integers(1, 40))
-    lengths = data.draw(st.lists(st.integers(1, 15), min_size=batch, max_size=batch))
-    table = data.draw(
-        st.lists(
-            st.lists(st.integers(0, max_delay), min_size=steps, max_size=steps),
-            min_size=batch,
-            max_size=batch,
-        )
-    )
-    env = TransformedEnv(
-        StepIndexEnv(batch_size=(batch,), episode_length=lengths),
-        DelayedAction(TableDelay(table, max_delay=max_delay)),
-    )
+@given(scenarios(max_delay=10, max_batch=5, max_steps=40, max_length=15))
+def test_actuator_matches_a_reference_over_random_delays_and_resets(scenario):
+    batch, steps, table = scenario.batch, scenario.steps, scenario.table
+    env = scenario.env(DelayedAction(scenario.delays()))
     rollout = env.rollout(steps, step_like, break_when_any_done=False)
     for i in range(batch):
         step = rollout["observation"][i, :, 0].long().tolist()

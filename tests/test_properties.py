@@ -7,35 +7,22 @@ random episode lengths, so that environments reset at different steps (partial r
 from __future__ import annotations
 
 import torch
-from conftest import TableDelay, step_policy, wanted_action
+from conftest import Scenario, scenarios, step_policy, wanted_action
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reference import views_for_episode
-from torchrl.envs import TransformedEnv
 
 from torchrl_delay import DelayedObservation
-from torchrl_delay.testing import StepIndexEnv
 
 RULES = ("conservative", "normal", "latest")
 
 
-@st.composite
-def scenarios(draw):
-    max_delay = draw(st.integers(0, 20))
-    batch = draw(st.integers(1, 8))
-    steps = draw(st.integers(1, 45))
-    lengths = draw(st.lists(st.integers(1, 25), min_size=batch, max_size=batch))
-    # Enough delays for every state any environment can generate (resets included).
-    n_delays = 2 * steps + 2
-    table = draw(
-        st.lists(
-            st.lists(st.integers(0, max_delay), min_size=n_delays, max_size=n_delays),
-            min_size=batch,
-            max_size=batch,
-        )
-    )
-    rule = draw(st.sampled_from(RULES))
-    return max_delay, batch, steps, lengths, table, rule
+def with_rule(scenario: Scenario):
+    return st.sampled_from(RULES).map(lambda rule: (scenario, rule))
+
+
+def scenarios_and_rules():
+    return scenarios().flatmap(with_rule)
 
 
 def expected_views(rule, max_delay, history_length, lengths, table, steps):
@@ -73,20 +60,23 @@ def expected_views(rule, max_delay, history_length, lengths, table, steps):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scenarios())
-def test_transform_matches_reference_simulator(scenario):
-    max_delay, batch, steps, lengths, table, rule = scenario
+@given(scenarios_and_rules())
+def test_transform_matches_reference_simulator(scenario_and_rule):
+    scenario, rule = scenario_and_rule
+    max_delay, steps = scenario.max_delay, scenario.steps
     transform = DelayedObservation(
-        TableDelay(table, max_delay=max_delay),
+        scenario.delays(),
         rule,
         max_delay=max_delay,
         info="all",
         variable_length=True,
     )
-    env = TransformedEnv(StepIndexEnv(batch_size=(batch,), episode_length=lengths), transform)
+    env = scenario.env(transform)
     rollout = env.rollout(steps, step_policy, break_when_any_done=False)
     history_length = transform.history_length
-    expected = expected_views(rule, max_delay, history_length, lengths, table, steps)
+    expected = expected_views(
+        rule, max_delay, history_length, scenario.lengths, scenario.table, steps
+    )
     for env_index, (views, _) in enumerate(expected):
         got = rollout[env_index]
         assert got["delay_used_step"][:, 0].tolist() == [v.used for v in views]
@@ -115,14 +105,13 @@ def test_transform_matches_reference_simulator(scenario):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scenarios())
-def test_every_generated_state_is_used_late_skipped_or_counted_unused(scenario):
+@given(scenarios_and_rules())
+def test_every_generated_state_is_used_late_skipped_or_counted_unused(scenario_and_rule):
     """Conservation: no state disappears without being counted."""
-    max_delay, batch, steps, lengths, table, rule = scenario
-    transform = DelayedObservation(
-        TableDelay(table, max_delay=max_delay), rule, max_delay=max_delay, info="all"
-    )
-    env = TransformedEnv(StepIndexEnv(batch_size=(batch,), episode_length=lengths), transform)
+    scenario, rule = scenario_and_rule
+    max_delay, batch, steps = scenario.max_delay, scenario.batch, scenario.steps
+    transform = DelayedObservation(scenario.delays(), rule, max_delay=max_delay, info="all")
+    env = scenario.env(transform)
     rollout = env.rollout(steps, step_policy, break_when_any_done=False)
     env.reset()  # ends every episode: what was still in flight is counted unused
     for env_index in range(batch):
@@ -151,14 +140,13 @@ def test_normal_agent_age_never_decreases_so_it_ends_up_conservative(scenario):
     shrinks, and it is at most the largest delay D. So once a state has been D steps late, the
     normal agent uses s_{t-D} at every later step of the episode: the conservative agent's
     state. (The paper notes the monotone dimension; the consequence is ours to test.)"""
-    max_delay, batch, steps, lengths, table, _ = scenario
-    transform = DelayedObservation(TableDelay(table, max_delay=max_delay), "normal")
-    env = TransformedEnv(StepIndexEnv(batch_size=(batch,), episode_length=lengths), transform)
-    rollout = env.rollout(steps, step_policy, break_when_any_done=False)
+    transform = DelayedObservation(scenario.delays(), "normal")
+    env = scenario.env(transform)
+    rollout = env.rollout(scenario.steps, step_policy, break_when_any_done=False)
     age = rollout["state_age"][..., 0]
     new_episode = rollout["true_observation"][..., 0] == 0
     warm = rollout["delay_warmup"][..., 0]
     grows = age[:, 1:] - age[:, :-1]
     same_episode = ~new_episode[:, 1:] & ~warm[:, :-1]
     assert ((grows[same_episode] == 0) | (grows[same_episode] == 1)).all()
-    assert (age <= max_delay).all()
+    assert (age <= scenario.max_delay).all()

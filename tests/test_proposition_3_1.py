@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import TableDelay
+from conftest import scenarios
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from tensordict.nn import TensorDictModule
 from torchrl.envs import GymEnv, SerialEnv, TransformedEnv
 
@@ -106,31 +105,21 @@ def test_conservative_inputs_equal_constant_delay_inputs_on_batched_half_cheetah
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.data())
-def test_conservative_inputs_equal_constant_delay_inputs_on_the_instrumented_env(data):
-    max_delay = data.draw(st.integers(0, 12))
-    batch = data.draw(st.integers(1, 6))
-    steps = data.draw(st.integers(1, 40))
-    lengths = data.draw(st.lists(st.integers(1, 20), min_size=batch, max_size=batch))
-    table = data.draw(
-        st.lists(
-            st.lists(st.integers(0, max_delay), min_size=2 * steps + 2, max_size=2 * steps + 2),
-            min_size=batch,
-            max_size=batch,
-        )
-    )
+@given(scenarios(max_delay=12, max_batch=6, max_steps=40, max_length=20))
+def test_conservative_inputs_equal_constant_delay_inputs_on_the_instrumented_env(scenario):
+    max_delay = scenario.max_delay
 
     def make(process, **kwargs):
-        env = StepIndexEnv(batch_size=(batch,), episode_length=lengths, action_dim=2)
-        return TransformedEnv(env, DelayedObservation(process, max_delay=max_delay, **kwargs))
+        transform = DelayedObservation(process, max_delay=max_delay, **kwargs)
+        return scenario.env(transform, action_dim=2)
 
-    random_env = make(TableDelay(table, max_delay=max_delay), info="all")
+    random_env = make(scenario.delays(), info="all")
     constant_env = make(ConstantDelay(max_delay))
     policy = linear_policy(
         random_env.observation_spec["augmented_state"].shape[-1], 2, torch.float32
     )
-    a = rollout(random_env, policy, steps)
-    b = rollout(constant_env, policy, steps)
+    a = rollout(random_env, policy, scenario.steps)
+    b = rollout(constant_env, policy, scenario.steps)
     for key in (*POLICY_INPUTS, ("next", "applied_action"), ("next", "augmented_state")):
         assert torch.equal(a[key], b[key]), key
 
