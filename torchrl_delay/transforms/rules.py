@@ -185,8 +185,9 @@ class LatestRule(UsageRule):
     def step(self, tick, start, latest_start, used, arrival):
         window = arrival.shape[0]
         used = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
-        # Slot j holds the state of tick tick - ((tick - j) mod window); slots from before the
-        # episode carry an arrival tick beyond any tick, so they never count as arrived.
+        # Slot j holds the state of tick tick - ((tick - j) mod window). A slot from before
+        # the episode (tick < start) can only give a tick below start, which max(., used)
+        # and the no_state test below discard.
         slot_tick = tick - (tick - torch.arange(window, device=start.device)) % window
         arrived_tick = torch.where(arrival <= tick, slot_tick[:, None], -1).amax(dim=0)
         used_now = torch.maximum(arrived_tick, used)
