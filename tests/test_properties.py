@@ -150,3 +150,38 @@ def test_normal_agent_age_never_decreases_so_it_ends_up_conservative(scenario):
     same_episode = ~new_episode[:, 1:] & ~warm[:, :-1]
     assert ((grows[same_episode] == 0) | (grows[same_episode] == 1)).all()
     assert (age <= scenario.max_delay).all()
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios(max_delay=12), st.integers(0, 12))
+def test_late_states_reused_as_the_reference_reuses_them(scenario, agent_delay):
+    """A pseudo-maximum Δ below the process's maximum: states due but not arrived are late,
+    the last used state is used again, and every late state is counted."""
+    agent_delay = min(agent_delay, scenario.max_delay)
+    transform = DelayedObservation(
+        scenario.delays(), "conservative", max_delay=agent_delay, late="reuse", info="all"
+    )
+    rollout = scenario.env(transform).rollout(
+        scenario.steps, step_policy, break_when_any_done=False
+    )
+    expected = []
+    for length, delays in zip(scenario.lengths, scenario.table, strict=True):
+        views, position = [], 0
+        while len(views) < scenario.steps:
+            episode, _ = views_for_episode(
+                "conservative",
+                agent_delay,
+                agent_delay,
+                delays[position : position + length + 1],
+                lambda t: 0.0,
+                late="reuse",
+            )
+            position += length + 1
+            views.extend(episode[:length])
+        expected.append(views[: scenario.steps])
+    for env_index, views in enumerate(expected):
+        got = rollout[env_index]
+        assert got["delay_used_step"][:, 0].tolist() == [v.used for v in views]
+        assert got["observation"][:, 0].tolist() == [float(max(v.used, 0)) for v in views]
+        assert got["delay_late_count"][:, 0].tolist() == [v.late for v in views]
+        assert got["delay_used_delay"][:, 0].tolist() == [v.used_delay for v in views]
