@@ -400,3 +400,25 @@ def test_runs_on_the_environment_device(device, rule):
     rollout = env.rollout(10, step_policy, break_when_any_done=False)
     assert rollout["augmented_state"].device.type == device
     assert env.transform._queue.arrival.device.type == device
+
+
+def test_several_entries_are_delayed_together():
+    """Two delayed entries use the same state: s_u's step and the action that produced it."""
+    transform = DelayedObservation(
+        UniformDelay(0, 3),
+        "normal",
+        in_keys=["observation", "applied_action"],
+        seed=0,
+        info=["used_step"],
+    )
+    env = TransformedEnv(StepIndexEnv(action_dim=2), transform)
+    rollout = env.rollout(15, step_policy)
+    used = rollout["delay_used_step"][:, 0]
+    assert torch.equal(rollout["observation"][:, 0].long(), used.clamp_min(0))
+    # s_u carries the action that generated it: a_{u-1} as executed (zeros for s_0). The
+    # env's own echo of a_t is the true entry of the next state (the plain key is delayed).
+    executed = rollout["next", "true_applied_action"]
+    expected = torch.stack([executed[u - 1] if u >= 1 else torch.zeros(2) for u in used.tolist()])
+    torch.testing.assert_close(rollout["applied_action"], expected)
+    torch.testing.assert_close(rollout["true_applied_action"][1:], executed[:-1])
+    assert rollout["augmented_state"].shape[-1] == 1 + 2 + 3 * 2
