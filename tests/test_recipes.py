@@ -30,3 +30,13 @@ def test_theory_guidance_prints_the_bounds_and_the_exact_gap():
     out = run("recipes/theory_guidance.py", "--max-delay", "3", "--states", "3")
     assert "Theorem 3.3" in out and "Theorem 3.4" in out and "not a valid bound" in out
     assert "J_meta =" in out and "gap =" in out
+
+
+def test_readme_example_runs():
+    readme = (ROOT / "README.md").read_text()
+    code = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    rollout = namespace["rollout"]
+    assert rollout["augmented_state"].shape == (100, 17 + 5 * 6)
+    assert (rollout["observation"][:5] == 0).all() and (rollout["observation"][5:] != 0).any()
