@@ -42,14 +42,16 @@ def main() -> None:
         for max_delay in (5, 20):
             env = TransformedEnv(GymEnv(task), conservative_agent(UniformDelay(0, max_delay)))
             wrapped = bytes_per_transition(env)
-            rows.append({
-                "task": task,
-                "max_delay": max_delay,
-                "bare_bytes": bare,
-                "wrapped_bytes": wrapped,
-                "ratio": round(wrapped / bare, 2),
-                "queue_in_tensordict_extra_bytes": 2 * (max_delay + 1) * state_bytes,
-            })
+            rows.append(
+                {
+                    "task": task,
+                    "max_delay": max_delay,
+                    "bare_bytes": bare,
+                    "wrapped_bytes": wrapped,
+                    "ratio": round(wrapped / bare, 2),
+                    "queue_in_tensordict_extra_bytes": 2 * (max_delay + 1) * state_bytes,
+                }
+            )
             print(json.dumps(rows[-1]), flush=True)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "stored_bytes.json").write_text(json.dumps(rows, indent=1) + "\n")

@@ -422,3 +422,23 @@ def test_several_entries_are_delayed_together():
     torch.testing.assert_close(rollout["applied_action"], expected)
     torch.testing.assert_close(rollout["true_applied_action"][1:], executed[:-1])
     assert rollout["augmented_state"].shape[-1] == 1 + 2 + 3 * 2
+
+
+def test_gymnasium_vector_env_resets_are_per_environment():
+    env = TransformedEnv(
+        GymEnv("InvertedPendulum-v5", num_envs=2),
+        conservative_agent(UniformDelay(0, 3), seed=0, info=["used_step"]),
+    )
+    try:
+        rollout = env.rollout(60, break_when_any_done=False)
+    finally:
+        env.close()
+    used = rollout["delay_used_step"][..., 0]
+    done = rollout["next", "done"][..., 0]
+    assert (done.sum(1) >= 2).all()  # InvertedPendulum falls quickly under random actions
+    # after every done the next step starts a new episode: warm-up again for 3 steps
+    after_done = torch.nn.functional.pad(done[:, :-1], (1, 0))
+    assert (used[after_done] == -1).all()
+    # within an episode: -1 during the 3 warm-up steps, then s_0, s_1, ... one a step
+    increments = (used[:, 1:] - used[:, :-1])[~after_done[:, 1:]]
+    assert ((increments == 0) | (increments == 1)).all()

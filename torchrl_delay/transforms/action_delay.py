@@ -130,6 +130,11 @@ class DelayedAction(SeededTransform):
         tensordict_reset.set(self.applied_key, initial)
         return self._emit_pending(tensordict_reset)
 
+    def _reset_on_native_autoreset(self, tensordict, tensordict_reset):
+        # An env that resets itself inside step: the same per-environment reset (the reset
+        # mask comes through the usual reset keys).
+        return self._reset(tensordict, tensordict_reset)
+
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._ready:
             raise RuntimeError("DelayedAction: reset the environment before stepping it")

@@ -452,6 +452,11 @@ class DelayedObservation(SeededTransform):
         queue.record(states, delays, 0, False, rows=rows)
         return self._emit(tensordict_reset, queue.decide(self.rule, reset))
 
+    def _reset_on_native_autoreset(self, tensordict, tensordict_reset):
+        # An env that resets itself inside step: the same per-environment reset (the reset
+        # mask comes through the usual reset keys).
+        return self._reset(tensordict, tensordict_reset)
+
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._ready:
             raise RuntimeError("DelayedObservation: reset the environment before stepping it")
