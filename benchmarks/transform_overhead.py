@@ -5,11 +5,12 @@ in ``DelayedObservation`` (uniform random delays on {0, ..., Δmax}, the conserv
 its default entries), for Δmax in {5, 10, 20}. Variants are interleaved repeat by repeat so
 that drift on a noisy machine hits them alike; medians are reported. Two more variants put
 the number in context: an identity transform (what any TorchRL transform costs) and the fully
-instrumented transform (``info="all"``: every arrival drawn, checked and reported).
+instrumented transform (``info="all"``: every arrival drawn, checked and reported), and the
+normal rule (per-environment gathers, mask and age).
 
 The loop is the collector's: ``step_and_maybe_reset`` with pre-drawn random actions.
 
-    python benchmarks/transform_overhead.py            # full run (about 6 minutes here)
+    python benchmarks/transform_overhead.py            # full run (about 8 minutes here)
     python benchmarks/transform_overhead.py --quick    # a smoke run
 
 Writes benchmarks/results/transform_overhead.json and .md.
@@ -49,8 +50,9 @@ def make_env(n_envs: int, variant: str, max_delay: int):
     if variant == "identity":
         return TransformedEnv(base(), Identity())
     info = "all" if variant == "instrumented" else None
+    rule = "normal" if variant == "normal" else "conservative"
     delay = UniformDelay(0, max_delay)
-    return TransformedEnv(base(), DelayedObservation(delay, "conservative", info=info, seed=0))
+    return TransformedEnv(base(), DelayedObservation(delay, rule, info=info, seed=0))
 
 
 def steps_per_second(env, steps: int) -> float:
@@ -67,7 +69,7 @@ def steps_per_second(env, steps: int) -> float:
 
 
 def run(repeats: int, steps_for: dict[int, int], delays: list[int]) -> list[dict]:
-    variants = ("bare", "identity", "wrapped", "instrumented")
+    variants = ("bare", "identity", "wrapped", "instrumented", "normal")
     rows = []
     for n_envs, steps in steps_for.items():
         for max_delay in delays:
@@ -89,6 +91,8 @@ def run(repeats: int, steps_for: dict[int, int], delays: list[int]) -> list[dict
                 "identity_ratio": round(median["bare"] / median["identity"], 4),
                 "instrumented_steps_per_s": round(median["instrumented"], 2),
                 "instrumented_ratio": round(median["bare"] / median["instrumented"], 4),
+                "normal_steps_per_s": round(median["normal"], 2),
+                "normal_ratio": round(median["bare"] / median["normal"], 4),
                 "overhead_us_per_step": round(1e6 / median["wrapped"] - 1e6 / median["bare"], 1),
                 "repeats": repeats,
                 "steps_per_repeat": steps,
@@ -101,14 +105,15 @@ def run(repeats: int, steps_for: dict[int, int], delays: list[int]) -> list[dict
 def markdown(rows: list[dict]) -> str:
     lines = [
         "| envs | Δmax | bare steps/s | wrapped steps/s | ratio bare/wrapped | overhead µs/step "
-        "| identity ratio | instrumented ratio |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| identity ratio | instrumented ratio | normal-rule ratio |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['n_envs']} | {r['max_delay']} | {r['bare_steps_per_s']:.1f} | "
             f"{r['wrapped_steps_per_s']:.1f} | {r['ratio']:.3f} | {r['overhead_us_per_step']:.0f} "
-            f"| {r['identity_ratio']:.3f} | {r['instrumented_ratio']:.3f} |"
+            f"| {r['identity_ratio']:.3f} | {r['instrumented_ratio']:.3f} "
+            f"| {r['normal_ratio']:.3f} |"
         )
     return "\n".join(lines) + "\n"
 
