@@ -23,6 +23,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -122,22 +123,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a short smoke run")
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 16], help="batch sizes")
+    parser.add_argument("--name", default="transform_overhead", help="results file name")
     args = parser.parse_args()
     torch.set_num_threads(1)
     threads_requested = torch.get_num_threads()
     if args.quick:
         rows = run(2, {1: 200, 16: 30}, [5])
     else:
-        rows = run(args.repeats, {1: 2000, 16: 300}, [5, 10, 20])
+        steps = {n: max(30, 4800 // (n + 1)) for n in args.envs}  # ~2 s a repeat
+        rows = run(args.repeats, steps, [5, 10, 20])
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {
         "benchmark": "transform_overhead",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
         f"{threads_requested} torch thread requested ({torch.get_num_threads()} reported "
         "after the run: TorchRL's batched envs reset it)",
-        "command": "python benchmarks/transform_overhead.py" + (" --quick" if args.quick else ""),
+        "command": "python " + " ".join(["benchmarks/transform_overhead.py", *sys.argv[1:]]),
     }
-    name = "transform_overhead" + ("_quick" if args.quick else "")
+    name = args.name + ("_quick" if args.quick else "")
     (RESULTS / f"{name}.json").write_text(json.dumps(rows, indent=1) + "\n")
     (RESULTS / f"{name}.md").write_text(
         f"Command: `{meta['command']}` ({meta['machine']}). Medians of {rows[0]['repeats']} "
