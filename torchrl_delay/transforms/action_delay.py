@@ -8,9 +8,10 @@ any has arrived it applies ``initial_action`` (a no-op by default).
 The policy sees the actions it sent and which may still be in flight, under
 ``"pending_actions"``: a_{t-D}, ..., a_{t-1} (D the process's maximum delay, oldest first,
 no-ops before the episode started). Under a constant delay D the pair (s_t, pending actions) is
-exactly the augmented state x_{t+D} of the observation-delay MDP with delay D: that is the
-equivalence of observation and action delay the paper cites (tested in
-``tests/test_action_delay.py``). The action the environment applied at step t is written to
+exactly the augmented state x_{t+D} = (s_t, a_t, ..., a_{t+D-1}) of the observation-delay MDP
+with delay D, once the actions are renamed a'_j = a_{j+D} (the action sent at j is the one the
+plant applies at j + D): the equivalence of observation and action delay the paper cites
+(tested in ``tests/test_action_delay.py``). The action the environment applied at step t is written to
 ``"actuator_action"`` (the initial action at reset).
 """
 
