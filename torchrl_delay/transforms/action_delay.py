@@ -11,8 +11,8 @@ no-ops before the episode started). Under a constant delay D the pair (s_t, pend
 exactly the augmented state x_{t+D} = (s_t, a_t, ..., a_{t+D-1}) of the observation-delay MDP
 with delay D, once the actions are renamed a'_j = a_{j+D} (the action sent at j is the one the
 plant applies at j + D): the equivalence of observation and action delay the paper cites
-(tested in ``tests/test_action_delay.py``). The action the environment applied at step t is written to
-``"actuator_action"`` (the initial action at reset).
+(tested in ``tests/test_action_delay.py``). The action the environment applied at step t is
+written to ``"actuator_action"`` (the initial action at reset).
 """
 
 from __future__ import annotations
