@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import pytest
 import torch
+from hypothesis import settings
 from hypothesis import strategies as st
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
@@ -16,6 +17,18 @@ from torchrl_delay.testing import StepIndexEnv
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 torch.set_num_threads(1)
+
+# The default run is deterministic (the same examples on every machine, so CI cannot turn red
+# by luck); HYPOTHESIS_PROFILE=explore draws new examples, and HYPOTHESIS_SCALE=10 draws ten
+# times as many: run both now and then to search for what the fixed examples miss.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def examples(count: int) -> int:
+    """A property test's example budget, scaled by HYPOTHESIS_SCALE (default 1)."""
+    return count * int(os.environ.get("HYPOTHESIS_SCALE", "1"))
 
 
 class TableDelay(DelayProcess):

@@ -4,7 +4,7 @@ action delay is equivalent to the same constant observation delay."""
 from __future__ import annotations
 
 import torch
-from conftest import scenarios
+from conftest import examples, scenarios
 from hypothesis import HealthCheck, given, settings
 from tensordict.nn import TensorDictModule
 from torchrl.envs import GymEnv, TransformedEnv
@@ -97,7 +97,7 @@ def test_action_delay_resets_per_environment():
     torch.testing.assert_close(applied[1, 2:], wanted[1, :4])
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios(max_delay=10, max_batch=5, max_steps=40, max_length=15))
 def test_actuator_matches_a_reference_over_random_delays_and_resets(scenario):
     batch, steps, table = scenario.batch, scenario.steps, scenario.table

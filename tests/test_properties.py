@@ -7,7 +7,7 @@ random episode lengths, so that environments reset at different steps (partial r
 from __future__ import annotations
 
 import torch
-from conftest import Scenario, scenarios, step_policy, wanted_action
+from conftest import Scenario, examples, scenarios, step_policy, wanted_action
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reference import views_for_episode
@@ -59,7 +59,7 @@ def expected_views(rule, max_delay, history_length, lengths, table, steps):
     return per_env
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios_and_rules())
 def test_transform_matches_reference_simulator(scenario_and_rule):
     scenario, rule = scenario_and_rule
@@ -104,7 +104,7 @@ def test_transform_matches_reference_simulator(scenario_and_rule):
         assert int(transform.late_states[env_index]) == counts["late"]
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios_and_rules())
 def test_every_generated_state_is_used_late_skipped_or_counted_unused(scenario_and_rule):
     """Conservation: no state disappears without being counted."""
@@ -133,7 +133,7 @@ def test_every_generated_state_is_used_late_skipped_or_counted_unused(scenario_a
         assert total == generated, (env_index, total, generated)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios())
 def test_normal_agent_age_never_decreases_so_it_ends_up_conservative(scenario):
     """Under Definition 1 / eq. 8 the age t - u grows by one whenever s_{u+1} is late and never
@@ -152,7 +152,7 @@ def test_normal_agent_age_never_decreases_so_it_ends_up_conservative(scenario):
     assert (age <= scenario.max_delay).all()
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(50), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios(max_delay=12), st.integers(0, 12))
 def test_late_states_reused_as_the_reference_reuses_them(scenario, agent_delay):
     """A pseudo-maximum Δ below the process's maximum: states due but not arrived are late,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import scenarios
+from conftest import examples, scenarios
 from hypothesis import HealthCheck, given, settings
 from tensordict.nn import TensorDictModule
 from torchrl.envs import GymEnv, SerialEnv, TransformedEnv
@@ -104,7 +104,7 @@ def test_conservative_inputs_equal_constant_delay_inputs_on_batched_half_cheetah
     assert_identical(rollout(random_env, policy, 30), rollout(constant_env, policy, 30))
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios(max_delay=12, max_batch=6, max_steps=40, max_length=20))
 def test_conservative_inputs_equal_constant_delay_inputs_on_the_instrumented_env(scenario):
     max_delay = scenario.max_delay

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -84,14 +85,14 @@ def test_solver_handles_the_largest_size_the_checks_use():
 
 
 # ------------------------------------------------------------------ Lemma 3.2, Theorem 3.3
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mdps(), st.integers(1, 4))
 def test_lemma_3_2_optimal_performance_does_not_increase_with_delay(mdp, max_delay):
     performances = optimal_performances(mdp, max_delay)
     assert (performances[1:] <= performances[:-1] + TOLERANCE).all(), performances
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mdps(), st.integers(1, 4))
 def test_theorem_3_3_pairwise_bound_holds(mdp, max_delay):
     performances = optimal_performances(mdp, max_delay)
@@ -101,7 +102,7 @@ def test_theorem_3_3_pairwise_bound_holds(mdp, max_delay):
             assert gap <= pairwise_bound(mdp.gamma, mdp.r_max, a, b) + TOLERANCE
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_theorem_3_3_distribution_bound_holds(data):
     mdp = data.draw(mdps())
@@ -115,7 +116,7 @@ def test_theorem_3_3_distribution_bound_holds(data):
 
 
 # ------------------------------------------------------------------ Theorem 3.4
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.data())
 def test_theorem_3_4_lower_side_holds(data):
     """0 <= J_meta - J*_max: the left half of Theorem 3.4 (from Lemma 3.2) is sound."""
