@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 
 from torchrl_delay.delays import DelayProcess
-from torchrl_delay.transforms.rules import RuleStep, UsageRule
+from torchrl_delay.transforms.rules import RuleStep, UsageRule, per_env
 
 __all__ = ["ArrivalQueue", "merge_decisions"]
 
@@ -154,20 +154,15 @@ class ArrivalQueue:
         tick = self.tick
         start = self.start
         if not first:
-            decided = self.decided
-            if not isinstance(decided, torch.Tensor):
-                decided = torch.full_like(start, decided)
+            decided = per_env(self.decided, start)
             # States generated after the last decided one, up to s_T of this tick, never
             # reach the agent: count them.
             self.unused_at_episode_end[rows] += (tick - torch.maximum(decided, start - 1))[rows]
         self.start = torch.where(reset, tick, start)
         if rows.numel():
             self.latest_start = tick
-        for name in ("used", "decided"):
-            value = getattr(self, name)
-            if not isinstance(value, torch.Tensor):
-                value = torch.full_like(start, value)
-            setattr(self, name, torch.where(reset, tick - 1, value))
+        self.used = torch.where(reset, tick - 1, per_env(self.used, start))
+        self.decided = torch.where(reset, tick - 1, per_env(self.decided, start))
         self.late_count = torch.where(reset, 0, self.late_count)
         # Slots still hold the previous episode's states and arrivals: the rules only read
         # ticks >= start, so they need no clearing.

@@ -54,7 +54,13 @@ from torchrl_delay.transforms._common import (
     seeded_generator,
 )
 from torchrl_delay.transforms._queue import ArrivalQueue
-from torchrl_delay.transforms.rules import ConservativeRule, RuleStep, UsageRule, make_rule
+from torchrl_delay.transforms.rules import (
+    ConservativeRule,
+    RuleStep,
+    UsageRule,
+    make_rule,
+    per_env,
+)
 
 __all__ = ["DEFAULT_INFO", "INFO_ENTRIES", "WARMUP_ACTIONS", "DelayedObservation"]
 
@@ -427,7 +433,7 @@ class DelayedObservation(SeededTransform):
         if isinstance(used, int) and no_state is None:
             # Conservative steady state: the full history and age Δ.
             return self._full_mask, self._constant_age, True
-        used_tick = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        used_tick = per_env(used, start)
         # History entry j holds the action executed at tick (tick - length + j).
         action_tick = queue.tick - length + torch.arange(length, device=start.device)
         mask = action_tick >= torch.maximum(used_tick, start)[:, None]

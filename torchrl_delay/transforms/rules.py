@@ -34,10 +34,16 @@ __all__ = [
     "RuleStep",
     "UsageRule",
     "make_rule",
+    "per_env",
 ]
 
 LATE_POLICIES = ("raise", "reuse")
 RULES = ("conservative", "normal", "latest")
+
+
+def per_env(ticks: int | torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """A tick shared by the batch (a Python int) as an int64 tensor shaped like ``like``."""
+    return ticks if isinstance(ticks, torch.Tensor) else torch.full_like(like, ticks)
 
 
 class LateStateError(RuntimeError):
@@ -133,7 +139,7 @@ class ConservativeRule(UsageRule):
                 )
             return RuleStep(used=due, decided=due, no_state=warming, late=late)
         # Reuse: a late state keeps the previous used tick (if there is none, nothing is usable).
-        previous = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        previous = per_env(used, start)
         used_now = torch.where(late, previous, due)
         no_state = late & (previous < start)
         if warming is not None:
@@ -160,7 +166,7 @@ class NormalRule(UsageRule):
         return process_max_delay + 1
 
     def step(self, tick, start, latest_start, used, arrival):
-        used = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        used = per_env(used, start)
         candidate = torch.maximum(used + 1, start)
         arrived = arrival.gather(0, (candidate % arrival.shape[0])[None])[0] <= tick
         advance = arrived & (candidate <= tick)
@@ -184,7 +190,7 @@ class LatestRule(UsageRule):
 
     def step(self, tick, start, latest_start, used, arrival):
         window = arrival.shape[0]
-        used = used if isinstance(used, torch.Tensor) else torch.full_like(start, used)
+        used = per_env(used, start)
         # Slot j holds the state of tick tick - ((tick - j) mod window). A slot from before
         # the episode (tick < start) can only give a tick below start, which max(., used)
         # and the no_state test below discard.
