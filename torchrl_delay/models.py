@@ -1,0 +1,94 @@
+"""The actor and critic networks of the paper's Table 4 (MLPs, ReLU), as TorchRL modules.
+
+``make_actor`` builds π(a | input) as a ``ProbabilisticActor`` with a ``TanhNormal``
+rescaled to the action bounds, the log standard deviation clamped to [-20, 2] as SAC's
+and BPQL's reference code do. ``make_qvalue`` builds Q(state, a) as a ``ValueOperator``
+over the concatenated state keys and the action. Which keys they read is what makes an
+agent: SAC reads ``observation``, BPQL's actor ``augmented_state`` and its critic
+``true_observation``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+__all__ = ["LocScale", "make_actor", "make_qvalue"]
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+class LocScale(nn.Module):
+    """Splits the last dimension into (loc, scale), scale = exp(clamp(log_std, -20, 2))."""
+
+    def forward(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, log_std = params.chunk(2, -1)
+        return loc, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+
+class _ConcatInputs(nn.Module):
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat(inputs, -1))
+
+
+def _mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> MLP:
+    if not hidden or any(int(width) <= 0 for width in hidden):
+        raise ValueError(f"hidden: positive layer widths expected, got {list(hidden)!r}")
+    return MLP(
+        in_features=in_features,
+        out_features=out_features,
+        num_cells=[int(width) for width in hidden],
+        activation_class=nn.ReLU,
+    )
+
+
+def make_actor(
+    in_key: NestedKey,
+    in_features: int,
+    action_spec: TensorSpec,
+    hidden: Sequence[int] = (256, 256),
+    action_key: NestedKey = "action",
+) -> ProbabilisticActor:
+    """π(a | ``in_key``): a tanh-squashed Gaussian within ``action_spec``'s bounds."""
+    action_dim = action_spec.shape[-1]
+    net = TensorDictModule(
+        nn.Sequential(_mlp(in_features, 2 * action_dim, hidden), LocScale()),
+        in_keys=[in_key],
+        out_keys=["loc", "scale"],
+    )
+    return ProbabilisticActor(
+        net,
+        in_keys=["loc", "scale"],
+        out_keys=[action_key],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=False,
+    )
+
+
+def make_qvalue(
+    state_keys: Sequence[NestedKey],
+    in_features: int,
+    hidden: Sequence[int] = (256, 256),
+    action_key: NestedKey = "action",
+) -> ValueOperator:
+    """Q(state, a) over the concatenation of ``state_keys`` and the action.
+
+    ``in_features`` counts the state features and the action's together.
+    """
+    return ValueOperator(
+        _ConcatInputs(_mlp(in_features, 1, hidden)),
+        in_keys=[*state_keys, action_key],
+        out_keys=["state_action_value"],
+    )

@@ -1,0 +1,160 @@
+"""BPQL's loss (Kim et al., NeurIPS 2023), as the paper's Section 3.3 and Appendix B use it.
+
+BPQL is SAC on the constant-delay MDP with one change: the critic is the *beta critic*
+Q_β(s, a) on the original state s_t, while the actor π(a | x_t) reads the augmented state
+x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}). With twin critics Q_β1, Q_β2 and their targets Q_β',
+
+    y      = r_t + γ (1 - terminated_{t+1}) (min_i Q_β'_i(s_{t+1}, a') - α log π(a' | x_{t+1})),
+             a' ~ π(· | x_{t+1})
+    L_Q    = Σ_i mean (Q_βi(s_t, a_t) - y)²
+    L_π    = mean α log π(ã | x_t) - min_i Q_βi(s_t, ã),   ã ~ π(· | x_t) (reparameterised)
+    L_α    = -mean log α (log π(ã | x_t) + H̄),   H̄ = -dim(A)
+
+TorchRL's :class:`~torchrl.objectives.SACLoss` (version 2, no value network) computes
+exactly these terms once its Q network reads the true state and its actor the augmented
+state, because it routes every input through the modules' ``in_keys``: so this class
+reuses it and adds what BPQL means on top. It names the two views in its accepted keys
+(``augmented_state`` and ``state``) and refuses modules that mix them. A critic that read
+x_t would be conservative-SAC, an actor that read s_t would cheat, since s_t is not
+observable at time t. It also takes the paper's defaults (Table 4): squared error,
+α initialised to 0.2 and tuned towards H̄ = -dim(A).
+
+Departures from BPQL's code, kept on purpose: the temperature loss is TorchRL's
+(gradient through log α, not α), and α starts at Table 4's 0.2 where the code starts at
+1. Truncation is not termination: only ``terminated`` cuts the bootstrap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import SACLoss
+
+__all__ = ["BPQLLoss"]
+
+
+def _keys_read(module: TensorDictModule) -> set[NestedKey]:
+    return {key if isinstance(key, str) or len(key) > 1 else key[0] for key in module.in_keys}
+
+
+class BPQLLoss(SACLoss):
+    """The BPQL loss: actor on x_t (``augmented_state``), twin beta critic on s_t (``state``).
+
+    Args:
+        actor_network: a stochastic TorchRL actor (e.g. ``ProbabilisticActor`` with a
+            ``TanhNormal``) reading the augmented state.
+        qvalue_network: Q_β(s, a), reading the original state and the action, writing
+            ``state_action_value``; duplicated ``num_qvalue_nets`` times as in SAC.
+
+    Keyword Args:
+        num_qvalue_nets: number of beta critics (default 2, the twin of the paper).
+        loss_function: critic regression loss (default ``"l2"``, as BPQL).
+        alpha_init: initial temperature (default 0.2, the paper's Table 4).
+        target_entropy: ``"auto"`` is -dim(A).
+        augmented_state_key, state_key: the two views' keys, when they are not the
+            defaults (the same as calling :meth:`set_keys` right after construction, which
+            would be too late for the check of the modules' keys).
+        **kwargs: the remaining keyword arguments of :class:`~torchrl.objectives.SACLoss`.
+
+    Re-map keys with :meth:`set_keys`, as for any TorchRL loss; on top of SAC's keys
+    (``action``, ``reward``, ``done``, ``terminated``, ``state_action_value``,
+    ``log_prob``, ``priority``) it accepts ``augmented_state`` (what the actor must read,
+    default ``"augmented_state"``) and ``state`` (what the critic must read, default
+    ``"true_observation"``, the key :class:`~torchrl_delay.DelayedObservation` writes).
+
+    Returns, from ``forward``, a TensorDict with ``loss_actor``, ``loss_qvalue``,
+    ``loss_alpha``, ``alpha`` and ``entropy``; sum the three losses and step one optimiser
+    per parameter group (or one for all).
+    """
+
+    @dataclass
+    class _AcceptedKeys(SACLoss._AcceptedKeys):
+        """SAC's keys plus the two views of BPQL.
+
+        Attributes:
+            augmented_state: the key of x_t (and of x_{t+1} under ``"next"``), read by the
+                actor only. Defaults to ``"augmented_state"``.
+            state: the key of the original state s_t (and s_{t+1} under ``"next"``), read
+                by the beta critic only. Defaults to ``"true_observation"``.
+        """
+
+        augmented_state: NestedKey = "augmented_state"
+        state: NestedKey = "true_observation"
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        qvalue_network: TensorDictModule,
+        *,
+        num_qvalue_nets: int = 2,
+        loss_function: str = "l2",
+        alpha_init: float = 0.2,
+        target_entropy: str | float = "auto",
+        augmented_state_key: NestedKey | None = None,
+        state_key: NestedKey | None = None,
+        **kwargs,
+    ) -> None:
+        if "value_network" in kwargs and kwargs["value_network"] is not None:
+            raise ValueError(
+                "value_network: BPQL has no state-value network (SAC version 2); got one."
+            )
+        self._views_checked = False
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            num_qvalue_nets=num_qvalue_nets,
+            loss_function=loss_function,
+            alpha_init=alpha_init,
+            target_entropy=target_entropy,
+            **kwargs,
+        )
+        self._views_checked = True
+        self.set_keys(augmented_state=augmented_state_key, state=state_key)
+
+    def set_keys(self, **kwargs) -> None:
+        """As :meth:`LossModule.set_keys`; a re-mapping the modules do not fit is undone."""
+        previous = {name: getattr(self.tensor_keys, name) for name in kwargs
+                    if name in self._AcceptedKeys.__dataclass_fields__}
+        try:
+            super().set_keys(**kwargs)
+        except ValueError:
+            for name, value in previous.items():
+                setattr(self.tensor_keys, name, value)
+            raise
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        super()._forward_value_estimator_keys(**kwargs)
+        if getattr(self, "_views_checked", False):
+            self._check_views()
+
+    def _check_views(self) -> None:
+        """Refuses modules that read the wrong view (x_t for the critic, s_t for the actor)."""
+        x_key, s_key = self.tensor_keys.augmented_state, self.tensor_keys.state
+        actor_reads = _keys_read(self.actor_network)
+        critic_reads = _keys_read(self.qvalue_network)
+        if x_key not in actor_reads:
+            raise ValueError(
+                f"actor_network: BPQL's actor reads the augmented state {x_key!r}, but its "
+                f"in_keys are {sorted(map(str, actor_reads))}; pass an actor on {x_key!r} or "
+                f"set_keys(augmented_state=...)."
+            )
+        if s_key in actor_reads:
+            raise ValueError(
+                f"actor_network: reads the original state {s_key!r}, which the agent cannot "
+                "observe at time t; BPQL's actor reads only the augmented state."
+            )
+        if x_key in critic_reads:
+            raise ValueError(
+                f"qvalue_network: reads the augmented state {x_key!r}; that is "
+                "conservative-SAC, not BPQL (use torchrl.objectives.SACLoss for it)."
+            )
+        if s_key not in critic_reads:
+            raise ValueError(
+                f"qvalue_network: BPQL's beta critic reads the original state {s_key!r}, but "
+                f"its in_keys are {sorted(map(str, critic_reads))}; pass a critic on "
+                f"{s_key!r} or set_keys(state=...)."
+            )
