@@ -62,7 +62,8 @@ class PlainBPQL:
         std = log_std.clamp(-20, 2).exp()
         u = mean + std * torch.randn_like(mean)
         action = torch.tanh(u)
-        log_prob = (-0.5 * ((u - mean) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+        z = (u - mean) / std
+        log_prob = (-0.5 * z**2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
         log_prob = log_prob - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
         return action, log_prob
 
@@ -107,7 +108,7 @@ class PlainBuffer:
     """A flat tensor ring buffer of BPQL tuples."""
 
     def __init__(self, capacity: int, dims: dict[str, int]) -> None:
-        self.data = {k: torch.zeros(capacity, d) if d else torch.zeros(capacity) for k, d in dims.items()}
+        self.data = {k: torch.zeros(capacity, *([d] if d else [])) for k, d in dims.items()}
         self.capacity, self.size, self.cursor = capacity, 0, 0
 
     def add(self, **row: torch.Tensor) -> None:

@@ -209,5 +209,8 @@ def test_modules_reading_the_wrong_view_are_refused(actor_key, critic_keys, mess
 
 def test_value_network_is_refused():
     with pytest.raises(ValueError, match="value_network"):
-        BPQLLoss(make_actor("augmented_state", X, _spec(), (8,)),
-                 make_qvalue(["true_observation"], S + A, (8,)), value_network=torch.nn.Linear(1, 1))
+        BPQLLoss(
+            make_actor("augmented_state", X, _spec(), (8,)),
+            make_qvalue(["true_observation"], S + A, (8,)),
+            value_network=torch.nn.Linear(1, 1),
+        )
