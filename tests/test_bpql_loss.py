@@ -188,6 +188,7 @@ def test_set_keys_remaps_both_views_and_the_data_keys():
     out = loss(td)
     assert torch.isfinite(out["loss_qvalue"])
     assert ("next", "r") in loss.in_keys
+    assert {("next", "s"), ("next", "x"), "s", "x"} <= set(loss.in_keys)
 
 
 @pytest.mark.parametrize(

@@ -126,6 +126,13 @@ class BPQLLoss(SACLoss):
                 setattr(self.tensor_keys, name, value)
             raise
 
+    def _set_in_keys(self) -> None:
+        """SAC's in_keys plus s_{t+1}: the beta critic's target reads ``("next", state)``."""
+        super()._set_in_keys()
+        action = self.tensor_keys.action
+        next_state = [("next", key) for key in self.qvalue_network.in_keys if key != action]
+        self._in_keys = list(dict.fromkeys([*self._in_keys, *next_state]))
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         super()._forward_value_estimator_keys(**kwargs)
         if getattr(self, "_views_checked", False):

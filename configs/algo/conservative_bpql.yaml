@@ -1,0 +1,6 @@
+# BPQL on the conservative agent under the random delays (the paper's method).
+name: conservative_bpql
+view: conservative        # none | normal | conservative | constant
+loss: bpql        # sac | bpql | none
+actor_key: augmented_state
+critic_key: true_observation

@@ -1,0 +1,6 @@
+# SAC with actor and critic on the conservative agent's augmented state (no BPQL).
+name: conservative_sac
+view: conservative        # none | normal | conservative | constant
+loss: sac        # sac | bpql | none
+actor_key: augmented_state
+critic_key: augmented_state

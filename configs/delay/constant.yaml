@@ -1,0 +1,3 @@
+name: constant${.value}
+kind: constant
+value: 5

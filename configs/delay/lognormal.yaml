@@ -1,0 +1,6 @@
+# Quantised log-normal delays (long-tailed), capped at `cap` (Appendix A.2).
+name: lognormal${.mu}-${.sigma}-cap${.cap}
+kind: lognormal
+mu: 1.0
+sigma: 0.75
+cap: 30

@@ -1,0 +1,3 @@
+name: ant
+id: Ant-v5
+max_episode_steps: 1000

@@ -1,0 +1,3 @@
+name: half_cheetah
+id: HalfCheetah-v5
+max_episode_steps: 1000

@@ -1,0 +1,3 @@
+name: inverted_pendulum
+id: InvertedPendulum-v5
+max_episode_steps: 1000

@@ -1,0 +1,160 @@
+"""The train recipe end to end: every agent, the run folder, resume after SIGKILL, bad configs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
+from omegaconf import OmegaConf
+
+from torchrl_delay.training import ConfigError, train, validate
+from torchrl_delay.training.checkpoint import load
+from torchrl_delay.training.loop import _Run
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "total_frames=200", "frames_per_batch=50", "init_random_frames=50", "update_after=50",
+    "batch_size=16", "hidden=[8]", "eval_every=100", "eval_episodes=1", "checkpoint_every=100",
+    "env.max_episode_steps=40", "logger=csv", "progress=false", "threads=1",
+]
+
+
+def _cfg(*overrides: str) -> dict:
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=list(overrides)), resolve=True)
+
+
+@pytest.mark.parametrize(
+    "algo", ["sac", "normal_sac", "conservative_sac", "bpql", "conservative_bpql", "random"]
+)
+def test_every_agent_trains_and_fills_its_run_folder(algo, tmp_path):
+    cfg = _cfg(f"algo={algo}", f"run_dir={tmp_path}", *TINY)
+    summary = train(cfg)
+    assert summary["finished"] and summary["frames"] == 200 and summary["algo"] == algo
+    files = {p.name for p in tmp_path.iterdir()}
+    assert {"config.json", "evaluations.json", "checkpoint.pt", "summary.json"} <= files
+    assert [e["frames"] for e in json.loads((tmp_path / "evaluations.json").read_text())] == [
+        100, 200]
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["algo"]["name"] == algo and config["seed"] == 0 and "git_commit" in config
+    assert list((tmp_path / "logs").rglob("*.csv")), "the CSV logger wrote nothing"
+    replay = summary["replay"]
+    assert replay["collected"] == 200
+    assert replay["collected"] == replay["written"] + replay["excluded"] + replay["pending"]
+    if algo == "random":
+        assert summary["updates"] == 0 and "policy.pt" not in files
+    else:
+        assert summary["updates"] in (150, 200) and "policy.pt" in files
+    if algo in ("bpql", "conservative_bpql", "conservative_sac"):
+        assert replay["excluded"] > 0  # warm-up steps t < Δ are not written
+    # a finished run is skipped
+    assert train(cfg)["updates"] == summary["updates"]
+
+
+def test_bpql_trains_on_the_true_state_and_acts_on_the_augmented_one(tmp_path):
+    run = _Run(_cfg("algo=conservative_bpql", f"run_dir={tmp_path}", *TINY))
+    assert run.loss.actor_network.in_keys == ["augmented_state"]
+    assert run.loss.qvalue_network.in_keys == ["true_observation", "action"]
+    assert run.writer.delay == 5
+
+
+def _kill_after_first_checkpoint(cfg_args: list[str], run_dir: Path) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={run_dir}", *cfg_args],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+    )
+    checkpoint = run_dir / "checkpoint.pt"
+    deadline = time.time() + 120
+    while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+
+
+def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp_path):
+    args = [*TINY, "total_frames=600", "checkpoint_every=200", "eval_every=200", "seed=3"]
+    whole = train(_cfg(f"run_dir={tmp_path / 'whole'}", *args))
+
+    killed = tmp_path / "killed"
+    _kill_after_first_checkpoint(args, killed)
+    assert not (killed / "summary.json").exists()
+    saved = load(killed / "checkpoint.pt")
+    assert saved["frames"] in (200, 400)
+    # the resumed run starts with the buffer it had at the checkpoint
+    run = _Run(_cfg(f"run_dir={killed}", *args))
+    run.load_state_dict(saved)
+    assert len(run.buffer) == saved["buffer"]["size"] > 0
+    stored = run.buffer.storage[: len(run.buffer)]
+    for key, value in saved["buffer"]["data"].items():
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(stored[key], value)
+
+    resumed = train(_cfg(f"run_dir={killed}", *args))
+    assert resumed["frames"] == whole["frames"] == 600
+    assert resumed["updates"] == whole["updates"]
+    assert resumed["replay"] == whole["replay"]
+    assert [e["mean"] for e in resumed["evaluations"]] == [e["mean"] for e in whole["evaluations"]]
+    a = load(tmp_path / "whole" / "checkpoint.pt")["loss"]
+    b = load(killed / "checkpoint.pt")["loss"]
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+
+
+def test_resume_false_refuses_an_existing_checkpoint(tmp_path):
+    cfg = _cfg(f"run_dir={tmp_path}", *TINY, "total_frames=100")
+    train(cfg)
+    (tmp_path / "summary.json").unlink()
+    with pytest.raises(ConfigError, match="resume"):
+        train({**cfg, "resume": False})
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("delay.high=-1", "delay.high"),
+        ("batch_size=0", "batch_size"),
+        ("env.id=NoSuchEnv-v0", "env.id"),
+        ("algo.view=sideways", "algo.view"),
+        ("algo.actor_key=true_observation", "algo.actor_key"),
+        ("logger=paper", "logger"),
+        ("eval_every=1234", "eval_every"),
+        ("delay.low=4", None),  # fine: uniform {4..5}
+        ("delay.low=7", "delay.low"),
+        ("gamma=1.5", "gamma"),
+    ],
+)
+def test_bad_config_values_fail_at_start_naming_the_key(override, key, tmp_path):
+    cfg = _cfg(f"run_dir={tmp_path}", override)
+    if key is None:
+        validate(cfg)
+        return
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        validate(cfg)
+
+
+def test_unknown_algorithm_or_env_config_fails_naming_the_group():
+    with pytest.raises(HydraException, match="algo"):
+        _cfg("algo=nope")
+    with pytest.raises(HydraException, match="env"):
+        _cfg("env=nope")
+
+
+def test_the_recipe_reports_a_bad_value_before_building_anything(tmp_path):
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path}",
+         "delay.high=-2"], capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )
+    assert out.returncode != 0
+    assert "delay.high" in out.stderr + out.stdout
+    assert not (tmp_path / "checkpoint.pt").exists()

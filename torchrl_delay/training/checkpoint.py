@@ -1,0 +1,58 @@
+"""Atomic checkpoints: write to a temporary file, flush it to disk, then rename.
+
+A run killed at any moment leaves either the previous checkpoint or the new one, never a
+half-written file, because ``os.replace`` is atomic on POSIX file systems.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import ReplayBuffer
+
+__all__ = ["atomic_save", "atomic_write_json", "buffer_state", "load", "restore_buffer"]
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """``torch.save`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as handle:
+        torch.save(obj, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_json(obj: Any, path: Path) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def load(path: Path) -> dict[str, Any]:
+    return torch.load(path, weights_only=False)
+
+
+def buffer_state(buffer: ReplayBuffer) -> dict[str, Any]:
+    """The filled part of a replay buffer, in storage order, and its write cursor."""
+    size = len(buffer)
+    data = buffer.storage[:size].clone() if size else None  # a view would save it all
+    return {
+        "data": None if data is None else data.to_dict(),
+        "size": size,
+        "cursor": getattr(buffer._writer, "_cursor", size),
+    }
+
+
+def restore_buffer(buffer: ReplayBuffer, state: dict[str, Any]) -> None:
+    """Puts back what :func:`buffer_state` saved, at the same storage indices."""
+    if state["size"]:
+        buffer.extend(TensorDict(state["data"], batch_size=[state["size"]]))
+        buffer._writer._cursor = state["cursor"]

@@ -1,0 +1,162 @@
+"""The train recipe's configuration: the agents it knows and the checks made at start.
+
+A configuration is what Hydra composes from ``configs/`` (one file per algorithm,
+environment and delay process); :func:`validate` refuses a bad one before anything is
+built, with a message naming the key and the allowed values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "max_delay_of", "validate"]
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot be used; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """What an agent is made of.
+
+    Attributes:
+        view: how delayed states are used: ``"none"`` (no delay at all), ``"normal"``
+            (Definition 1, memoryless on the usable state), ``"conservative"`` (s_{t-Δmax}
+            under the random delays) or ``"constant"`` (the constant-delay MDP, Δ = Δmax).
+        loss: ``"sac"``, ``"bpql"`` or ``"none"`` (no learning).
+        actor_key: what the actor reads.
+        critic_key: what the critic reads (with the action).
+    """
+
+    view: str
+    loss: str
+    actor_key: str
+    critic_key: str
+
+
+#: The agents of the paper, as ``configs/algo/*.yaml`` define them (for reference and tests).
+ALGORITHMS: dict[str, Algorithm] = {
+    "sac": Algorithm("none", "sac", "observation", "observation"),
+    "normal_sac": Algorithm("normal", "sac", "observation", "observation"),
+    "conservative_sac": Algorithm("conservative", "sac", "augmented_state", "augmented_state"),
+    "bpql": Algorithm("constant", "bpql", "augmented_state", "true_observation"),
+    "conservative_bpql": Algorithm("conservative", "bpql", "augmented_state", "true_observation"),
+    "random": Algorithm("none", "none", "observation", "observation"),
+}
+VIEWS = ("none", "normal", "conservative", "constant")
+LOSSES = ("sac", "bpql", "none")
+VIEW_KEYS = {
+    "none": ("observation",),
+    "normal": ("observation", "true_observation"),
+    "conservative": ("observation", "augmented_state", "true_observation"),
+    "constant": ("observation", "augmented_state", "true_observation"),
+}
+DELAY_KINDS = ("none", "constant", "uniform", "truncated_poisson", "lognormal")
+LOGGERS = ("csv", "tensorboard", "wandb", "none")
+ENV_IDS = (
+    "Ant-v5",
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Walker2d-v5",
+    "Humanoid-v5",
+    "InvertedPendulum-v5",
+    "Pendulum-v1",
+)
+
+
+def _fail(key: str, got: Any, allowed: str) -> None:
+    raise ConfigError(f"{key}: got {got!r}; allowed: {allowed}")
+
+
+def _positive_int(cfg: Mapping, key: str, zero_ok: bool = False) -> int:
+    value = cfg[key]
+    low = 0 if zero_ok else 1
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        _fail(key, value, f"an integer >= {low}")
+    return value
+
+
+def max_delay_of(delay: Mapping) -> int:
+    """Δmax of a delay config (the conservative agent's Δ, and the causal replay delay)."""
+    kind = delay["kind"]
+    if kind == "none":
+        return 0
+    if kind == "constant":
+        return int(delay["value"])
+    if kind == "uniform":
+        return int(delay["high"])
+    if kind == "truncated_poisson":
+        return int(delay["max_delay"])
+    return int(delay["cap"])  # lognormal
+
+
+def _validate_delay(delay: Mapping) -> None:
+    kind = delay.get("kind")
+    if kind not in DELAY_KINDS:
+        _fail("delay.kind", kind, ", ".join(DELAY_KINDS))
+    needed = {"constant": ["value"], "uniform": ["low", "high"],
+              "truncated_poisson": ["rate", "max_delay"], "lognormal": ["mu", "sigma", "cap"]}
+    for field in needed.get(kind, []):
+        if field not in delay:
+            raise ConfigError(f"delay.{field}: missing for delay.kind={kind!r}")
+    for field in ("value", "low", "high", "max_delay", "cap"):
+        if field in delay and (not isinstance(delay[field], int) or delay[field] < 0):
+            _fail(f"delay.{field}", delay[field], "an integer >= 0 (Δmax < 0 is not a delay)")
+    if kind == "uniform" and delay["low"] > delay["high"]:
+        _fail("delay.low", delay["low"], f"an integer <= delay.high ({delay['high']})")
+
+
+def _algorithm(algo: Mapping) -> Algorithm:
+    for field in ("name", "view", "loss", "actor_key", "critic_key"):
+        if field not in algo:
+            raise ConfigError(f"algo.{field}: missing (see configs/algo/*.yaml)")
+    if algo["view"] not in VIEWS:
+        _fail("algo.view", algo["view"], ", ".join(VIEWS))
+    if algo["loss"] not in LOSSES:
+        _fail("algo.loss", algo["loss"], ", ".join(LOSSES))
+    keys = VIEW_KEYS[algo["view"]]
+    for field in ("actor_key", "critic_key"):
+        if algo[field] not in keys:
+            _fail(f"algo.{field}", algo[field], f"{', '.join(keys)} (what view {algo['view']!r} "
+                  "writes)")
+    if algo["actor_key"] == "true_observation":
+        _fail("algo.actor_key", "true_observation", "a key the agent observes (not the true state)")
+    return Algorithm(algo["view"], algo["loss"], algo["actor_key"], algo["critic_key"])
+
+
+def validate(cfg: Mapping) -> Algorithm:
+    """Checks a composed train config; returns its :class:`Algorithm`."""
+    algo = cfg["algo"]["name"]
+    spec = _algorithm(cfg["algo"])
+    env_id = cfg["env"]["id"]
+    if env_id not in ENV_IDS:
+        _fail("env.id", env_id, ", ".join(ENV_IDS))
+    _validate_delay(cfg["delay"])
+    if spec.view != "none" and cfg["delay"]["kind"] == "none":
+        _fail("delay.kind", "none", f"a delay process: algo {algo!r} is a delayed agent")
+    for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
+                "eval_every", "eval_episodes", "checkpoint_every", "threads"):
+        _positive_int(cfg, key)
+    for key in ("init_random_frames", "update_after", "utd_ratio"):
+        _positive_int(cfg, key, zero_ok=True)
+    batch = cfg["frames_per_batch"]
+    for key in ("total_frames", "eval_every", "checkpoint_every"):
+        if cfg[key] % batch:
+            _fail(key, cfg[key], f"a multiple of frames_per_batch ({batch})")
+    if not 0 < cfg["gamma"] <= 1:
+        _fail("gamma", cfg["gamma"], "a number in (0, 1]")
+    if not 0 < cfg["tau"] <= 1:
+        _fail("tau", cfg["tau"], "a number in (0, 1] (the soft update 1 - polyak)")
+    if cfg["lr"] <= 0:
+        _fail("lr", cfg["lr"], "a number > 0")
+    if cfg["alpha_init"] <= 0:
+        _fail("alpha_init", cfg["alpha_init"], "a number > 0")
+    hidden = list(cfg["hidden"])
+    if not hidden or any(not isinstance(w, int) or w <= 0 for w in hidden):
+        _fail("hidden", hidden, "a non-empty list of positive integers")
+    if cfg["logger"] not in LOGGERS:
+        _fail("logger", cfg["logger"], ", ".join(LOGGERS))
+    return spec

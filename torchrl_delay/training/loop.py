@@ -1,0 +1,270 @@
+"""The train loop: TorchRL's Collector, a causal replay buffer, SAC/BPQL updates, resume.
+
+Training runs in *segments* of ``checkpoint_every`` frames. Each segment starts from
+seeds derived from (seed, segment index), with fresh episodes; it ends by releasing the
+pending transitions (the episodes were cut there) and writing an atomic checkpoint. A run
+killed at any point restarts from its last checkpoint and, because the next segment
+starts from the same seeds either way, takes exactly the path an uninterrupted run takes.
+The cost is one extra episode cut every ``checkpoint_every`` frames, counted as a
+truncation, never a termination.
+
+Why a plain loop and not ``torchrl.trainers.Trainer``: see the README's "Training"
+section (the Trainer keeps one optimiser and one collector for the whole run, so it
+cannot restart segments from derived seeds; this loop is about 80 lines and its hot path
+is the update).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs.utils import RandomPolicy
+from torchrl.objectives import SoftUpdate
+
+from torchrl_delay.replay import CausalWriter
+from torchrl_delay.training.builders import make_env, make_loss, seed_env, transforms_of
+from torchrl_delay.training.checkpoint import (
+    atomic_save,
+    atomic_write_json,
+    buffer_state,
+    load,
+    restore_buffer,
+)
+from torchrl_delay.training.config import ConfigError, max_delay_of, validate
+
+__all__ = ["derived_seed", "evaluate", "train"]
+
+
+def derived_seed(seed: int, *tags: Any) -> int:
+    """A seed that depends only on (seed, tags): the same after a resume."""
+    text = "/".join(str(t) for t in (seed, *tags))
+    return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16)
+
+
+def evaluate(env: EnvBase, policy, episodes: int, seed: int, max_steps: int) -> list[float]:
+    """Undiscounted returns of ``episodes`` deterministic episodes under the env's delays."""
+    returns = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for episode in range(episodes):
+            seed_env(env, derived_seed(seed, "episode", episode))
+            rollout = env.rollout(max_steps, policy, break_when_any_done=True)
+            returns.append(float(rollout["next", "reward"].sum()))
+    return returns
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).parent, timeout=10)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _make_logger(cfg: Mapping, run_dir: Path):
+    kind = cfg["logger"]
+    if kind == "none":
+        return None
+    from torchrl.record.loggers import get_logger
+
+    return get_logger(kind, logger_name=str(run_dir), experiment_name="logs",
+                      **({"project": cfg.get("wandb_project", "torchrl_delay")}
+                         if kind == "wandb" else {}))
+
+
+class _Run:
+    """One training run's objects and counters; :meth:`state_dict` is its checkpoint."""
+
+    def __init__(self, cfg: Mapping) -> None:
+        self.cfg = cfg
+        self.algo = validate(cfg)
+        self.run_dir = Path(cfg["run_dir"])
+        self.seed = int(cfg["seed"])
+        torch.manual_seed(derived_seed(self.seed, "init"))  # network initialisation
+        self.env = make_env(cfg, self.algo, self.seed)
+        self.eval_env = make_env(cfg, self.algo, self.seed + 1)
+        if self.algo.loss == "none":
+            self.policy: TensorDictModuleBase = RandomPolicy(self.env.full_action_spec)
+            self.loss = self.optimizer = self.updater = None
+            keys = None
+        else:
+            self.policy, self.loss = make_loss(cfg, self.algo, self.env)
+            self.optimizer = torch.optim.Adam(
+                [
+                    {"params": list(self.loss.actor_network_params.values(True, True))},
+                    {"params": list(self.loss.qvalue_network_params.values(True, True))},
+                    {"params": [self.loss.log_alpha]},
+                ],
+                lr=cfg["lr"],
+            )
+            self.updater = SoftUpdate(self.loss, tau=cfg["tau"])
+            keys = self.loss.in_keys
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(cfg["buffer_size"]), batch_size=cfg["batch_size"]
+        )
+        replay_delay = 0 if self.algo.view == "none" else max_delay_of(cfg["delay"])
+        self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
+        self.frames = self.updates = self.episodes = 0
+        self.evaluations: list[dict[str, Any]] = []
+        self.wall_clock = 0.0  # seconds spent in finished segments (collect + learn + eval)
+        self.segment_start = time.perf_counter()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames, "updates": self.updates, "episodes": self.episodes,
+            "evaluations": self.evaluations, "wall_clock": self.wall_clock,
+            "loss": None if self.loss is None else self.loss.state_dict(),
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.frames, self.updates = state["frames"], state["updates"]
+        self.episodes, self.evaluations = state["episodes"], list(state["evaluations"])
+        self.wall_clock = state["wall_clock"]
+        if self.loss is not None:
+            self.loss.load_state_dict(state["loss"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        restore_buffer(self.buffer, state["buffer"])
+        self.writer.load_state_dict(state["writer"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def update(self, count: int) -> dict[str, float]:
+        totals: dict[str, torch.Tensor] = {}
+        for _ in range(count):
+            losses = self.loss(self.buffer.sample())
+            total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+            self.optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            self.optimizer.step()
+            self.updater.step()
+            for key in ("loss_actor", "loss_qvalue", "alpha", "entropy"):
+                totals[key] = totals.get(key, 0.0) + losses[key].detach()
+        self.updates += count
+        return {key: float(value) / count for key, value in totals.items()}
+
+
+def train(cfg: Mapping) -> dict[str, Any]:
+    """Trains (or resumes, or skips a finished run); returns the run's summary."""
+    run_dir = Path(cfg["run_dir"])
+    summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        if summary.get("finished"):
+            print(f"{run_dir}: finished already ({summary['frames']} frames); nothing to do")
+            return summary
+    if checkpoint_path.exists() and not cfg["resume"]:
+        raise ConfigError(
+            f"resume: false, but {checkpoint_path} exists; pass resume=true to go on from it "
+            "or choose another run_dir"
+        )
+    torch.set_num_threads(int(cfg["threads"]))
+    run = _Run(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json({**cfg, "git_commit": _git_commit()}, run_dir / "config.json")
+    if checkpoint_path.exists():
+        run.load_state_dict(load(checkpoint_path))
+        print(f"{run_dir}: resumed at {run.frames} frames")
+    logger = _make_logger(cfg, run_dir)
+    progress = _progress(cfg, run.frames)
+    try:
+        while run.frames < cfg["total_frames"]:
+            _segment(run, cfg, logger, progress)
+            atomic_save(run.state_dict(), checkpoint_path)
+    finally:
+        if progress is not None:
+            progress.close()
+    summary = _summary(run, cfg)
+    if run.loss is not None:
+        atomic_save({"actor": run.policy.state_dict(), "config": dict(cfg)},
+                    run_dir / "policy.pt")
+    atomic_write_json(summary, summary_path)
+    return summary
+
+
+def _progress(cfg: Mapping, initial: int):
+    if not cfg.get("progress", True):
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=cfg["total_frames"], initial=initial, desc=cfg["algo"]["name"])
+
+
+def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
+    """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
+    index = run.frames // cfg["checkpoint_every"]
+    frames = min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
+    torch.manual_seed(derived_seed(run.seed, "segment", index))
+    seed_env(run.env, derived_seed(run.seed, "env", index))
+    random_frames = max(0, cfg["init_random_frames"] - run.frames)
+    collector = Collector(
+        run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=frames,
+        init_random_frames=random_frames, exploration_type=ExplorationType.RANDOM,
+        auto_register_policy_transforms=False,
+    )
+    start = run.segment_start = time.perf_counter()
+    try:
+        for batch in collector:
+            run.writer.extend(batch)
+            run.frames += batch.numel()
+            run.episodes += int(batch["next", "done"].sum())
+            metrics: dict[str, float] = {}
+            if (run.loss is not None and run.frames >= cfg["update_after"]
+                    and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"]):
+                metrics = run.update(cfg["utd_ratio"] * batch.numel())
+            if run.frames % cfg["eval_every"] == 0:
+                metrics.update(_evaluate(run, cfg))
+            if logger is not None and metrics:
+                for name, value in metrics.items():
+                    logger.log_scalar(name, value, step=run.frames)
+            if progress is not None:
+                progress.update(batch.numel())
+                if run.evaluations:
+                    progress.set_postfix(eval_return=f"{run.evaluations[-1]['mean']:.1f}")
+    finally:
+        collector.shutdown(close_env=False)
+        run.wall_clock += time.perf_counter() - start
+    run.writer.flush()
+
+
+def _evaluate(run: _Run, cfg: Mapping) -> dict[str, float]:
+    max_steps = cfg["env"].get("max_episode_steps") or 1000
+    returns = evaluate(run.eval_env, run.policy, cfg["eval_episodes"],
+                       derived_seed(run.seed, "eval", run.frames), max_steps)
+    mean = sum(returns) / len(returns)
+    std = (sum((r - mean) ** 2 for r in returns) / len(returns)) ** 0.5
+    wall_clock = run.wall_clock + time.perf_counter() - run.segment_start
+    run.evaluations.append({"frames": run.frames, "mean": mean, "std": std, "returns": returns,
+                            "updates": run.updates, "wall_clock": wall_clock})
+    atomic_write_json(run.evaluations, Path(cfg["run_dir"]) / "evaluations.json")
+    return {"eval/return": mean, "eval/return_std": std}
+
+
+def _summary(run: _Run, cfg: Mapping) -> dict[str, Any]:
+    last = run.evaluations[-1] if run.evaluations else None
+    delay_counts = {
+        name: int(getattr(t, name)) for t in transforms_of(run.env)
+        for name in ("late_states", "skipped_states") if hasattr(t, name)
+    }
+    return {
+        "finished": True,
+        "algo": cfg["algo"]["name"], "env": cfg["env"]["id"], "delay": dict(cfg["delay"]),
+        "max_delay": max_delay_of(cfg["delay"]), "seed": run.seed,
+        "frames": run.frames, "updates": run.updates, "episodes": run.episodes,
+        "final_eval_return": None if last is None else last["mean"],
+        "final_eval_std": None if last is None else last["std"],
+        "evaluations": run.evaluations, "replay": run.writer.counts(), **delay_counts,
+        "wall_clock_s": run.wall_clock, "git_commit": _git_commit(),
+    }
