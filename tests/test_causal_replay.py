@@ -145,7 +145,7 @@ def test_with_the_collector_and_the_instrumented_env():
             step = data["true_observation"][:, 0].long()
             # episodes restart, so compare with the per-env frame of the written transition
             assert (step + 1 <= frames_per_env).all()
-            assert not data["delay_warmup"].any() if "delay_warmup" in data.keys() else True
+            assert "delay_warmup" not in data  # the flag is consumed, warm-up rows dropped
             counts = writer.counts()
             assert counts["collected"] == 14 * (batch_index + 1)
             assert counts["collected"] == counts["written"] + counts["excluded"] + counts["pending"]

@@ -72,8 +72,7 @@ class CausalWriter:
         steps = batch.shape[-1]
         flat = batch.reshape(-1, steps)
         if self.keys is not None:
-            keys = [*self.keys, self.warmup_key] if self.warmup_key in flat.keys(True) else self.keys
-            flat = flat.select(*keys)
+            flat = flat.select(*self.keys, self.warmup_key, strict=False)
         self.collected += flat.numel()
         if self._pending is None:
             self._init_pending(flat)
