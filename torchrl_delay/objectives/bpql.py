@@ -28,9 +28,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import SACLoss
+from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.value import TD0Estimator
+
+from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
 
 __all__ = ["BPQLLoss"]
 
@@ -53,6 +59,10 @@ class BPQLLoss(SACLoss):
         loss_function: critic regression loss (default ``"l2"``, as BPQL).
         alpha_init: initial temperature (default 0.2, the paper's Table 4).
         target_entropy: ``"auto"`` is -dim(A).
+        fast: run the batched update path when the modules allow it (the actor and
+            critic that :mod:`torchrl_delay.models` builds, TD(0), a mean or sum
+            reduction); it gives SACLoss's values at a fraction of its overhead. Otherwise,
+            or with ``fast=False``, SACLoss's own forward runs.
         augmented_state_key, state_key: the two views' keys, when they are not the
             defaults (the same as calling :meth:`set_keys` right after construction, which
             would be too late for the check of the modules' keys).
@@ -96,6 +106,7 @@ class BPQLLoss(SACLoss):
         target_entropy: str | float = "auto",
         augmented_state_key: NestedKey | None = None,
         state_key: NestedKey | None = None,
+        fast: bool = True,
         **kwargs,
     ) -> None:
         if "value_network" in kwargs and kwargs["value_network"] is not None:
@@ -114,6 +125,62 @@ class BPQLLoss(SACLoss):
         )
         self._views_checked = True
         self.set_keys(augmented_state=augmented_state_key, state=state_key)
+        self.fast = fast
+        self.__dict__["_critics"] = StackedMLP.from_module(qvalue_network)
+        self.__dict__["_policy"] = TanhGaussian.from_actor(
+            actor_network, self.tensor_keys.augmented_state
+        )
+
+    @property
+    def uses_fast_path(self) -> bool:
+        """Whether :meth:`forward` runs the batched path (else SACLoss's generic one)."""
+        return (
+            self.fast and self._critics is not None and self._policy is not None
+            and isinstance(self._value_estimator, TD0Estimator)
+            and self.reduction in ("mean", "sum")
+            and self.tensor_keys.action not in (self.tensor_keys.state,)
+            and len(self.qvalue_network.in_keys) == 2
+            and self.qvalue_network.in_keys[1] == self.tensor_keys.action
+        )
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The BPQL terms (see the module docstring); same values as SACLoss's forward."""
+        if not self.uses_fast_path:
+            return super().forward(tensordict)
+        keys = self.tensor_keys
+        state_key = self.qvalue_network.in_keys[0]
+        weights = self._maybe_get_priority_weight(tensordict)
+        alpha = self._alpha
+        next_td = tensordict.get("next")
+        with self.actor_network_params.to_module(self.actor_network):
+            with torch.no_grad():
+                next_action, next_log_prob = self._policy.sample(next_td.get(keys.augmented_state))
+                next_q = self._critics(
+                    self.target_qvalue_network_params, next_td.get(state_key), next_action
+                )
+                next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).min(0).values
+                not_terminated = (~next_td.get(keys.terminated)).to(next_value.dtype)
+                gamma = self.value_estimator.gamma
+                target = next_td.get(keys.reward) + gamma * not_terminated * next_value
+            action, log_prob = self._policy.sample(tensordict.get(keys.augmented_state))
+        q = self._critics(self.qvalue_network_params, tensordict.get(state_key),
+                          tensordict.get(keys.action))
+        loss_qvalue = distance_loss(q, target.expand_as(q), loss_function=self.loss_function)
+        loss_qvalue = loss_qvalue.squeeze(-1).sum(0)
+        new_q = self._critics(self._cached_detached_qvalue_params, tensordict.get(state_key),
+                              action)
+        loss_actor = alpha * log_prob - new_q.min(0).values.squeeze(-1)
+        loss_alpha = self._alpha_loss(log_prob.detach())
+        tensordict.set(keys.priority, (q - target).abs().max(0).values.squeeze(-1).detach())
+        out = {
+            "loss_actor": self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights),
+            "loss_qvalue": self._reduce_loss(loss_qvalue, tensordict=tensordict, weights=weights),
+            "loss_alpha": self._reduce_loss(loss_alpha, tensordict=tensordict, weights=weights),
+            "alpha": alpha,
+            "entropy": -log_prob.detach().mean(),
+        }
+        return TensorDict(out, batch_size=[])
 
     def set_keys(self, **kwargs) -> None:
         """As :meth:`LossModule.set_keys`; a re-mapping the modules do not fit is undone."""

@@ -39,9 +39,14 @@ def delay_process(delay: Mapping) -> DelayProcess | None:
     return LogNormalDelay(delay["mu"], delay["sigma"], delay["cap"])
 
 
-def make_env(cfg: Mapping, algo: Algorithm, seed: int) -> TransformedEnv:
+def make_env(
+    cfg: Mapping, algo: Algorithm, seed: int, render_mode: str | None = None
+) -> TransformedEnv:
     """The gymnasium task, in float32, with the agent's view of the delays on top."""
-    base = GymEnv(cfg["env"]["id"], max_episode_steps=cfg["env"].get("max_episode_steps"))
+    kwargs = {"render_mode": render_mode} if render_mode else {}
+    base = GymEnv(
+        cfg["env"]["id"], max_episode_steps=cfg["env"].get("max_episode_steps"), **kwargs
+    )
     env = TransformedEnv(base, DoubleToFloat())
     transform = delay_transform(cfg["delay"], algo)
     if transform is not None:

@@ -1,0 +1,88 @@
+"""Evaluating a saved policy, with an optional MP4, and reading run folders for plots.
+
+A run folder written by :func:`~torchrl_delay.training.train` holds ``config.json`` (the
+resolved config), ``policy.pt`` (the actor's weights), ``evaluations.json`` (the
+evaluation curve) and ``summary.json`` (written last, when the run finished).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.envs.utils import step_mdp
+
+from torchrl_delay.training.builders import make_env, make_loss, seed_env
+from torchrl_delay.training.config import validate
+
+__all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
+
+
+def load_policy(run_dir: Path, render: bool = False):
+    """(config, env, actor) of a finished run; the env has the run's delay process."""
+    run_dir = Path(run_dir)
+    saved = torch.load(run_dir / "policy.pt", weights_only=False)
+    cfg = saved["config"]
+    algo = validate(cfg)
+    env = make_env(cfg, algo, int(cfg["seed"]), render_mode="rgb_array" if render else None)
+    actor, _ = make_loss(cfg, algo, env)
+    actor.load_state_dict(saved["actor"])
+    return cfg, env, actor
+
+
+def evaluate_saved_policy(
+    run_dir: Path, episodes: int = 5, seed: int = 12345, video: Path | None = None,
+    fps: int = 30,
+) -> list[float]:
+    """Deterministic returns of ``episodes`` episodes; ``video`` writes the first as MP4.
+
+    Rendering needs MuJoCo's EGL (GPU or Mesa) or OSMesa; set ``MUJOCO_GL`` accordingly
+    (``egl`` is the default here when no display is set).
+    """
+    if episodes <= 0:
+        raise ValueError(f"episodes: got {episodes}; allowed: an integer >= 1")
+    if video is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    cfg, env, actor = load_policy(run_dir, render=video is not None)
+    max_steps = cfg["env"].get("max_episode_steps") or 1000
+    returns, frames = [], []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for episode in range(episodes):
+            seed_env(env, seed + episode)
+            td = env.reset()
+            total = 0.0
+            for _ in range(max_steps):
+                td = env.step(actor(td))
+                if video is not None and episode == 0:
+                    frames.append(env.base_env._env.render())
+                total += float(td["next", "reward"].sum())
+                if bool(td["next", "done"].any()):
+                    break
+                td = step_mdp(td)
+            returns.append(total)
+    if video is not None:
+        import imageio.v2 as imageio
+
+        Path(video).parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(str(video), frames, fps=fps, macro_block_size=1)
+    return returns
+
+
+def read_runs(run_dirs: Iterable[Path]) -> list[dict[str, Any]]:
+    """The finished runs among ``run_dirs`` (searched recursively for ``summary.json``).
+
+    A run without ``summary.json`` is unfinished and left out, so a half-done run never
+    enters a plot or a table.
+    """
+    runs = []
+    for root in run_dirs:
+        for summary_path in sorted(Path(root).rglob("summary.json")):
+            summary = json.loads(summary_path.read_text())
+            if summary.get("finished"):
+                runs.append({**summary, "run_dir": str(summary_path.parent)})
+    return runs
