@@ -132,14 +132,20 @@ def run_plain(
     seed: int = 0,
     update: bool = True,
     act: bool = True,
+    threads: int | None = None,
 ) -> float:
-    """Runs ``steps`` env steps (one update each after ``warmup``); returns steps per second.
+    """Runs ``warmup + steps`` env steps; returns steps per second over the last ``steps``.
+
+    The first ``warmup`` steps act at random and do not update (they fill the buffer);
+    each later step acts with the policy and makes one update.
 
     The conservative agent's x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) is read from a ring of
     true states; during the first Δ steps of an episode it takes no-op actions and no tuple
     is stored (as BPQL's code). A tuple (x_k, s_k, a_k, r_k, x_{k+1}, s_{k+1}) becomes
     storable once s_{k+1} is used, Δ steps later; at an episode end the pending ones go in.
     """
+    if threads is not None:
+        torch.set_num_threads(threads)
     torch.manual_seed(seed)
     env = gym.make(env_id)
     state_dim = env.observation_space.shape[0]
@@ -147,7 +153,7 @@ def run_plain(
     aug_dim = state_dim + delay * action_dim
     agent = PlainBPQL(aug_dim, state_dim, action_dim, hidden)
     buffer = PlainBuffer(
-        steps + 1,
+        warmup + steps + 1,
         {"x": aug_dim, "s": state_dim, "a": action_dim, "r": 0, "x2": aug_dim, "s2": state_dim,
          "term": 0},
     )
@@ -158,8 +164,13 @@ def run_plain(
     pending: list[tuple] = []
     t = 0
     start = time.perf_counter()
-    for step in range(steps):
-        if t >= delay:
+    for step in range(warmup + steps):
+        if step == warmup:
+            start = time.perf_counter()
+        if t >= delay and step < warmup:
+            x = torch.cat([states[t - delay], *actions[t - delay : t]])
+            action = torch.rand(action_dim) * 2 - 1
+        elif t >= delay:
             x = torch.cat([states[t - delay], *actions[t - delay : t]])
             if act:
                 with torch.no_grad():
@@ -197,3 +208,23 @@ def run_plain(
         if update and step >= warmup and buffer.size >= batch_size:
             agent.update(buffer.sample(batch_size))
     return steps / (time.perf_counter() - start)
+
+
+def plain_update_rate(
+    augmented_dim: int, state_dim: int, action_dim: int, updates: int, batch_size: int = 256,
+    hidden: tuple[int, ...] = (256, 256), threads: int | None = None,
+) -> float:
+    """Updates per second of :class:`PlainBPQL` alone, on one fixed random batch."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    agent = PlainBPQL(augmented_dim, state_dim, action_dim, hidden)
+    batch = {"x": torch.randn(batch_size, augmented_dim), "s": torch.randn(batch_size, state_dim),
+             "a": torch.rand(batch_size, action_dim) * 2 - 1, "r": torch.randn(batch_size),
+             "x2": torch.randn(batch_size, augmented_dim),
+             "s2": torch.randn(batch_size, state_dim), "term": torch.zeros(batch_size)}
+    for _ in range(10):
+        agent.update(batch)
+    start = time.perf_counter()
+    for _ in range(updates):
+        agent.update(batch)
+    return updates / (time.perf_counter() - start)

@@ -31,13 +31,14 @@ logger: csv                 # csv | tensorboard | wandb | none
 wandb_project: torchrl_delay
 resume: true
 progress: true
-run_dir: runs/${algo.name}/${env.name}/${delay.name}/seed${seed}
+runs_root: runs
+run_dir: ${runs_root}/${algo.name}/${env.name}/${delay.name}/seed${seed}
 
 hydra:
   run:
     dir: ${run_dir}
-  sweep:
-    dir: runs
+  sweep:               # multirun: the same folders, so a re-run skips finished runs
+    dir: ${runs_root}
     subdir: ${algo.name}/${env.name}/${delay.name}/seed${seed}
   job:
     chdir: false

@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 from torchrl_delay.training import ConfigError, train, validate
 from torchrl_delay.training.checkpoint import load
+from torchrl_delay.training.evaluation import read_runs
 from torchrl_delay.training.loop import _Run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,3 +159,54 @@ def test_the_recipe_reports_a_bad_value_before_building_anything(tmp_path):
     assert out.returncode != 0
     assert "delay.high" in out.stderr + out.stdout
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_evaluate_and_plot_recipes_read_the_run_folders(tmp_path):
+    from recipes import evaluate as evaluate_recipe
+    from recipes import plot as plot_recipe
+
+    for seed in (0, 1):
+        train(_cfg(f"run_dir={tmp_path / f'seed{seed}'}", *TINY, f"seed={seed}"))
+    (tmp_path / "unfinished").mkdir()
+    (tmp_path / "unfinished" / "evaluations.json").write_text("[]")
+    result = evaluate_recipe.main([str(tmp_path / "seed0"), "--episodes", "2"])
+    assert len(result["returns"]) == 2 and result["mean"] > 0
+    out = plot_recipe.main([str(tmp_path), "--out", str(tmp_path / "curves.png")])
+    assert out.stat().st_size > 1000
+    panels = plot_recipe.curves(read_runs([tmp_path]))
+    ((_, algos),) = panels.items()
+    ((label, (steps, mean, std, seeds)),) = algos.items()
+    assert seeds == 2 and list(steps) == [100, 200] and "conservative_bpql" in label
+
+
+def test_evaluate_writes_an_mp4_when_rendering_works(tmp_path):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import gymnasium as gym
+
+        probe = gym.make("InvertedPendulum-v5", render_mode="rgb_array")
+        probe.reset(seed=0)
+        probe.render()
+        probe.close()
+    except Exception as err:  # no EGL/OSMesa on this machine
+        pytest.skip(f"MuJoCo cannot render here ({type(err).__name__}: {err})")
+    from torchrl_delay.training.evaluation import evaluate_saved_policy
+
+    train(_cfg(f"run_dir={tmp_path}", *TINY))
+    video = tmp_path / "episode.mp4"
+    returns = evaluate_saved_policy(tmp_path, episodes=1, video=video)
+    assert len(returns) == 1 and video.stat().st_size > 1000
+
+
+def test_a_multirun_sweep_with_the_joblib_launcher_skips_finished_runs_on_a_rerun(tmp_path):
+    args = [sys.executable, str(ROOT / "recipes" / "train.py"), "-m", "hydra/launcher=local",
+            f"runs_root={tmp_path}", "seed=0,1", *TINY]
+    first = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    summaries = sorted(tmp_path.rglob("summary.json"))
+    assert [p.parent.name for p in summaries] == ["seed0", "seed1"]
+    stamps = [p.stat().st_mtime_ns for p in summaries]
+    second = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert (second.stdout + second.stderr).count("nothing to do") == 2
+    assert [p.stat().st_mtime_ns for p in summaries] == stamps

@@ -1,0 +1,137 @@
+"""Environment steps per second of the train loop, one update per step, against baselines.
+
+Conservative-BPQL on HalfCheetah-v5 under uniform delays {0..5} (Δmax = 5), 256x256
+networks, batch 256, one update per collected step. Variants, interleaved repeat by
+repeat so that drift on a noisy machine hits them alike (medians reported):
+
+- ``recipe``: the train recipe's own segment loop (TorchRL Collector, DelayedObservation,
+  CausalWriter into a TensorDictReplayBuffer, BPQLLoss, one Adam, SoftUpdate), timed
+  after a warm-up that fills the buffer; no evaluation or checkpoint inside the timing.
+- ``recipe_sacloss``: the same with ``BPQLLoss(fast=False)``, i.e. TorchRL's SACLoss
+  forward, to show what the fast path buys.
+- ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
+- ``update_only``: the recipe's update alone (sample, loss, backward, Adam, soft update)
+  on the filled buffer: the floor the recipe's loop can approach.
+- ``plain_update_only``: the plain update alone on a fixed batch.
+
+    python benchmarks/train_throughput.py             # 3 repeats of 500 timed steps
+    python benchmarks/train_throughput.py --quick     # a smoke run
+
+Writes benchmarks/results/train_throughput.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+sys.path.insert(0, str(Path(__file__).parent))
+from plain_bpql import plain_update_rate, run_plain
+
+from torchrl_delay.training.loop import _Run, _segment
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).parent / "results"
+
+
+def recipe_config(steps: int, warmup: int, threads: int) -> dict:
+    overrides = [
+        "algo=conservative_bpql", "env=half_cheetah", "delay=uniform", "delay.high=5",
+        "experiment=paper", f"total_frames={warmup + steps}", f"init_random_frames={warmup}",
+        f"update_after={warmup}", f"checkpoint_every={warmup}", "eval_every=1000000000",
+        "logger=none", "progress=false", f"threads={threads}", "run_dir=/tmp/unused",
+        "buffer_size=100000",
+    ]
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
+    return cfg
+
+
+def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True) -> tuple[float, float]:
+    """(steps/s of the recipe's loop after warm-up, updates/s of its update alone)."""
+    cfg = recipe_config(steps, warmup, threads)
+    torch.set_num_threads(threads)
+    run = _Run(cfg)
+    run.loss.fast = fast
+    _segment(run, cfg, None, None)  # warm-up: random actions, no update
+    cfg["checkpoint_every"] = steps  # the timed segment: exactly `steps` frames
+    start = time.perf_counter()
+    _segment(run, cfg, None, None)
+    loop_rate = steps / (time.perf_counter() - start)
+    start = time.perf_counter()
+    run.update(steps)
+    update_rate = steps / (time.perf_counter() - start)
+    return loop_rate, update_rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=500, help="timed steps per repeat")
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--name", default="train_throughput")
+    args = parser.parse_args()
+    if args.quick:
+        args.steps, args.warmup, args.repeats = 100, 300, 1
+    rates: dict[str, list[float]] = {k: [] for k in (
+        "recipe", "recipe_sacloss", "plain", "update_only", "plain_update_only")}
+    for repeat in range(args.repeats):
+        loop, update = recipe_rate(args.steps, args.warmup, args.threads, fast=True)
+        rates["recipe"].append(loop)
+        rates["update_only"].append(update)
+        loop_slow, _ = recipe_rate(args.steps, args.warmup, args.threads, fast=False)
+        rates["recipe_sacloss"].append(loop_slow)
+        rates["plain"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
+                                        threads=args.threads))
+        rates["plain_update_only"].append(
+            plain_update_rate(17 + 5 * 6, 17, 6, args.steps, threads=args.threads))
+        print(f"repeat {repeat}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
+              flush=True)
+    rows = [{"variant": k, "steps_per_s": statistics.median(v),
+             "ms_per_step": 1e3 / statistics.median(v), "repeats": v} for k, v in rates.items()]
+    by = {r["variant"]: r["steps_per_s"] for r in rows}
+    result = {
+        "benchmark": "train_throughput", "env": "HalfCheetah-v5", "max_delay": 5,
+        "hidden": [256, 256], "batch_size": 256, "updates_per_step": 1,
+        "threads": args.threads, "steps": args.steps, "warmup": args.warmup,
+        "repeats": args.repeats, "torch": torch.__version__, "machine": platform.processor()
+        or platform.machine(), "device": "cpu", "rows": rows,
+        "ratios": {
+            "recipe / plain": by["recipe"] / by["plain"],
+            "recipe / update_only": by["recipe"] / by["update_only"],
+            "recipe_sacloss / plain": by["recipe_sacloss"] / by["plain"],
+        },
+    }
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = [
+        f"# Train throughput: HalfCheetah-v5, Δmax = 5, 256x256, batch 256, 1 update/step, "
+        f"{args.threads} thread(s), CPU",
+        "",
+        f"Median of {args.repeats} repeats of {args.steps} timed steps "
+        f"(`python benchmarks/train_throughput.py`).",
+        "",
+        "| variant | steps/s | ms/step |",
+        "|---|---:|---:|",
+        *[f"| {r['variant']} | {r['steps_per_s']:.1f} | {r['ms_per_step']:.2f} |" for r in rows],
+        "",
+        *[f"- {name}: {value:.3f}" for name, value in result["ratios"].items()],
+        "",
+    ]
+    (RESULTS / f"{args.name}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
