@@ -177,6 +177,7 @@ def test_evaluate_and_plot_recipes_read_the_run_folders(tmp_path):
     ((_, algos),) = panels.items()
     ((label, (steps, mean, std, seeds)),) = algos.items()
     assert seeds == 2 and list(steps) == [100, 200] and "conservative_bpql" in label
+    assert mean.shape == std.shape == (2,) and (std >= 0).all()
 
 
 def test_evaluate_writes_an_mp4_when_rendering_works(tmp_path):
