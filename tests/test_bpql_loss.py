@@ -252,3 +252,24 @@ def test_fast_path_falls_back_for_other_value_estimators():
     assert loss.uses_fast_path
     loss.make_value_estimator(ValueEstimators.TDLambda, gamma=0.9, lmbda=0.9)
     assert not loss.uses_fast_path
+
+
+@pytest.mark.parametrize("mode", ["random", "deterministic"])
+def test_fast_actor_acts_exactly_as_the_probabilistic_actor(mode):
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_delay.models import FastTanhActor
+
+    spec = Bounded(torch.full((A,), -2.0), torch.full((A,), 3.0), shape=(A,))
+    actor = make_actor("augmented_state", X, spec, (16,))
+    fast = FastTanhActor(actor)
+    td = TensorDict({"augmented_state": torch.randn(B, X)}, [B])
+    with set_exploration_type(ExplorationType(mode)), torch.no_grad():
+        torch.manual_seed(5)
+        expected = actor(td.clone())["action"]
+        torch.manual_seed(5)
+        got = fast(td.clone())["action"]
+    torch.testing.assert_close(got, expected)
+    assert set(dict(fast.named_parameters())) == {
+        f"actor.{name}" for name, _ in actor.named_parameters()}

@@ -13,13 +13,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import TensorSpec
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["LocScale", "make_actor", "make_qvalue"]
+from torchrl_delay.objectives._fast import TanhGaussian
+
+__all__ = ["FastTanhActor", "LocScale", "make_actor", "make_qvalue"]
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
@@ -92,3 +96,33 @@ def make_qvalue(
         in_keys=[*state_keys, action_key],
         out_keys=["state_action_value"],
     )
+
+
+class FastTanhActor(TensorDictModuleBase):
+    """The policy of a :func:`make_actor` actor, acting without a distribution object.
+
+    Same parameters (shared, not copied), same actions as the ``ProbabilisticActor``: a
+    reparameterised tanh-Gaussian sample under ``ExplorationType.RANDOM`` (the collector's
+    mode), the squashed location under ``DETERMINISTIC``. Building TorchRL's
+    ``TanhNormal`` for every environment step cost about as much as the step itself.
+    """
+
+    def __init__(self, actor: ProbabilisticActor) -> None:
+        super().__init__()
+        in_key = actor.module[0].in_keys[0]
+        self._head = TanhGaussian.from_actor(actor, in_key)
+        if self._head is None:
+            raise ValueError("actor: FastTanhActor takes the actors make_actor builds")
+        self.actor = actor
+        self.in_keys = [in_key]
+        self.out_keys = [actor.out_keys[-1]]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        inputs = tensordict.get(self.in_keys[0])
+        mode = exploration_type()
+        if mode is not None and mode != ExplorationType.RANDOM:  # mode, median, mean, det.
+            action = self._head.mode(inputs)
+        else:
+            action, _ = self._head.sample(inputs)
+        tensordict.set(self.out_keys[0], action)
+        return tensordict

@@ -102,6 +102,12 @@ class TanhGaussian:
         high = torch.as_tensor(kwargs.get("high", 1.0), dtype=torch.float32)
         return cls(net.module, low, high)
 
+    def mode(self, inputs: torch.Tensor) -> torch.Tensor:
+        """TanhNormal's deterministic sample: the squashed location."""
+        loc, _ = self.params_module(inputs)
+        limit = 1.0 - torch.finfo(loc.dtype).resolution
+        return self.shift + self.half_range * loc.tanh().clamp(-limit, limit)
+
     def sample(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, log π(action | inputs)), differentiable in the actor's parameters."""
         loc, scale = self.params_module(inputs)
