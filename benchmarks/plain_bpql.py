@@ -42,6 +42,7 @@ class PlainBPQL:
         gamma: float = 0.99,
         tau: float = 0.005,
         alpha_init: float = 0.2,
+        fused_adam: bool = False,
     ) -> None:
         self.actor = mlp(augmented_dim, 2 * action_dim, hidden)
         self.critics = nn.ModuleList(mlp(state_dim + action_dim, 1, hidden) for _ in range(2))
@@ -52,9 +53,10 @@ class PlainBPQL:
         self.target_critics.requires_grad_(False)
         self.log_alpha = torch.tensor(math.log(alpha_init), requires_grad=True)
         self.target_entropy = -float(action_dim)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=lr)
+        adam = {"lr": lr, "fused": True} if fused_adam else {"lr": lr}
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), **adam)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), **adam)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], **adam)
         self.gamma, self.tau = gamma, tau
 
     def sample(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -133,6 +135,7 @@ def run_plain(
     update: bool = True,
     act: bool = True,
     threads: int | None = None,
+    fused_adam: bool = False,
 ) -> float:
     """Runs ``warmup + steps`` env steps; returns steps per second over the last ``steps``.
 
@@ -151,7 +154,7 @@ def run_plain(
     state_dim = env.observation_space.shape[0]
     action_dim = env.action_space.shape[0]
     aug_dim = state_dim + delay * action_dim
-    agent = PlainBPQL(aug_dim, state_dim, action_dim, hidden)
+    agent = PlainBPQL(aug_dim, state_dim, action_dim, hidden, fused_adam=fused_adam)
     buffer = PlainBuffer(
         warmup + steps + 1,
         {"x": aug_dim, "s": state_dim, "a": action_dim, "r": 0, "x2": aug_dim, "s2": state_dim,

@@ -10,6 +10,8 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
 - ``recipe_sacloss``: the same with ``BPQLLoss(fast=False)``, i.e. TorchRL's SACLoss
   forward, to show what the fast path buys.
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
+- ``plain_fused_adam``: the same with ``Adam(fused=True)``, which the recipe uses: what
+  the plain loop would reach with that one change.
 - ``update_only``: the recipe's update alone (sample, loss, backward, Adam, soft update)
   on the filled buffer: the floor the recipe's loop can approach.
 - ``plain_update_only``: the plain update alone on a fixed batch.
@@ -85,7 +87,8 @@ def main() -> None:
     if args.quick:
         args.steps, args.warmup, args.repeats = 100, 300, 1
     rates: dict[str, list[float]] = {k: [] for k in (
-        "recipe", "recipe_sacloss", "plain", "update_only", "plain_update_only")}
+        "recipe", "recipe_sacloss", "plain", "plain_fused_adam", "update_only",
+        "plain_update_only")}
     for repeat in range(args.repeats):
         loop, update = recipe_rate(args.steps, args.warmup, args.threads, fast=True)
         rates["recipe"].append(loop)
@@ -94,6 +97,8 @@ def main() -> None:
         rates["recipe_sacloss"].append(loop_slow)
         rates["plain"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
                                         threads=args.threads))
+        rates["plain_fused_adam"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
+                                                   threads=args.threads, fused_adam=True))
         rates["plain_update_only"].append(
             plain_update_rate(17 + 5 * 6, 17, 6, args.steps, threads=args.threads))
         print(f"repeat {repeat}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
@@ -111,6 +116,7 @@ def main() -> None:
             "recipe / plain": by["recipe"] / by["plain"],
             "recipe / update_only": by["recipe"] / by["update_only"],
             "recipe_sacloss / plain": by["recipe_sacloss"] / by["plain"],
+            "recipe / plain_fused_adam": by["recipe"] / by["plain_fused_adam"],
         },
     }
     RESULTS.mkdir(exist_ok=True)

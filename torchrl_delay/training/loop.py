@@ -273,7 +273,8 @@ def _summary(run: _Run, cfg: Mapping) -> dict[str, Any]:
     return {
         "finished": True,
         "algo": cfg["algo"]["name"], "env": cfg["env"]["id"], "delay": dict(cfg["delay"]),
-        "max_delay": max_delay_of(cfg["delay"]), "seed": run.seed,
+        "max_delay": 0 if run.algo.view == "none" else max_delay_of(cfg["delay"]),
+        "seed": run.seed,
         "frames": run.frames, "updates": run.updates, "episodes": run.episodes,
         "final_eval_return": None if last is None else last["mean"],
         "final_eval_std": None if last is None else last["std"],
