@@ -12,6 +12,9 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
 - ``plain_fused_adam``: the same with ``Adam(fused=True)``, which the recipe uses: what
   the plain loop would reach with that one change.
+- ``trainer``: the same pieces (collector, CausalWriter, buffer, BPQLLoss, Adam,
+  SoftUpdate) driven by ``torchrl.trainers.Trainer`` and its hooks instead of the recipe's
+  loop: what choosing the Trainer would cost.
 - ``update_only``: the recipe's update alone (sample, loss, backward, Adam, soft update)
   on the filled buffer: the floor the recipe's loop can approach.
 - ``plain_update_only``: the plain update alone on a fixed batch.
@@ -75,6 +78,43 @@ def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True) -> tup
     return loop_rate, update_rate
 
 
+def trainer_rate(steps: int, warmup: int, threads: int) -> float:
+    """Steps/s of ``torchrl.trainers.Trainer`` over the recipe's own objects, after warm-up."""
+    from tensordict import TensorDictBase
+    from torchrl.collectors import Collector
+    from torchrl.envs import ExplorationType
+    from torchrl.trainers import Trainer
+
+    cfg = recipe_config(steps, warmup, threads)
+    torch.set_num_threads(threads)
+    run = _Run(cfg)
+    _segment(run, cfg, None, None)  # the same warm-up as the recipe's
+    collector = Collector(
+        run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=steps,
+        exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,
+    )
+    trainer = Trainer(
+        collector=collector, total_frames=steps, frame_skip=1,
+        optim_steps_per_batch=cfg["frames_per_batch"], loss_module=run.loss,
+        optimizer=run.optimizer, clip_grad_norm=False, progress_bar=False, logger=None,
+        save_trainer_file=None, log_interval=10**9,
+    )
+
+    def write_causally(batch: TensorDictBase) -> TensorDictBase:
+        run.writer.extend(batch)
+        return batch
+
+    def sample(batch: TensorDictBase) -> TensorDictBase:
+        return run.buffer.sample()
+
+    trainer.register_op("batch_process", write_causally)
+    trainer.register_op("process_optim_batch", sample)
+    trainer.register_op("post_optim", run.updater.step)
+    start = time.perf_counter()
+    trainer.train()
+    return steps / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500, help="timed steps per repeat")
@@ -87,7 +127,7 @@ def main() -> None:
     if args.quick:
         args.steps, args.warmup, args.repeats = 100, 300, 1
     rates: dict[str, list[float]] = {k: [] for k in (
-        "recipe", "recipe_sacloss", "plain", "plain_fused_adam", "update_only",
+        "recipe", "recipe_sacloss", "trainer", "plain", "plain_fused_adam", "update_only",
         "plain_update_only")}
     for repeat in range(args.repeats):
         loop, update = recipe_rate(args.steps, args.warmup, args.threads, fast=True)
@@ -95,6 +135,7 @@ def main() -> None:
         rates["update_only"].append(update)
         loop_slow, _ = recipe_rate(args.steps, args.warmup, args.threads, fast=False)
         rates["recipe_sacloss"].append(loop_slow)
+        rates["trainer"].append(trainer_rate(args.steps, args.warmup, args.threads))
         rates["plain"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
                                         threads=args.threads))
         rates["plain_fused_adam"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
@@ -117,6 +158,7 @@ def main() -> None:
             "recipe / update_only": by["recipe"] / by["update_only"],
             "recipe_sacloss / plain": by["recipe_sacloss"] / by["plain"],
             "recipe / plain_fused_adam": by["recipe"] / by["plain_fused_adam"],
+            "trainer / recipe": by["trainer"] / by["recipe"],
         },
     }
     RESULTS.mkdir(exist_ok=True)
