@@ -100,11 +100,15 @@ def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp
         if isinstance(value, torch.Tensor):
             assert torch.equal(stored[key], value)
 
+    (killed / "checkpoint.pt.tmp").write_bytes(b"half-written")  # killed mid-write, say
     resumed = train(_cfg(f"run_dir={killed}", *args))
     assert resumed["frames"] == whole["frames"] == 600
     assert resumed["updates"] == whole["updates"]
     assert resumed["replay"] == whole["replay"]
     assert [e["mean"] for e in resumed["evaluations"]] == [e["mean"] for e in whole["evaluations"]]
+    for name in ("eval/return.csv", "loss_qvalue.csv"):
+        rows = lambda run: (tmp_path / run / "logs" / "scalars" / name).read_text()  # noqa: E731
+        assert rows("killed") == rows("whole"), name  # no step logged twice
     a = load(tmp_path / "whole" / "checkpoint.pt")["loss"]
     b = load(killed / "checkpoint.pt")["loss"]
     assert a.keys() == b.keys()

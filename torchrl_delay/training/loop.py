@@ -188,6 +188,8 @@ def train(cfg: Mapping) -> dict[str, Any]:
     atomic_write_json({**cfg, "git_commit": _git_commit()}, run_dir / "config.json")
     if checkpoint_path.exists():
         run.load_state_dict(load(checkpoint_path))
+        _drop_csv_rows_after(run_dir / "logs", run.frames)
+        atomic_write_json(run.evaluations, run_dir / "evaluations.json")
         print(f"{run_dir}: resumed at {run.frames} frames")
     logger = _make_logger(cfg, run_dir)
     progress = _progress(cfg, run.frames)
@@ -204,6 +206,18 @@ def train(cfg: Mapping) -> dict[str, Any]:
                     run_dir / "policy.pt")
     atomic_write_json(summary, summary_path)
     return summary
+
+
+def _drop_csv_rows_after(log_dir: Path, frames: int) -> None:
+    """Forgets what the CSV logger wrote after the checkpoint (the resumed run rewrites it).
+
+    TorchRL's CSVLogger appends ``step,value`` rows; without this, the steps between the
+    checkpoint and the kill would appear twice.
+    """
+    for path in log_dir.rglob("*.csv"):
+        kept = [line for line in path.read_text().splitlines()
+                if line and int(float(line.split(",", 1)[0])) <= frames]
+        path.write_text("".join(f"{line}\n" for line in kept))
 
 
 def _progress(cfg: Mapping, initial: int):
