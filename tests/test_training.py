@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
-from torchrl_delay.training import ConfigError, train, validate
+from torchrl_delay.training import ALGORITHMS, ConfigError, train, validate
 from torchrl_delay.training.checkpoint import load
 from torchrl_delay.training.evaluation import read_runs
 from torchrl_delay.training.loop import _Run
@@ -106,9 +106,10 @@ def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp
     assert resumed["updates"] == whole["updates"]
     assert resumed["replay"] == whole["replay"]
     assert [e["mean"] for e in resumed["evaluations"]] == [e["mean"] for e in whole["evaluations"]]
-    for name in ("eval/return.csv", "loss_qvalue.csv"):
-        rows = lambda run: (tmp_path / run / "logs" / "scalars" / name).read_text()  # noqa: E731
-        assert rows("killed") == rows("whole"), name  # no step logged twice
+    for name in ("eval/return.csv", "loss_qvalue.csv"):  # no step logged twice
+        rows = [(tmp_path / run / "logs" / "scalars" / name).read_text()
+                for run in ("killed", "whole")]
+        assert rows[0] == rows[1] != "", name
     a = load(tmp_path / "whole" / "checkpoint.pt")["loss"]
     b = load(killed / "checkpoint.pt")["loss"]
     assert a.keys() == b.keys()
@@ -215,3 +216,10 @@ def test_a_multirun_sweep_with_the_joblib_launcher_skips_finished_runs_on_a_reru
     assert second.returncode == 0, second.stderr[-2000:]
     assert (second.stdout + second.stderr).count("nothing to do") == 2
     assert [p.stat().st_mtime_ns for p in summaries] == stamps
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_each_algo_config_file_is_the_agent_the_registry_names(algo):
+    cfg = _cfg(f"algo={algo}")
+    assert validate(cfg) == ALGORITHMS[algo]
+    assert {p.stem for p in (ROOT / "configs" / "algo").glob("*.yaml")} == set(ALGORITHMS)
