@@ -32,11 +32,14 @@ def test_theory_guidance_prints_the_bounds_and_the_exact_gap():
     assert "J_meta =" in out and "gap =" in out
 
 
-def test_readme_example_runs():
+def test_readme_examples_run():
     readme = (ROOT / "README.md").read_text()
-    code = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    blocks = [part.split("```", 1)[0] for part in readme.split("```python\n")[1:]]
+    assert len(blocks) == 2
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)
+    for code in blocks:  # in order, in one namespace, as a reader would
+        exec(compile(code, "README.md", "exec"), namespace)
+    assert namespace["terms"]["loss_qvalue"].isfinite() and namespace["loss"].uses_fast_path
     rollout = namespace["rollout"]
     assert rollout["augmented_state"].shape == (100, 17 + 5 * 6)
     assert (rollout["observation"][:5] == 0).all() and (rollout["observation"][5:] != 0).any()

@@ -16,7 +16,10 @@ from torchrl_delay.delays import (
     TruncatedPoissonDelay,
     UniformDelay,
 )
+from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
+from torchrl_delay.objectives import BPQLLoss
 from torchrl_delay.policy_keys import check_policy_keys, true_state_keys
+from torchrl_delay.replay import CausalWriter
 from torchrl_delay.transforms import (
     ConservativeRule,
     DelayedAction,
@@ -29,6 +32,8 @@ from torchrl_delay.transforms import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "BPQLLoss",
+    "CausalWriter",
     "ConservativeRule",
     "ConstantDelay",
     "CorrelatedDelay",
@@ -36,6 +41,7 @@ __all__ = [
     "DelayedAction",
     "DelayedObservation",
     "EmpiricalDelay",
+    "FastTanhActor",
     "LateStateError",
     "LatestRule",
     "LogNormalDelay",
@@ -47,6 +53,8 @@ __all__ = [
     "conservative_agent",
     "constant_delay_agent",
     "latest_agent",
+    "make_actor",
+    "make_qvalue",
     "normal_agent",
     "true_state_keys",
 ]
