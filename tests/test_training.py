@@ -223,3 +223,16 @@ def test_each_algo_config_file_is_the_agent_the_registry_names(algo):
     cfg = _cfg(f"algo={algo}")
     assert validate(cfg) == ALGORITHMS[algo]
     assert {p.stem for p in (ROOT / "configs" / "algo").glob("*.yaml")} == set(ALGORITHMS)
+
+
+def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delta_max_5():
+    cfg = _cfg()
+    assert cfg["algo"]["name"] == "conservative_bpql"
+    assert cfg["env"]["id"] == "InvertedPendulum-v5"
+    assert cfg["delay"]["kind"] == "uniform"
+    assert (cfg["delay"]["low"], cfg["delay"]["high"]) == (0, 5)
+    assert "recipes/train.py" in (ROOT / "README.md").read_text().splitlines()[3]
+    paper = _cfg("experiment=paper")  # the quick job changes only what its file says
+    assert (paper["hidden"], paper["lr"], paper["total_frames"]) == ([256, 256], 3e-4, 1_000_000)
+    assert (paper["batch_size"], paper["gamma"], paper["tau"], paper["alpha_init"]) == (
+        256, 0.99, 0.005, 0.2)

@@ -5,7 +5,7 @@
 # smaller networks and a larger learning rate. With lr 3e-4, 64x64 networks had not
 # balanced the pole after 15k steps and 128x128 ones needed 20k; with 1e-3, 64x64 ones
 # did at 10k. `experiment=paper` undoes all of it.
-total_frames: 15000
+total_frames: 20000
 init_random_frames: 2000
 update_after: 1000
 hidden: [64, 64]
