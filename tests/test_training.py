@@ -149,6 +149,16 @@ def test_bad_config_values_fail_at_start_naming_the_key(override, key, tmp_path)
         validate(cfg)
 
 
+def test_a_logger_whose_package_is_missing_fails_at_start(tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "wandb" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"logger: 'wandb' needs the wandb package"):
+        validate(_cfg(f"run_dir={tmp_path}", "logger=wandb"))
+
+
 def test_unknown_algorithm_or_env_config_fails_naming_the_group():
     with pytest.raises(HydraException, match="algo"):
         _cfg("algo=nope")

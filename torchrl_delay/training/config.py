@@ -7,6 +7,7 @@ built, with a message naming the key and the allowed values.
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -159,4 +160,10 @@ def validate(cfg: Mapping) -> Algorithm:
         _fail("hidden", hidden, "a non-empty list of positive integers")
     if cfg["logger"] not in LOGGERS:
         _fail("logger", cfg["logger"], ", ".join(LOGGERS))
+    package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(cfg["logger"])
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ConfigError(
+            f"logger: {cfg['logger']!r} needs the {package} package, which is not installed "
+            f"(pip install -e .[{package}]); or use logger=csv"
+        )
     return spec
