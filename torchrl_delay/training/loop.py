@@ -8,10 +8,11 @@ starts from the same seeds either way, takes exactly the path an uninterrupted r
 The cost is one extra episode cut every ``checkpoint_every`` frames, counted as a
 truncation, never a termination.
 
-Why a plain loop and not ``torchrl.trainers.Trainer``: see the README's "Training"
-section (the Trainer keeps one optimiser and one collector for the whole run, so it
-cannot restart segments from derived seeds; this loop is about 80 lines and its hot path
-is the update).
+Why a plain loop and not ``torchrl.trainers.Trainer``: the Trainer keeps one collector for
+the whole run, so it cannot restart segments from derived seeds, and its checkpoint would
+miss the causal writer's pending transitions. Over the same objects it also measured 2 %
+slower (``benchmarks/train_throughput.py``). The pieces are TorchRL's all the same:
+``Collector``, ``TensorDictReplayBuffer``, ``SoftUpdate`` and its loggers.
 """
 
 from __future__ import annotations
