@@ -76,7 +76,7 @@ def _kill_after_first_checkpoint(cfg_args: list[str], run_dir: Path) -> None:
     checkpoint = run_dir / "checkpoint.pt"
     deadline = time.time() + 120
     while not checkpoint.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.05)
+        time.sleep(0.01)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
