@@ -246,3 +246,28 @@ def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delt
     assert (paper["hidden"], paper["lr"], paper["total_frames"]) == ([256, 256], 3e-4, 1_000_000)
     assert (paper["batch_size"], paper["gamma"], paper["tau"], paper["alpha_init"]) == (
         256, 0.99, 0.005, 0.2)
+
+
+def test_conservative_bpql_under_random_delays_trains_exactly_as_bpql_under_constant_delay(
+    tmp_path,
+):
+    """Proposition 3.1 at the level of a whole training run: same seed, same parameters."""
+    runs = {}
+    cases = {
+        "constant 5": ["algo=bpql"],
+        "uniform 0-5": ["algo=conservative_bpql"],
+        "uniform 3-5": ["algo=conservative_bpql", "delay.low=3"],
+        "uniform 0-4": ["algo=conservative_bpql", "delay.high=4"],  # Δmax = 4: a control
+    }
+    for name, overrides in cases.items():
+        folder = tmp_path / name.replace(" ", "_")
+        summary = train(_cfg(f"run_dir={folder}", *overrides, *TINY))
+        runs[name] = ([e["returns"] for e in summary["evaluations"]], summary["replay"],
+                      load(folder / "checkpoint.pt")["loss"])
+
+    def same(a, b):
+        return runs[a][:2] == runs[b][:2] and all(
+            torch.equal(value, runs[b][2][key]) for key, value in runs[a][2].items())
+
+    assert same("constant 5", "uniform 0-5") and same("constant 5", "uniform 3-5")
+    assert not same("constant 5", "uniform 0-4")
