@@ -19,8 +19,9 @@ from torchrl_delay.training import train
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     summary = train(OmegaConf.to_container(cfg, resolve=True))
-    print(f"{summary['algo']} on {summary['env']}: {summary['frames']} frames, "
-          f"final evaluation return {summary['final_eval_return']:.1f}, "
+    final = summary["final_eval_return"]
+    final = "no evaluation" if final is None else f"final evaluation return {final:.1f}"
+    print(f"{summary['algo']} on {summary['env']}: {summary['frames']} frames, {final}, "
           f"run folder {cfg.run_dir}")
 
 
