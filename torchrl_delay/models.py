@@ -21,7 +21,7 @@ from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-from torchrl_delay.objectives._fast import TanhGaussian
+from torchrl_delay.objectives._fast import ConcatInputs, TanhGaussian
 
 __all__ = ["FastTanhActor", "LocScale", "make_actor", "make_qvalue"]
 
@@ -34,15 +34,6 @@ class LocScale(nn.Module):
     def forward(self, params: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc, log_std = params.chunk(2, -1)
         return loc, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
-
-
-class _ConcatInputs(nn.Module):
-    def __init__(self, net: nn.Module) -> None:
-        super().__init__()
-        self.net = net
-
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat(inputs, -1))
 
 
 def _mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> MLP:
@@ -92,7 +83,7 @@ def make_qvalue(
     ``in_features`` counts the state features and the action's together.
     """
     return ValueOperator(
-        _ConcatInputs(_mlp(in_features, 1, hidden)),
+        ConcatInputs(_mlp(in_features, 1, hidden)),
         in_keys=[*state_keys, action_key],
         out_keys=["state_action_value"],
     )

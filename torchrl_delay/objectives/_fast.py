@@ -24,15 +24,26 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import TanhNormal
 
-__all__ = ["StackedMLP", "TanhGaussian"]
+__all__ = ["ConcatInputs", "StackedMLP", "TanhGaussian"]
+
+
+class ConcatInputs(nn.Module):
+    """Runs ``net`` on the concatenation of its inputs (Q(s, a) over [s, a])."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat(inputs, -1))
 
 
 class StackedMLP:
     """N critics with stacked parameters, evaluated as batched matrix products.
 
-    Supports a TensorDictModule over an ``nn.Module`` with a ``net`` attribute that is an
-    ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free activations, reading the
-    concatenation of its inputs in ``in_keys`` order (what ``make_qvalue`` builds).
+    Supports a TensorDictModule over a :class:`ConcatInputs` whose ``net`` is an
+    ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free activations (what
+    ``make_qvalue`` builds).
     """
 
     def __init__(self, layers: list[tuple[tuple[str, ...], tuple[str, ...]] | nn.Module]):
@@ -40,8 +51,10 @@ class StackedMLP:
 
     @classmethod
     def from_module(cls, module: TensorDictModule, prefix: tuple[str, ...] = ("module",)):
-        net = getattr(module.module, "net", None)
-        if not isinstance(net, nn.Sequential) or type(module.module).__name__ != "_ConcatInputs":
+        if not isinstance(module.module, ConcatInputs):
+            return None
+        net = module.module.net
+        if not isinstance(net, nn.Sequential):
             return None
         layers: list = []
         for name, child in net.named_children():
@@ -80,7 +93,6 @@ class TanhGaussian:
         self.shift = (high + low) / 2
         self.half_range = (high - low) / 2
         self.log_half_range = self.half_range.log()
-        self.eps = None
 
     @classmethod
     def from_actor(cls, actor, in_key):

@@ -138,7 +138,6 @@ class BPQLLoss(SACLoss):
             self.fast and self._critics is not None and self._policy is not None
             and isinstance(self._value_estimator, TD0Estimator)
             and self.reduction in ("mean", "sum")
-            and self.tensor_keys.action not in (self.tensor_keys.state,)
             and len(self.qvalue_network.in_keys) == 2
             and self.qvalue_network.in_keys[1] == self.tensor_keys.action
         )

@@ -58,12 +58,11 @@ def make_env(
 def delay_transform(delay: Mapping, algo: Algorithm) -> DelayedObservation | None:
     if algo.view == "none":
         return None
-    process = delay_process(delay)
     if algo.view == "constant":
         return constant_delay_agent(max_delay_of(delay))
     if algo.view == "normal":
-        return normal_agent(process)
-    return conservative_agent(process)
+        return normal_agent(delay_process(delay))
+    return conservative_agent(delay_process(delay))
 
 
 def seed_env(env: EnvBase, seed: int) -> None:

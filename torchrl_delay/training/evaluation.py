@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.envs.utils import step_mdp
 
-from torchrl_delay.training.builders import make_env, make_loss, seed_env
+from torchrl_delay.models import FastTanhActor
+from torchrl_delay.training.builders import make_env, make_loss
 from torchrl_delay.training.config import validate
+from torchrl_delay.training.loop import evaluate
 
 __all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
 
@@ -49,22 +49,15 @@ def evaluate_saved_policy(
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")
     cfg, env, actor = load_policy(run_dir, render=video is not None)
-    max_steps = cfg["env"].get("max_episode_steps") or 1000
-    returns, frames = [], []
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for episode in range(episodes):
-            seed_env(env, seed + episode)
-            td = env.reset()
-            total = 0.0
-            for _ in range(max_steps):
-                td = env.step(actor(td))
-                if video is not None and episode == 0:
-                    frames.append(env.base_env._env.render())
-                total += float(td["next", "reward"].sum())
-                if bool(td["next", "done"].any()):
-                    break
-                td = step_mdp(td)
-            returns.append(total)
+    frames: list = []
+
+    def record(episode: int, env) -> None:
+        if episode == 0:
+            frames.append(env.base_env._env.render())
+
+    returns = evaluate(env, FastTanhActor(actor), episodes, seed,
+                       cfg["env"].get("max_episode_steps") or 1000,
+                       on_step=None if video is None else record)
     if video is not None:
         import imageio.v2 as imageio
 

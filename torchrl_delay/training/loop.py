@@ -21,7 +21,7 @@ import hashlib
 import json
 import subprocess
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -54,13 +54,20 @@ def derived_seed(seed: int, *tags: Any) -> int:
     return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16)
 
 
-def evaluate(env: EnvBase, policy, episodes: int, seed: int, max_steps: int) -> list[float]:
-    """Undiscounted returns of ``episodes`` deterministic episodes under the env's delays."""
+def evaluate(
+    env: EnvBase, policy, episodes: int, seed: int, max_steps: int,
+    on_step: Callable[[int, EnvBase], None] | None = None,
+) -> list[float]:
+    """Undiscounted returns of ``episodes`` deterministic episodes under the env's delays.
+
+    ``on_step(episode, env)`` runs after every step (e.g. to render a frame).
+    """
     returns = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for episode in range(episodes):
             seed_env(env, derived_seed(seed, "episode", episode))
-            rollout = env.rollout(max_steps, policy, break_when_any_done=True)
+            callback = None if on_step is None else (lambda e, _td, k=episode: on_step(k, e))
+            rollout = env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
             returns.append(float(rollout["next", "reward"].sum()))
     return returns
 
