@@ -76,6 +76,31 @@ def test_a_job_that_cannot_fit_the_time_left_is_not_started(tmp_path, capsys):
     assert not job.run_dir.exists()
 
 
+def test_a_job_another_process_is_training_is_skipped_not_shared(tmp_path, capsys):
+    from torchrl_delay.training.run_lock import hold_run_lock
+
+    job = _tiny_job(tmp_path, "sac")
+    with hold_run_lock(job.run_dir):
+        assert sweep._status(job, tmp_path / "results") == "running"
+        assert sweep.run([job], tmp_path / "results", parallel=1, minutes=None) == 0
+    out = capsys.readouterr().out
+    assert "skipped (another process is training it)" in out and "started" not in out
+    assert "0 of 1 jobs done; 0 to run" in out
+    assert sorted(p.name for p in job.run_dir.iterdir()) == ["run.lock"]
+
+
+def test_a_resumable_job_is_estimated_by_the_frames_it_has_left(tmp_path):
+    job = _tiny_job(tmp_path, "sac")
+    job.frames = 30_000
+    rates = {(job.env_id, "learning"): 100.0}
+    assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 300 + 30)
+    job.run_dir.mkdir(parents=True)
+    (job.run_dir / "progress.json").write_text(json.dumps({"frames": 20_000}))
+    assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 300 + 30)  # no checkpoint
+    (job.run_dir / "checkpoint.pt").write_bytes(b"")
+    assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 100 + 30)
+
+
 def test_an_unfinished_run_is_never_exported(tmp_path):
     run_dir = tmp_path / "runs" / "sac" / "x" / "none" / "seed0"
     run_dir.mkdir(parents=True)

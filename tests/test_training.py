@@ -20,6 +20,7 @@ from torchrl_delay.training import ALGORITHMS, ConfigError, train, validate
 from torchrl_delay.training.checkpoint import load
 from torchrl_delay.training.evaluation import read_runs
 from torchrl_delay.training.loop import _Run
+from torchrl_delay.training.run_lock import run_lock_holder
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -43,6 +44,9 @@ def test_every_agent_trains_and_fills_its_run_folder(algo, tmp_path):
     assert summary["finished"] and summary["frames"] == 200 and summary["algo"] == algo
     files = {p.name for p in tmp_path.iterdir()}
     assert {"config.json", "evaluations.json", "checkpoint.pt", "summary.json"} <= files
+    assert json.loads((tmp_path / "progress.json").read_text()) == {
+        "frames": 200, "total_frames": 200}
+    assert run_lock_holder(tmp_path) is None  # released when train returns
     assert [e["frames"] for e in json.loads((tmp_path / "evaluations.json").read_text())] == [
         100, 200]
     config = json.loads((tmp_path / "config.json").read_text())

@@ -12,15 +12,18 @@ experiments (Hydra's launcher waits for a whole multirun before the next one sta
 Resumable by construction: a job whose result file exists is skipped; a job whose run
 folder has a checkpoint resumes from it (the train recipe's exact resume); a finished run
 is exported to its result file as soon as it ends. Killing this script (or the machine)
-loses at most each running job's steps since its last checkpoint. With ``--minutes``, a job
-is started only if its estimated duration (from the finished runs' measured speed) fits in
-what is left, so a session's last minutes go to short jobs rather than to lost work.
+loses at most each running job's steps since its last checkpoint. A job another process is
+training (its run folder's lock is held) is skipped, so two queues never share a run. With
+``--minutes``, a job is started only if its estimated duration (the frames it has left, at
+the finished runs' measured speed) fits in what is left, so a session's last minutes go to
+short jobs rather than to lost work.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import signal
 import statistics
 import subprocess
@@ -32,6 +35,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 from store import REPO, RESULTS, export_run, finished_summary, load_results, result_path
+
+from torchrl_delay.training.loop import PROGRESS_NAME
+from torchrl_delay.training.run_lock import run_lock_holder
 
 CONFIGS = REPO / "configs"
 #: steps/s assumed before any run of the kind has finished (measured: 42 steps/s for
@@ -108,14 +114,26 @@ def measured_rates(results_root: Path) -> dict[tuple[str, str], float]:
     return {key: statistics.median(values) for key, values in rates.items()}
 
 
+def frames_done(job: Job) -> int:
+    """Frames a resumable job has behind it, from its last checkpoint's progress file."""
+    path = job.run_dir / PROGRESS_NAME
+    if not (path.exists() and (job.run_dir / "checkpoint.pt").exists()):
+        return 0
+    return int(json.loads(path.read_text())["frames"])
+
+
 def estimate_s(job: Job, rates: dict[tuple[str, str], float]) -> float:
+    """Seconds the job's frames still to run take at the measured rate, with margin."""
     rate = rates.get((job.env_id, job.kind), DEFAULT_RATE[job.kind])
-    return 1.1 * job.frames / rate + 30.0  # 10 % and half a minute of margin
+    left = max(job.frames - frames_done(job), 0)
+    return 1.1 * left / rate + 30.0  # 10 % and half a minute of margin
 
 
 def _status(job: Job, results_root: Path) -> str:
     if result_path(results_root, job.runs_root, job.run_dir).exists():
         return "done"
+    if run_lock_holder(job.run_dir) is not None:
+        return "running"  # by another process: a second queue, a hand-started run
     if finished_summary(job.run_dir) is not None:
         return "finished"  # not exported yet
     if (job.run_dir / "checkpoint.pt").exists():
@@ -148,15 +166,19 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     deadline = None if minutes is None else time.monotonic() + 60.0 * minutes
-    pending = []
+    pending: list[Job] = []
+    elsewhere: list[Job] = []
     for job in jobs:
         status = _status(job, results_root)
         if status == "finished":
             _export(job, results_root)
+        elif status == "running":
+            elsewhere.append(job)
+            print(f"skipped (another process is training it): {job.name}", flush=True)
         elif status != "done":
             pending.append(job)
-    print(f"{len(jobs) - len(pending)} of {len(jobs)} jobs done; {len(pending)} to run",
-          flush=True)
+    done = len(jobs) - len(pending) - len(elsewhere)
+    print(f"{done} of {len(jobs)} jobs done; {len(pending)} to run", flush=True)
     running: dict[subprocess.Popen, Job] = {}
     failures = 0
     try:

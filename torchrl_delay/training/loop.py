@@ -43,8 +43,12 @@ from torchrl_delay.training.checkpoint import (
     restore_buffer,
 )
 from torchrl_delay.training.config import ConfigError, max_delay_of, validate
+from torchrl_delay.training.run_lock import hold_run_lock
 
-__all__ = ["derived_seed", "evaluate", "train"]
+__all__ = ["PROGRESS_NAME", "derived_seed", "evaluate", "train"]
+
+#: written beside each checkpoint: {"frames": ..., "total_frames": ...}
+PROGRESS_NAME = "progress.json"
 
 
 def derived_seed(seed: int, *tags: Any) -> int:
@@ -178,8 +182,19 @@ class _Run:
 
 
 def train(cfg: Mapping) -> dict[str, Any]:
-    """Trains (or resumes, or skips a finished run); returns the run's summary."""
+    """Trains (or resumes, or skips a finished run); returns the run's summary.
+
+    Holds the run folder's lock throughout (:mod:`torchrl_delay.training.run_lock`): a
+    second process given the same ``run_dir`` is refused instead of interleaving with it.
+    After each checkpoint, ``progress.json`` says how many frames the run has, so a queue
+    can tell how much of a resumable run is left without loading its checkpoint.
+    """
     run_dir = Path(cfg["run_dir"])
+    with hold_run_lock(run_dir):
+        return _train_holding_lock(cfg, run_dir)
+
+
+def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
@@ -193,7 +208,6 @@ def train(cfg: Mapping) -> dict[str, Any]:
         )
     torch.set_num_threads(int(cfg["threads"]))
     run = _Run(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json({**cfg, "git_commit": _git_commit()}, run_dir / "config.json")
     if checkpoint_path.exists():
         run.load_state_dict(load(checkpoint_path))
@@ -206,6 +220,8 @@ def train(cfg: Mapping) -> dict[str, Any]:
         while run.frames < cfg["total_frames"]:
             _segment(run, cfg, logger, progress)
             atomic_save(run.state_dict(), checkpoint_path)
+            atomic_write_json({"frames": run.frames, "total_frames": cfg["total_frames"]},
+                              run_dir / PROGRESS_NAME)
     finally:
         if progress is not None:
             progress.close()

@@ -1,0 +1,72 @@
+"""One trainer per run folder: an advisory lock held for as long as a run trains.
+
+Two processes training the same ``run_dir`` (a sweep and a hand-started multirun, or two
+sweeps) would interleave their checkpoints and logs into a run that neither of them took.
+:func:`hold_run_lock` takes an exclusive ``flock`` on ``run_dir/run.lock`` and refuses,
+naming the holder's pid, when another process has it. The kernel releases a ``flock`` when
+its holder dies, even by SIGKILL, so a crashed run never leaves a stale lock behind (a pid
+file would). POSIX only: ``fcntl`` is not available on Windows.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["LOCK_NAME", "RunInUseError", "hold_run_lock", "run_lock_holder"]
+
+LOCK_NAME = "run.lock"
+
+
+class RunInUseError(RuntimeError):
+    """Another live process is training this run folder."""
+
+
+def _try_lock(handle) -> bool:
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+def _holder_pid(path: Path) -> str:
+    try:
+        return path.read_text().strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+@contextmanager
+def hold_run_lock(run_dir: Path) -> Iterator[None]:
+    """Holds ``run_dir``'s lock for the ``with`` block; raises :class:`RunInUseError`."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / LOCK_NAME
+    with open(path, "a+") as handle:
+        if not _try_lock(handle):
+            raise RunInUseError(
+                f"{run_dir} is being trained by another process (pid {_holder_pid(path)}); "
+                "wait for it to end or choose another run_dir"
+            )
+        handle.truncate(0)
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            handle.truncate(0)  # the lock itself goes with the file handle
+
+
+def run_lock_holder(run_dir: Path) -> str | None:
+    """The pid (as written) of the process training ``run_dir``, or None when nobody is."""
+    path = Path(run_dir) / LOCK_NAME
+    if not path.exists():
+        return None
+    with open(path, "a+") as handle:
+        if _try_lock(handle):
+            return None  # closing the handle releases the probe's lock
+        return _holder_pid(path)
