@@ -22,8 +22,8 @@ def test_expansion_follows_hydra_basic_sweeper_order():
     combos = sweep.expand("bench_table1_half_cheetah")
     assert len(combos) == 3 * 4
     assert combos[0] == ["experiment=bench_table1_half_cheetah", "seed=0", "algo=conservative_bpql"]
-    assert combos[1][1:] == ["seed=0", "algo=bpql"]
-    assert combos[-1][1:] == ["seed=2", "algo=normal_sac"]
+    assert combos[1][1:] == ["seed=0", "algo=conservative_sac"]
+    assert combos[-1][1:] == ["seed=2", "algo=bpql"]
 
 
 def test_suite_runs_seed_by_seed_within_a_block_and_every_config_is_valid():

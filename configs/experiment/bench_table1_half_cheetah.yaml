@@ -19,4 +19,6 @@ hydra:
   sweeper:
     params:
       seed: 0,1,2
-      algo: conservative_bpql,bpql,conservative_sac,normal_sac
+      # BPQL (constant Δmax) last: at a fixed seed it repeats conservative-BPQL's computation
+      # exactly (Proposition 3.1), so each seed of the other cells comes before it
+      algo: conservative_bpql,conservative_sac,normal_sac,bpql
