@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,12 +26,16 @@ class RunInUseError(RuntimeError):
     """Another live process is training this run folder."""
 
 
-def _try_lock(handle) -> bool:
-    try:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return False
-    return True
+def _try_lock(handle, attempts: int = 1) -> bool:
+    for attempt in range(attempts):
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if attempt + 1 < attempts:
+                time.sleep(0.1)
+            continue
+        return True
+    return False
 
 
 def _holder_pid(path: Path) -> str:
@@ -47,7 +52,8 @@ def hold_run_lock(run_dir: Path) -> Iterator[None]:
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / LOCK_NAME
     with open(path, "a+") as handle:
-        if not _try_lock(handle):
+        # a few tries: :func:`run_lock_holder`'s probe holds the lock for an instant
+        if not _try_lock(handle, attempts=5):
             raise RunInUseError(
                 f"{run_dir} is being trained by another process (pid {_holder_pid(path)}); "
                 "wait for it to end or choose another run_dir"
