@@ -142,6 +142,9 @@ def test_table_rows_normalized_score_and_identity_check():
     rows = {row["algo"]: row for row in report.block_rows(report.BLOCKS[0], cells)}
     # J_random = -290, J_delay-free = 2000, J = (710 + 6) / 2 = 358
     assert rows["conservative_bpql"]["normalized"] == pytest.approx((358 + 290) / 2290)
+    # AUCs (time averages): random -290, delay-free (2000 + 1000) / 2, J (405 + 5.5) / 2
+    assert rows["conservative_bpql"]["normalized_auc"] == pytest.approx(
+        (205.25 + 290) / (1500 + 290))
     assert rows["sac"]["final"] == pytest.approx((2000.0, 2 ** 0.5 * 1000))
     assert rows["normal_sac"]["seeds"] == [] and rows["normal_sac"]["final"] is None
     conservative = cells[("HalfCheetah-v5", "conservative_bpql", "uniform1-5", 100_000)]
@@ -150,6 +153,8 @@ def test_table_rows_normalized_score_and_identity_check():
     text = "\n".join(report.verdicts(report.BLOCKS[0], list(rows.values()), cells))
     assert "identical, episode for episode, in 1 of 2 shared seeds" in text
     assert "normal SAC" in text  # listed as missing
+    assert "conservative-BPQL 0.28 on final returns and 0.28 on AUCs" in text
+    assert "the paper's 0.68 at 1M steps: a 100k-step score" in text
     _lines, numbers = report.wall_clock_section(cells)
     assert [p["ratio"] for p in numbers["pairs"]] == [pytest.approx(1.01), 1.0]
 

@@ -99,7 +99,11 @@ def _pm(stats: tuple[float, float] | None, seeds: int = 2) -> str:
 
 
 def block_rows(block: Block, cells: dict) -> list[dict]:
-    """The rows of one table, with the normalized score where both references exist."""
+    """The rows of one table, with the normalized scores where both references exist.
+
+    ``normalized`` is the paper's score on final returns; ``normalized_auc`` applies the
+    same formula to the AUCs, so it also counts how fast each agent got there.
+    """
     random = cells.get((block.env, "random", "none", block.frames))
     delay_free = cells.get((block.env, "sac", "none", block.frames))
     rows = []
@@ -110,10 +114,12 @@ def block_rows(block: Block, cells: dict) -> list[dict]:
         row = {"algo": algo, "delay": delay, "seeds": [] if cell is None else cell.seeds,
                "final": None if cell is None else cell.final(),
                "auc": None if cell is None else cell.auc(), "normalized": None,
-               "paper_final": paper[0], "paper_normalized": paper[1]}
+               "normalized_auc": None, "paper_final": paper[0], "paper_normalized": paper[1]}
         if cell is not None and random is not None and delay_free is not None:
             row["normalized"] = normalized_score(cell.final()[0], delay_free.final()[0],
                                                  random.final()[0])
+            row["normalized_auc"] = normalized_score(cell.auc()[0], delay_free.auc()[0],
+                                                     random.auc()[0])
         rows.append(row)
     return rows
 
@@ -122,14 +128,14 @@ def block_markdown(block: Block, rows: list[dict], cells: dict) -> list[str]:
     lines = [f"### {block.title}", "",
              f"![learning curves](benchmarks/results/learning/cpu_scale/plots/{block.slug}.png)",
              "", "| agent | delay | seeds | final return | AUC (time-average return) | "
-             "normalized | paper final (1M) | paper normalized (1M) |",
-             "|---|---|---|---:|---:|---:|---:|---:|"]
+             "normalized | normalized AUC | paper final (1M) | paper normalized (1M) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         seeds = ",".join(map(str, row["seeds"])) or "none yet"
         lines.append(
             f"| {LABELS.get(row['algo'], row['algo'])} | {row['delay']} | {seeds} | "
             f"{_pm(row['final'], len(row['seeds']))} | {_pm(row['auc'], len(row['seeds']))} | "
-            f"{_fmt(row['normalized'], 2)} | "
+            f"{_fmt(row['normalized'], 2)} | {_fmt(row['normalized_auc'], 2)} | "
             f"{_fmt(row['paper_final'])} | {_fmt(row['paper_normalized'], 2)} |")
     lines += ["", *verdicts(block, rows, cells), "", "Reproduce (each is a Hydra multirun; "
               "`benchmarks/learning/sweep.py` runs them all as one queue):", "", "```bash",
@@ -176,6 +182,15 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
             f"{shown(cbpql)} against {shown(csac)}, AUC {_pm(cbpql['auc'], len(cbpql['seeds']))}"
             f" against {_pm(csac['auc'], len(csac['seeds']))} (the AUC measures sample "
             f"efficiency, the paper's point){caveat}.")
+    if cbpql and cbpql["normalized"] is not None and cbpql["paper_normalized"] is not None:
+        out.append(
+            f"- **Delay-free normalized score**: conservative-BPQL {cbpql['normalized']:.2f} on "
+            f"final returns and {cbpql['normalized_auc']:.2f} on AUCs here, against the "
+            f"paper's {cbpql['paper_normalized']:.2f} at 1M steps: a {block.frames // 1000}k-step "
+            "score, where the delay-free agent is early in its learning too; the AUC score "
+            "weighs the whole curve, so it also counts how much later the delayed agent "
+            "learned" + ("" if enough(cbpql, by_algo["sac"]) else
+                         " (fewer than two seeds each so far)") + ".")
     missing = [LABELS.get(r["algo"], r["algo"]) for r in rows if not r["seeds"]]
     if missing:
         out.append(f"- Missing cells (not run yet): {', '.join(missing)}.")
@@ -438,7 +453,8 @@ def main() -> int:
         "evaluation; mean ± sample std over seeds. AUC: the time average of the evaluation "
         "curve (trapezoid rule over the evaluations every 5000 steps). Normalized: "
         "(J - J_random) / (J_delay-free - J_random), the paper's Section 4.4 score, from the "
-        "mean final returns.", "",
+        "mean final returns. Normalized AUC: the same formula on the mean AUCs (ours, not the "
+        "paper's).", "",
     ]
     plots = results_root / "plots"
     for block in BLOCKS:
