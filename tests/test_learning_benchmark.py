@@ -101,6 +101,24 @@ def test_a_resumable_job_is_estimated_by_the_frames_it_has_left(tmp_path):
     assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 100 + 30)
 
 
+def test_result_files_are_committable_and_run_folders_are_not():
+    """The aggregate is computed from committed files: a .gitignore must not swallow them."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (store.REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    job = sweep.suite_jobs("cpu_scale")[0]
+    result = store.result_path(store.RESULTS / "cpu_scale", job.runs_root, job.run_dir)
+
+    def ignored(path: Path) -> bool:
+        return subprocess.run(["git", "check-ignore", "-q", "--no-index", str(path)], cwd=store.REPO,
+                              check=False).returncode == 0
+
+    assert not ignored(result), f"{result} is git-ignored: results would never be committed"
+    assert ignored(job.run_dir / "checkpoint.pt")
+
+
 def test_an_unfinished_run_is_never_exported(tmp_path):
     run_dir = tmp_path / "runs" / "sac" / "x" / "none" / "seed0"
     run_dir.mkdir(parents=True)
