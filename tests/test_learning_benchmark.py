@@ -112,8 +112,8 @@ def test_result_files_are_committable_and_run_folders_are_not():
     result = store.result_path(store.RESULTS / "cpu_scale", job.runs_root, job.run_dir)
 
     def ignored(path: Path) -> bool:
-        return subprocess.run(["git", "check-ignore", "-q", "--no-index", str(path)], cwd=store.REPO,
-                              check=False).returncode == 0
+        command = ["git", "check-ignore", "-q", "--no-index", str(path)]
+        return subprocess.run(command, cwd=store.REPO, check=False).returncode == 0
 
     assert not ignored(result), f"{result} is git-ignored: results would never be committed"
     assert ignored(job.run_dir / "checkpoint.pt")
