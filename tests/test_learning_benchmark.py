@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -29,10 +30,12 @@ def test_expansion_follows_hydra_basic_sweeper_order():
 def test_suite_runs_seed_by_seed_within_a_block_and_every_config_is_valid():
     jobs = sweep.suite_jobs("cpu_scale")
     assert len({job.run_dir for job in jobs}) == len(jobs)
-    first_block = jobs[:18]  # Table 1 on HalfCheetah: 4 delayed agents + 2 references, 3 seeds
+    first_block = jobs[:12]  # Table 1 on HalfCheetah: 4 delayed agents + 2 references, 2 seeds
     assert {job.env_id for job in first_block} == {"HalfCheetah-v5"}
-    assert [job.seed for job in first_block] == [0] * 6 + [1] * 6 + [2] * 6
-    assert jobs[18].env_id == "InvertedPendulum-v5"
+    assert [job.seed for job in first_block] == [0] * 6 + [1] * 6
+    assert jobs[12].env_id == "InvertedPendulum-v5"
+    # HalfCheetah's seed 2 comes later, in the block that names the whole experiment
+    assert [job.seed for job in jobs if job.env_id == "HalfCheetah-v5"][12:18] == [2] * 6
     assert len(jobs) == 18 + 42 + 30 + 12 + 12 + 12
     for job in jobs[:: len(jobs) // 8]:
         from omegaconf import OmegaConf
@@ -43,6 +46,46 @@ def test_suite_runs_seed_by_seed_within_a_block_and_every_config_is_valid():
     by_name = {job.name: job for job in jobs}
     cbpql = by_name["experiment=bench_table1_half_cheetah seed=0 algo=conservative_bpql"]
     assert cbpql.frames == 100_000 and cbpql.run_dir.parts[-2] == "uniform1-5"
+
+
+def _write_suite(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "suite.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_a_block_can_bring_part_of_a_multirun_forward_and_a_later_one_takes_the_rest(tmp_path):
+    path = _write_suite(tmp_path, """
+blocks:
+  - [{experiment: bench_table1_inverted_pendulum, only: {delay.high: 5, seed: [1, 2]}}]
+  - [bench_reference_inverted_pendulum]
+  - [bench_table1_inverted_pendulum]
+""")
+    jobs = sweep.load_suite(path)
+    assert len(jobs) == 8 + 6 + 28  # each job once, in its first block
+    assert [job.seed for job in jobs[:8]] == [1] * 4 + [2] * 4  # seed by seed in a block
+    assert {job.run_dir.parts[-2] for job in jobs[:8]} == {"uniform1-5"}
+    assert [job.name.split()[-1] for job in jobs[:4]] == [
+        "algo=conservative_bpql", "algo=conservative_sac", "algo=normal_sac", "algo=bpql"]
+    assert {job.experiment for job in jobs[8:14]} == {"bench_reference_inverted_pendulum"}
+    rest = jobs[14:]
+    assert {job.run_dir.parts[-2] for job in rest} == {"uniform1-5", "uniform1-10", "uniform1-20"}
+    assert not {job.run_dir for job in rest} & {job.run_dir for job in jobs[:8]}
+
+
+@pytest.mark.parametrize("entry, message", [
+    ("{experiment: bench_table1_inverted_pendulum, only: {delay.hgih: 5}}",
+     "only: delay.hgih is not swept or set by bench_table1_inverted_pendulum; allowed: algo, "
+     "delay.high, seed"),
+    ("{experiment: bench_table1_inverted_pendulum, only: {seed: 7}}", "selects no job"),
+    ("{experiment: bench_table1_inverted_pendulum, where: {seed: 1}}",
+     "allowed: an experiment name, or a mapping with 'experiment'"),
+])
+def test_a_bad_suite_entry_is_refused_naming_it(tmp_path, entry, message):
+    path = _write_suite(tmp_path, f"blocks:\n  - [{entry}]\n")
+    with pytest.raises(sweep.SuiteError, match=re.escape("suite.yaml, block 0")) as error:
+        sweep.load_suite(path)
+    assert message in str(error.value)
 
 
 def _tiny_job(tmp_path: Path, algo: str, seed: int = 0) -> sweep.Job:

@@ -7,7 +7,9 @@ The suite (``configs/benchmark/<suite>.yaml``) lists blocks of Hydra multirun ex
 script expands each experiment's ``hydra.sweeper.params`` the way Hydra's basic sweeper
 does (the cartesian product, first key slowest), orders each block seed by seed and runs
 the jobs ``--jobs`` at a time as ``recipes/train.py`` subprocesses, with no barrier between
-experiments (Hydra's launcher waits for a whole multirun before the next one starts).
+experiments (Hydra's launcher waits for a whole multirun before the next one starts). A
+block entry can also take part of a multirun (``{experiment: name, only: {seed: [0, 1]}}``)
+to bring those cells forward; each job runs in the first block that lists it.
 
 Resumable by construction: a job whose result file exists is skipped; a job whose run
 folder has a checkpoint resumes from it (the train recipe's exact resume); a finished run
@@ -91,12 +93,58 @@ def make_job(experiment: str, overrides: list[str]) -> Job:
     )
 
 
+class SuiteError(ValueError):
+    """A suite file entry that cannot be expanded; the message names the entry."""
+
+
+def _selected(experiment: str, only: dict, where: str) -> list[list[str]]:
+    """The experiment's override lists whose values are among ``only``'s for every key."""
+    allowed = {key: {str(v) for v in (values if isinstance(values, list) else [values])}
+               for key, values in only.items()}
+    combos = expand(experiment)
+    keys = {item.split("=", 1)[0] for combo in combos for item in combo}
+    unknown = sorted(set(allowed) - keys)
+    if unknown:
+        raise SuiteError(f"{where}: only: {', '.join(unknown)} is not swept or set by "
+                         f"{experiment}; allowed: {', '.join(sorted(keys - {'experiment'}))}")
+    chosen = [combo for combo in combos
+              if all(dict(item.split("=", 1) for item in combo)[key] in values
+                     for key, values in allowed.items())]
+    if not chosen:
+        raise SuiteError(f"{where}: only: {only} selects no job of {experiment}")
+    return chosen
+
+
+def _entry_overrides(entry, where: str) -> tuple[str, list[list[str]]]:
+    """A block entry: an experiment's name, or ``{experiment: name, only: {key: values}}``."""
+    if isinstance(entry, str):
+        return entry, expand(entry)
+    entry = OmegaConf.to_container(entry) if OmegaConf.is_config(entry) else entry
+    if not isinstance(entry, dict) or "experiment" not in entry or set(entry) - {
+            "experiment", "only"}:
+        raise SuiteError(f"{where}: got {entry!r}; allowed: an experiment name, or a mapping "
+                         "with 'experiment' and optionally 'only' ({key: value or [values]})")
+    return entry["experiment"], _selected(entry["experiment"], entry.get("only") or {}, where)
+
+
 def suite_jobs(suite: str) -> list[Job]:
-    """Every job of the suite, block by block, seed by seed within a block."""
-    blocks = OmegaConf.load(CONFIGS / "benchmark" / f"{suite}.yaml").blocks
+    """Every job of ``configs/benchmark/<suite>.yaml``, in the order the queue runs them."""
+    return load_suite(CONFIGS / "benchmark" / f"{suite}.yaml")
+
+
+def load_suite(path: Path) -> list[Job]:
+    """Every job of a suite file, block by block, seed by seed within a block.
+
+    A block entry may select part of an experiment's multirun (``only``); a job listed by
+    several blocks runs in the first, so an early block can bring some cells forward and a
+    later one, naming the whole experiment, picks up the rest.
+    """
     jobs: list[Job] = []
-    for block in blocks:
-        block_jobs = [make_job(name, overrides) for name in block for overrides in expand(name)]
+    for index, block in enumerate(OmegaConf.load(path).blocks):
+        block_jobs = []
+        for entry in block:
+            name, combos = _entry_overrides(entry, f"{path.name}, block {index}")
+            block_jobs.extend(make_job(name, overrides) for overrides in combos)
         jobs.extend(sorted(block_jobs, key=lambda job: job.seed))  # stable: file order kept
     unique = {job.run_dir: job for job in reversed(jobs)}  # first occurrence wins
     return [job for job in jobs if unique[job.run_dir] is job]
@@ -238,7 +286,10 @@ def main() -> int:
         parser.error(f"--suite: got {args.suite!r}; allowed: {', '.join(suites)} "
                      "(configs/benchmark/*.yaml)")
     results_root = args.results_root or RESULTS / args.suite
-    jobs = suite_jobs(args.suite)
+    try:
+        jobs = suite_jobs(args.suite)
+    except SuiteError as error:
+        parser.error(str(error))
     if args.list:
         rates = measured_rates(results_root)
         for job in jobs:
