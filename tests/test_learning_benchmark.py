@@ -289,3 +289,22 @@ def test_killing_the_queue_stops_its_jobs_and_a_rerun_resumes_them(tmp_path):
     (record,) = store.load_results(results)
     assert record["summary"]["frames"] == 3000
     assert "resumed at" in (job.run_dir / "train.log").read_text()
+
+
+def test_the_runs_left_are_costed_per_experiment_from_the_committed_speeds(tmp_path):
+    def job(experiment: str, kind: str, frames: int, seed: int) -> sweep.Job:
+        runs = tmp_path / "runs"
+        return sweep.Job(experiment, [], runs / experiment / f"seed{seed}", runs, frames,
+                         "InvertedPendulum-v5", kind, seed)
+
+    learning, random = sweep.DEFAULT_RATE["learning"], sweep.DEFAULT_RATE["random"]
+    jobs = [job("e1", "learning", int(learning * 3600), 0),
+            job("e1", "learning", int(learning * 1800), 1),
+            job("e2", "random", int(random * 3600), 0)]
+    lines, numbers = report.remaining_section(jobs, tmp_path / "no_results_yet")
+    assert numbers["core_hours"] == pytest.approx(2.5)
+    assert numbers["experiments"]["e1"] == {"runs": 2, "core_hours": pytest.approx(1.5)}
+    text = "\n".join(lines)
+    assert "3 runs, about **2.5 core-hours**" in text and "| `e2` | 1 | 1.0 |" in text
+    assert "- `e1/seed1`" in text
+    assert report.remaining_section([], tmp_path)[1]["core_hours"] == 0.0

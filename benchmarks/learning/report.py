@@ -40,6 +40,8 @@ PAPER = {
                                   "bpql": (608.7, 0.58), "delayed_sac": (933.5, None),
                                   "state_augmentation_mlp": (24.3, None)},
 }
+#: seeds per cell in the suite (the paper's protocol has 5)
+SEEDS = 3
 LABELS = {
     "random": "random policy", "sac": "delay-free SAC", "normal_sac": "normal SAC",
     "conservative_sac": "conservative-SAC", "conservative_bpql": "conservative-BPQL (random)",
@@ -193,7 +195,13 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
                          " (fewer than two seeds each so far)") + ".")
     missing = [LABELS.get(r["algo"], r["algo"]) for r in rows if not r["seeds"]]
     if missing:
-        out.append(f"- Missing cells (not run yet): {', '.join(missing)}.")
+        out.append(f"- Missing cells (queued, not run yet; see *Runs not done yet*): "
+                   f"{', '.join(missing)}.")
+    short = [f"{LABELS.get(r['algo'], r['algo'])} ({len(r['seeds'])})" for r in rows
+             if 0 < len(r["seeds"]) < SEEDS]
+    if short:
+        out.append(f"- Cells with fewer than {SEEDS} seeds so far (seeds done): "
+                   f"{', '.join(short)}.")
     return out
 
 
@@ -403,12 +411,44 @@ def cost_section(cells: dict) -> tuple[list[str], dict]:
     return [*lines, ""], {"steps_per_s": numbers}
 
 
-def missing_runs(suite: str, results_root: Path) -> list[str]:
-    """The suite's runs without a result file (composes the configs; starts nothing)."""
+def missing_jobs(suite: str, results_root: Path) -> list:
+    """The suite's jobs without a result file, in the sweep's order (starts nothing)."""
     from sweep import suite_jobs
 
-    return [str(job.run_dir.relative_to(job.runs_root)) for job in suite_jobs(suite)
+    return [job for job in suite_jobs(suite)
             if not result_path(results_root, job.runs_root, job.run_dir).exists()]
+
+
+def remaining_section(jobs: list, results_root: Path) -> tuple[list[str], dict]:
+    """What the runs not done yet cost, per experiment, at the finished runs' speed.
+
+    From the committed result files alone: each job's whole budget at the median speed of
+    its (env, kind), not the local checkpoints' progress, so the report is the same on
+    every clone.
+    """
+    from sweep import DEFAULT_RATE, measured_rates
+
+    rates = measured_rates(results_root)
+    per_experiment: dict[str, list[float]] = {}
+    for job in jobs:
+        rate = rates.get((job.env_id, job.kind), DEFAULT_RATE[job.kind])
+        per_experiment.setdefault(job.experiment, []).append(job.frames / rate / 3600)
+    total = sum(sum(hours) for hours in per_experiment.values())
+    lines = ["### Runs not done yet", ""]
+    if not jobs:
+        return [*lines, "None.", ""], {"core_hours": 0.0, "experiments": {}}
+    lines += [f"{len(jobs)} runs, about **{total:.1f} core-hours** at the speeds measured "
+              "above (one thread a run, two runs at once on this 2-core machine: about "
+              f"{total / 2:.1f} h of sweeping). They are queued in this order, which "
+              "`configs/benchmark/cpu_scale.yaml` sets; every missing cell in the tables "
+              "above is missing for this reason only, compute not yet spent.", "",
+              "| experiment | runs left | core-hours |", "|---|---:|---:|"]
+    lines += [f"| `{name}` | {len(hours)} | {sum(hours):.1f} |"
+              for name, hours in per_experiment.items()]
+    lines += ["", *(f"- `{job.run_dir.relative_to(job.runs_root)}`" for job in jobs), ""]
+    return lines, {"core_hours": total,
+                   "experiments": {name: {"runs": len(hours), "core_hours": sum(hours)}
+                                   for name, hours in per_experiment.items()}}
 
 
 def speed_sections() -> list[str]:
@@ -429,7 +469,8 @@ def main() -> int:
     results_root = RESULTS / args.suite
     records = load_results(results_root)
     cells = cells_of(records)
-    missing = missing_runs(args.suite, results_root)
+    missing_queue = missing_jobs(args.suite, results_root)
+    missing = [str(job.run_dir.relative_to(job.runs_root)) for job in missing_queue]
     tables: dict = {"blocks": {}}
     lines = [
         "# Benchmarks", "",
@@ -470,9 +511,8 @@ def main() -> int:
     lines += section
     section, tables["cost"] = cost_section(cells)
     lines += section
-    lines += ["### Runs not done yet", ""]
-    lines += [f"- `{name}`" for name in missing] or ["None."]
-    lines += ["", *speed_sections()]
+    section, tables["remaining"] = remaining_section(missing_queue, results_root)
+    lines += [*section, *speed_sections()]
     tables["missing"] = missing
     (results_root / "tables.json").write_text(json.dumps(tables, indent=1) + "\n")
     (REPO / "BENCHMARKS.md").write_text("\n".join(lines).rstrip() + "\n")
