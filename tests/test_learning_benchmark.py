@@ -216,8 +216,20 @@ def test_table_rows_normalized_score_and_identity_check():
     assert "normal SAC" in text  # listed as missing
     assert "conservative-BPQL 0.28 on final returns and 0.28 on AUCs" in text
     assert "the paper's 0.68 at 1M steps: a 100k-step score" in text
+    assert "learned sooner" not in text  # normalized AUC 0.28
     _lines, numbers = report.wall_clock_section(cells)
     assert [p["ratio"] for p in numbers["pairs"]] == [pytest.approx(1.01), 1.0]
+
+
+def test_a_delayed_agent_whose_curve_lies_above_the_delay_free_one_is_called_out():
+    records = [_record("random", 0, [0.0], "none"), _record("sac", 0, [0.0, 1000.0], "none"),
+               _record("conservative_bpql", 0, [900.0, 1000.0])]
+    cells = aggregate.cells_of(records)
+    rows = report.block_rows(report.BLOCKS[0], cells)
+    by_algo = {row["algo"]: row for row in rows}
+    assert by_algo["conservative_bpql"]["normalized_auc"] == pytest.approx(950 / 500)
+    text = "\n".join(report.verdicts(report.BLOCKS[0], rows, cells))
+    assert "1.90 on AUCs" in text and "at this budget it learned sooner" in text
 
 
 def test_figure_3_normalizes_each_agent_to_its_own_first_rate(tmp_path):

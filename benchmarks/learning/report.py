@@ -191,8 +191,11 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
             f"paper's {cbpql['paper_normalized']:.2f} at 1M steps: a {block.frames // 1000}k-step "
             "score, where the delay-free agent is early in its learning too; the AUC score "
             "weighs the whole curve, so it also counts how much later the delayed agent "
-            "learned" + ("" if enough(cbpql, by_algo["sac"]) else
-                         " (fewer than two seeds each so far)") + ".")
+            "learned" + (", and above 1 its curve lay above the delay-free agent's on "
+                         "average: at this budget it learned sooner, which the paper does "
+                         "not report" if cbpql["normalized_auc"] > 1 else "")
+            + ("" if enough(cbpql, by_algo["sac"]) else " (fewer than two seeds each so far)")
+            + ".")
     missing = [LABELS.get(r["algo"], r["algo"]) for r in rows if not r["seeds"]]
     if missing:
         out.append(f"- Missing cells (queued, not run yet; see *Runs not done yet*): "
