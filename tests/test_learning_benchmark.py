@@ -221,6 +221,39 @@ def test_table_rows_normalized_score_and_identity_check():
     assert [p["ratio"] for p in numbers["pairs"]] == [pytest.approx(1.01), 1.0]
 
 
+def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
+    """Sessions' machines differ in speed: a pair across boots is listed, not medianed."""
+    def on(record: dict, boot: str | None) -> dict:
+        return {**record, "machine": {} if boot is None else {"boot_id": boot}}
+
+    records = [
+        on(_record("conservative_bpql", 0, [1.0], wall=90.0), "a"),
+        on(_record("bpql", 0, [1.0], wall=100.0), "a"),
+        on(_record("conservative_bpql", 1, [1.0], wall=50.0), "b"),
+        on(_record("bpql", 1, [1.0], wall=100.0), "c"),
+        on(_record("conservative_bpql", 2, [1.0], wall=120.0), None),
+        on(_record("bpql", 2, [1.0], wall=100.0), "a"),
+    ]
+    lines, numbers = report.wall_clock_section(aggregate.cells_of(records))
+    assert [p["same_machine"] for p in numbers["pairs"]] == [True, False, None]
+    assert numbers["median_ratio"] == {"same_machine": pytest.approx(0.9),
+                                       "not_recorded": pytest.approx(1.2)}
+    text = "\n".join(lines)
+    assert "1 pairs ran on different machines and are left out of the medians" in text
+    assert "| 0.500 | no |" in text
+
+
+def test_result_files_record_the_machine_boot(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text("{}")
+    (run_dir / "summary.json").write_text(json.dumps({"finished": True}))
+    record = store.export_run(run_dir, tmp_path / "out.json", "e")
+    boot = Path("/proc/sys/kernel/random/boot_id")
+    expected = boot.read_text().strip() if boot.exists() else None
+    assert record["machine"]["boot_id"] == expected
+
+
 def test_a_delayed_agent_whose_curve_lies_above_the_delay_free_one_is_called_out():
     records = [_record("random", 0, [0.0], "none"), _record("sac", 0, [0.0, 1000.0], "none"),
                _record("conservative_bpql", 0, [900.0, 1000.0])]

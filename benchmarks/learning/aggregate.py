@@ -64,8 +64,9 @@ class Cell:
     def auc(self) -> tuple[float, float]:
         return _mean_std(self.aucs())
 
-    def wall_clocks(self) -> dict[int, float]:
-        return {r["summary"]["seed"]: r["summary"]["wall_clock_s"] for r in self.runs}
+    def by_seed(self) -> dict[int, dict[str, Any]]:
+        """The cell's result records by seed."""
+        return {r["summary"]["seed"]: r for r in self.runs}
 
     def curve(self) -> tuple[list[int], list[float], list[float]]:
         """Evaluation frames and the mean and std over seeds of the evaluation return."""

@@ -349,38 +349,67 @@ def quantile_section(cells: dict) -> tuple[list[str], dict]:
     return [*lines, ""], numbers
 
 
+def same_machine(first: dict, second: dict) -> bool | None:
+    """Whether two result records ran on one machine boot; None where either lacks a boot id
+    (result files exported before ``store`` recorded it)."""
+    a, b = first.get("machine", {}).get("boot_id"), second.get("machine", {}).get("boot_id")
+    return None if a is None or b is None else a == b
+
+
 def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
-    """Figure 5: wall-clock of BPQL (constant) against conservative-BPQL (random)."""
+    """Figure 5: wall-clock of BPQL (constant) against conservative-BPQL (random).
+
+    A ratio means something only when both runs ran on one machine: the sessions' machines
+    differ in speed (InvertedPendulum runs took 400 to 900 s), so pairs known to have run on
+    different boots are listed but left out of the median."""
     lines = ["### Figure 5: wall-clock, BPQL (constant) against conservative-BPQL (random)", "",
-             "Each run's `wall_clock_s` (collection, updates and evaluations; one thread; "
-             "the two runs of a pair ran in the same sweep on this machine, each beside one "
-             "other training run).", "",
-             "| env | delay | seed | BPQL s | conservative-BPQL s | ratio (cons. / const.) |",
-             "|---|---|---:|---:|---:|---:|"]
-    ratios = []
+             "Each run's `wall_clock_s` (collection, updates and evaluations; one thread; each "
+             "run beside one other training run on 2 cores). *Same machine*: both runs' result "
+             "files carry the same boot id; *not recorded*: a file from before the boot id was "
+             "recorded, so the two may have run in different sessions, on machines of "
+             "different speed.", "",
+             "| env | delay | seed | BPQL s | conservative-BPQL s | ratio (cons. / const.) "
+             "| same machine |",
+             "|---|---|---:|---:|---:|---:|---|"]
+    ratios: dict[bool | None, list[float]] = {True: [], False: [], None: []}
     numbers = []
     for block in BLOCKS:
         constant = cells.get((block.env, "bpql", block.delay, block.frames))
         conservative = cells.get((block.env, "conservative_bpql", block.delay, block.frames))
         if constant is None or conservative is None:
             continue
-        a, b = constant.wall_clocks(), conservative.wall_clocks()
+        a, b = constant.by_seed(), conservative.by_seed()
         for seed in sorted(set(a) & set(b)):
-            ratio = b[seed] / a[seed]
-            ratios.append(ratio)
+            seconds_a = a[seed]["summary"]["wall_clock_s"]
+            seconds_b = b[seed]["summary"]["wall_clock_s"]
+            ratio = seconds_b / seconds_a
+            machine = same_machine(a[seed], b[seed])
+            ratios[machine].append(ratio)
             numbers.append({"env": block.env, "delay": block.delay, "seed": seed,
-                            "bpql_s": a[seed], "conservative_bpql_s": b[seed], "ratio": ratio})
-            lines.append(f"| {block.env} | {block.delay} | {seed} | {a[seed]:.0f} | "
-                         f"{b[seed]:.0f} | {ratio:.3f} |")
-    if ratios:
-        lines += ["", f"Median ratio over {len(ratios)} pairs: **{statistics.median(ratios):.3f}**"
-                  f" (min {min(ratios):.3f}, max {max(ratios):.3f}). The paper reports no "
-                  "significant difference (its Figure 5); the two runs compute the same "
-                  "updates (Proposition 3.1 above), so any difference is the delay transform "
-                  "and the machine's noise."]
+                            "bpql_s": seconds_a, "conservative_bpql_s": seconds_b,
+                            "ratio": ratio, "same_machine": machine})
+            label = {True: "yes", False: "no", None: "not recorded"}[machine]
+            lines.append(f"| {block.env} | {block.delay} | {seed} | {seconds_a:.0f} | "
+                         f"{seconds_b:.0f} | {ratio:.3f} | {label} |")
+    summary = {}
+    for machine, key, name in ((True, "same_machine", "run on the same machine"),
+                               (None, "not_recorded", "whose machines were not recorded")):
+        if ratios[machine]:
+            values = ratios[machine]
+            summary[key] = statistics.median(values)
+            lines += ["", f"Median ratio over {len(values)} pairs {name}: "
+                      f"**{statistics.median(values):.3f}** (min {min(values):.3f}, "
+                      f"max {max(values):.3f})."]
+    if ratios[False]:
+        lines += ["", f"{len(ratios[False])} pairs ran on different machines and are left out "
+                  "of the medians."]
+    if numbers:
+        lines += ["", "The paper reports no significant difference (its Figure 5); the two runs "
+                  "compute the same updates (Proposition 3.1 above), so any difference is the "
+                  "delay transform, the neighbouring run and the machine's noise."]
     else:
         lines += ["", "No finished pair yet."]
-    return [*lines, ""], {"pairs": numbers}
+    return [*lines, ""], {"pairs": numbers, "median_ratio": summary}
 
 
 def cost_section(cells: dict) -> tuple[list[str], dict]:
@@ -396,7 +425,8 @@ def cost_section(cells: dict) -> tuple[list[str], dict]:
     numbers = {env: statistics.median(v) for env, v in rates.items()}
     for env, rate in sorted(numbers.items()):
         lines.append(f"- Measured here: {env} trains at a median {rate:.1f} steps/s "
-                     f"({len(rates[env])} runs; one thread, two runs at once on 2 cores).")
+                     f"({len(rates[env])} runs, {min(rates[env]):.1f} to {max(rates[env]):.1f}"
+                     " across the sessions' machines; one thread, two runs at once on 2 cores).")
     if numbers:
         rate = min(numbers.values())
         hours = 1e6 / rate / 3600
