@@ -254,6 +254,31 @@ def test_result_files_record_the_machine_boot(tmp_path):
     assert record["machine"]["boot_id"] == expected
 
 
+def test_other_agents_are_read_against_the_paper_and_freeze_counts_its_frozen_steps():
+    env, block = "InvertedPendulum-v5", report.BLOCKS[1]
+    assert (block.env, block.max_delay) == (env, 5)
+
+    def run(algo: str, seed: int, final: float, frozen: int = 0) -> dict:
+        record = _record(algo, seed, [final], env=env, frames=block.frames)
+        record["summary"]["frozen_steps"] = frozen
+        return record
+
+    records = [run("state_augmentation_mlp", 0, 1000.0), run("state_augmentation_mlp", 1, 990.0),
+               run("delayed_sac_normal", 0, 950.0), run("delayed_sac_normal", 1, 990.0),
+               run("freeze_bpql", 0, 100.0, frozen=3000), run("freeze_bpql", 1, 200.0,
+                                                              frozen=6000)]
+    cells = aggregate.cells_of(records)
+    rows = report.block_rows(block, cells)
+    by_algo = {row["algo"]: row for row in rows}
+    # the paper's delayed-SAC figure is quoted against both views
+    assert by_algo["delayed_sac_conservative"]["paper_final"] == 964.2
+    text = "\n".join(report.verdicts(block, rows, cells))
+    assert "delayed-SAC (normal view)**: final return 970.0 ± 28.3" in text
+    assert "within two seed stds of the paper's 964.2" in text
+    assert "above the paper's 283.1" in text and "disagrees with the paper" in text
+    assert f"frozen (no-op) for {(0.1 + 0.2) / 2:.0%} of its steps" in text
+
+
 def test_a_delayed_agent_whose_curve_lies_above_the_delay_free_one_is_called_out():
     records = [_record("random", 0, [0.0], "none"), _record("sac", 0, [0.0, 1000.0], "none"),
                _record("conservative_bpql", 0, [900.0, 1000.0])]

@@ -40,6 +40,9 @@ PAPER = {
                                   "bpql": (608.7, 0.58), "delayed_sac": (933.5, None),
                                   "state_augmentation_mlp": (24.3, None)},
 }
+#: our agents whose paper figure is another name's: the paper does not say which view its
+#: delayed-SAC used, so its figure is quoted against both
+PAPER_NAME = {"delayed_sac_normal": "delayed_sac", "delayed_sac_conservative": "delayed_sac"}
 #: seeds per cell in the suite (the paper's protocol has 5)
 SEEDS = 3
 LABELS = {
@@ -112,7 +115,8 @@ def block_rows(block: Block, cells: dict) -> list[dict]:
     for algo, delay in [("random", "none"), ("sac", "none"),
                         *[(a, block.delay) for a in block.algos]]:
         cell: Cell | None = cells.get((block.env, algo, delay, block.frames))
-        paper = PAPER.get((block.env, block.max_delay), {}).get(algo, (None, None))
+        paper = PAPER.get((block.env, block.max_delay), {}).get(PAPER_NAME.get(algo, algo),
+                                                                  (None, None))
         row = {"algo": algo, "delay": delay, "seeds": [] if cell is None else cell.seeds,
                "final": None if cell is None else cell.final(),
                "auc": None if cell is None else cell.auc(), "normalized": None,
@@ -196,6 +200,7 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
                          "not report" if cbpql["normalized_auc"] > 1 else "")
             + ("" if enough(cbpql, by_algo["sac"]) else " (fewer than two seeds each so far)")
             + ".")
+    out += other_agents_verdicts(rows, cells, block)
     missing = [LABELS.get(r["algo"], r["algo"]) for r in rows if not r["seeds"]]
     if missing:
         out.append(f"- Missing cells (queued, not run yet; see *Runs not done yet*): "
@@ -205,6 +210,52 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
     if short:
         out.append(f"- Cells with fewer than {SEEDS} seeds so far (seeds done): "
                    f"{', '.join(short)}.")
+    return out
+
+
+def against_paper(row: dict) -> str | None:
+    """Where an agent's final return lies against the paper's, at two seed stds."""
+    if row["final"] is None or row["paper_final"] is None:
+        return None
+    mean, std = row["final"]
+    relation = ("above" if mean - 2 * std > row["paper_final"] else
+                "below" if mean + 2 * std < row["paper_final"] else "within two seed stds of")
+    return f"{relation} the paper's {row['paper_final']:.1f} at 1M steps"
+
+
+def other_agents_verdicts(rows: list[dict], cells: dict, block: Block) -> list[str]:
+    """Issue 6's agents: each against the paper, freeze's time frozen, the two views."""
+    by_algo = {row["algo"]: row for row in rows}
+    out = []
+    for algo in OTHERS:
+        row = by_algo.get(algo)
+        if row is None or not row["seeds"]:
+            continue
+        text = (f"- **{LABELS[algo]}**: final return {_pm(row['final'], len(row['seeds']))}, "
+                f"AUC {_pm(row['auc'], len(row['seeds']))}")
+        relation = against_paper(row)
+        if relation is not None:
+            text += f"; {relation}"
+            if algo in PAPER_NAME:
+                text += " (the paper does not say which view its delayed-SAC used)"
+        if algo == "freeze_bpql":
+            cell = cells[(block.env, algo, block.delay, block.frames)]
+            fractions = [r["summary"]["frozen_steps"] / r["summary"]["frames"]
+                         for r in cell.runs]
+            text += (f"; frozen (no-op) for {statistics.mean(fractions):.0%} of its steps on "
+                     "average, which replay excludes")
+        out.append(text + ".")
+    if by_algo.get("state_augmentation_mlp", {}).get("paper_final") is not None:
+        row = by_algo["state_augmentation_mlp"]
+        if row["seeds"] and against_paper(row).startswith("above"):
+            out.append("- **State augmentation-MLP disagrees with the paper**: ours is above "
+                       f"the paper's figure, at {block.frames // 1000}k steps against "
+                       "its 1M. Its critic is Wang et al.'s delay-reconciled Q(s_t, a_t) on "
+                       "the true state, used in training only; our actor's input adds a mask "
+                       "and the state's age, and their auxiliary losses are left out (see "
+                       "`configs/algo/state_augmentation_mlp.yaml`). The paper does not give "
+                       "its variant's settings, so we cannot say which difference accounts "
+                       "for the gap.")
     return out
 
 
