@@ -315,6 +315,28 @@ def test_quantile_table_reports_the_fraction_of_reused_states():
     assert numbers["conservative_bpql"]["final"] is None
 
 
+def test_quantile_verdicts_compare_each_pseudo_maximum_with_the_cap():
+    def run(algo: str, seed: int, curve: list[float]) -> dict:
+        record = _record(algo, seed, curve, report.LOGNORMAL, "InvertedPendulum-v5", 30_000)
+        record["summary"].update(late_states=0, replay={"excluded": 0})
+        return record
+
+    records = [run("conservative_bpql", 0, [100.0]), run("conservative_bpql", 1, [110.0]),
+               run("conservative_bpql_q0.9", 0, [500.0]), run("conservative_bpql_q0.9", 1,
+                                                               [520.0]),
+               run("conservative_bpql_q0.95", 0, [104.0]), run("conservative_bpql_q0.95", 1,
+                                                               [106.0]),
+               run("conservative_bpql_q0.99", 0, [5.0])]  # one seed: no verdict yet
+    lines, _ = report.quantile_section(aggregate.cells_of(records))
+    text = "\n".join(lines)
+    assert "0.9 quantile (Δ = 7)**: AUC 510.0 ± 14.1 against the cap's 105.0 ± 7.1, above" in text
+    assert "0.95 quantile (Δ = 9)**: AUC 105.0 ± 1.4 against the cap's 105.0 ± 7.1, not " \
+           "distinguishable" in text
+    assert "0.99 quantile (Δ" not in text
+    lines, _ = report.quantile_section(aggregate.cells_of(records[2:]))  # no cap yet
+    assert "against the cap's" not in "\n".join(lines)
+
+
 def _alive_with(text: str) -> list[str]:
     """Command lines of live processes that mention ``text``."""
     found = []

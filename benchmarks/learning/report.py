@@ -392,12 +392,40 @@ def quantile_section(cells: dict) -> tuple[list[str], dict]:
         n = len(numbers[algo]["seeds"])
         lines.append(f"| {label}: Δ = {delta} | {seeds} | {_pm(numbers[algo]['final'], n)} | "
                      f"{_pm(numbers[algo]['auc'], n)} | {_fmt(late, 3)} |")
+    lines += quantile_verdicts(numbers)
     lines += ["", "```bash", f"{MULTIRUN}bench_quantile_cap_inverted_pendulum",
               f"{MULTIRUN}bench_quantile_inverted_pendulum", "```",
               "", "The fraction counts training decisions (steps past the warm-up) at which "
               "the due state had not arrived and the last used one was reused; the paper "
               "reports no numbers for this experiment."]
     return [*lines, ""], numbers
+
+
+def quantile_verdicts(numbers: dict) -> list[str]:
+    """Appendix A.2 expects a pseudo-maximum's reuse of late states to cost less than the
+    cap's sample inefficiency: each quantile's AUC against the cap's, at two seed stds."""
+    cap = numbers["conservative_bpql"]
+    if len(cap["seeds"]) < 2:
+        return []
+    out = [""]
+    for q in QUANTILES:
+        variant = numbers[f"conservative_bpql_q{q}"]
+        if len(variant["seeds"]) < 2:
+            continue
+        gap = variant["auc"][0] - cap["auc"][0]
+        spread = 2 * (variant["auc"][1] + cap["auc"][1])
+        verdict = ("above the cap's" if gap > spread else "below the cap's" if -gap > spread
+                   else "not distinguishable from the cap's")
+        out.append(f"- **{q:g} quantile (Δ = {variant['delta']})**: AUC "
+                   f"{_pm(variant['auc'], len(variant['seeds']))} against the cap's "
+                   f"{_pm(cap['auc'], len(cap['seeds']))}, {verdict} (gap {gap:.1f} against "
+                   f"twice the summed seed std, {spread:.1f}); it reused a late state at "
+                   f"{variant['late_fraction']:.1%} of its decisions.")
+    if len(out) > 1:
+        out.append("- Appendix A.2 expects the pseudo-maximum to pay off (reuse costing less "
+                   "than waiting for the cap); a quantile above the cap's AUC supports it, one "
+                   "below contradicts it at this budget.")
+    return out if len(out) > 1 else []
 
 
 def same_machine(first: dict, second: dict) -> bool | None:
