@@ -311,6 +311,7 @@ def test_quantile_table_reports_the_fraction_of_reused_states():
     record["summary"].update(late_states=270, replay={"excluded": 3000})
     _, numbers = report.quantile_section(aggregate.cells_of([record]))
     assert numbers["conservative_bpql_q0.9"]["late_fraction"] == pytest.approx(270 / 27_000)
+    assert numbers["conservative_bpql_q0.9"]["written_fraction"] == pytest.approx(0.9)
     assert numbers["conservative_bpql_q0.9"]["delta"] == 7
     assert numbers["conservative_bpql"]["final"] is None
 

@@ -370,34 +370,40 @@ def quantile_section(cells: dict) -> tuple[list[str], dict]:
     lines = ["### Quantile cut-off (Appendix A.2): log-normal delays (μ 1.0, σ 0.75, cap 30), "
              "InvertedPendulum-v5, 30k steps", "",
              "| agent Δ | seeds | final return | AUC | late states reused (fraction of "
-             "decisions) |", "|---|---|---:|---:|---:|"]
+             "decisions) | steps written to replay (fraction) |", "|---|---|---:|---:|---:|---:|"]
     numbers = {}
     variants = [("cap (true maximum)", "conservative_bpql", process.max_delay)]
     variants += [(f"{q:g} quantile", f"conservative_bpql_q{q}", process.quantile(q))
                  for q in QUANTILES]
     for label, algo, delta in variants:
         cell = cells.get((env, algo, LOGNORMAL, frames))
-        late = None
+        late = written = None
         if cell is not None:
-            fractions = []
+            fractions, written_fractions = [], []
             for run in cell.runs:
                 summary = run["summary"]
                 decisions = summary["frames"] - summary["replay"]["excluded"]
                 fractions.append(summary.get("late_states", 0) / max(decisions, 1))
-            late = statistics.fmean(fractions)
+                written_fractions.append(decisions / summary["frames"])
+            late, written = statistics.fmean(fractions), statistics.fmean(written_fractions)
         numbers[algo] = {"delta": delta, "final": None if cell is None else cell.final(),
                          "auc": None if cell is None else cell.auc(), "late_fraction": late,
+                         "written_fraction": written,
                          "seeds": [] if cell is None else cell.seeds}
         seeds = ",".join(map(str, numbers[algo]["seeds"])) or "none yet"
         n = len(numbers[algo]["seeds"])
         lines.append(f"| {label}: Δ = {delta} | {seeds} | {_pm(numbers[algo]['final'], n)} | "
-                     f"{_pm(numbers[algo]['auc'], n)} | {_fmt(late, 3)} |")
+                     f"{_pm(numbers[algo]['auc'], n)} | {_fmt(late, 3)} | "
+                     f"{_fmt(written, 3)} |")
     lines += quantile_verdicts(numbers)
     lines += ["", "```bash", f"{MULTIRUN}bench_quantile_cap_inverted_pendulum",
               f"{MULTIRUN}bench_quantile_inverted_pendulum", "```",
               "", "The fraction counts training decisions (steps past the warm-up) at which "
               "the due state had not arrived and the last used one was reused; the paper "
-              "reports no numbers for this experiment."]
+              "reports no numbers for this experiment. Steps written to replay: the "
+              "transitions the learner could train on; the rest are each episode's first Δ "
+              "steps (the delay warm-up), before x_t exists, so an InvertedPendulum episode "
+              "that falls within Δ steps gives none."]
     return [*lines, ""], numbers
 
 
