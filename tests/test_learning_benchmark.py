@@ -277,6 +277,13 @@ def test_other_agents_are_read_against_the_paper_and_freeze_counts_its_frozen_st
     assert "within two seed stds of the paper's 964.2" in text
     assert "above the paper's 283.1" in text and "disagrees with the paper" in text
     assert f"frozen (no-op) for {(0.1 + 0.2) / 2:.0%} of its steps" in text
+    assert "Conservative-BPQL against the other agents" not in text  # no BPQL row yet
+    records += [run("conservative_bpql", 0, 1000.0), run("conservative_bpql", 1, 1000.0)]
+    cells = aggregate.cells_of(records)
+    text = "\n".join(report.verdicts(block, report.block_rows(block, cells), cells))
+    assert ("1000.0 ± 0.0, above freeze (BPQL learner)'s 150.0; not distinguishable from "
+            "delayed-SAC (normal view)'s 970.0; not distinguishable from state augmentation-MLP's "
+            "995.0.") in text
 
 
 def test_a_delayed_agent_whose_curve_lies_above_the_delay_free_one_is_called_out():

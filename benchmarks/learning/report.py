@@ -245,6 +245,21 @@ def other_agents_verdicts(rows: list[dict], cells: dict, block: Block) -> list[s
             text += (f"; frozen (no-op) for {statistics.mean(fractions):.0%} of its steps on "
                      "average, which replay excludes")
         out.append(text + ".")
+    cbpql = by_algo.get("conservative_bpql")
+    compared = []
+    for algo in OTHERS:
+        row = by_algo.get(algo)
+        if cbpql is None or row is None or len(row["seeds"]) < 2 or len(cbpql["seeds"]) < 2:
+            continue
+        gap = cbpql["auc"][0] - row["auc"][0]
+        spread = 2 * (cbpql["auc"][1] + row["auc"][1])
+        relation = ("above" if gap > spread else "below" if -gap > spread
+                    else "not distinguishable from")
+        compared.append(f"{relation} {LABELS[algo]}'s {row['auc'][0]:.1f}")
+    if compared:
+        out.append(f"- **Conservative-BPQL against the other agents** (the paper: the best on "
+                   f"every task), on AUC at two summed seed stds: "
+                   f"{_pm(cbpql['auc'], len(cbpql['seeds']))}, {'; '.join(compared)}.")
     if by_algo.get("state_augmentation_mlp", {}).get("paper_final") is not None:
         row = by_algo["state_augmentation_mlp"]
         if row["seeds"] and against_paper(row).startswith("above"):
