@@ -112,6 +112,64 @@ def test_queue_runs_exports_and_skips_finished_runs(tmp_path, capsys):
     assert "2 of 2 jobs done; 0 to run" in capsys.readouterr().out
 
 
+def test_jobs_queued_together_start_together_and_record_who_ran_beside_them(tmp_path, capsys):
+    alone, first, second = (_tiny_job(tmp_path, "random", seed) for seed in (0, 1, 2))
+    first.together, second.together = (second.name,), (first.name,)
+    results = tmp_path / "results"
+    assert sweep.run([alone, first, second], results, parallel=2, minutes=None) == 0
+    out = capsys.readouterr().out.splitlines()
+    # the pair waits for a core each: nothing starts beside the lone job
+    assert out[1:4] == [f"started {alone.name}", f"exported {_result(results, alone)}",
+                        f"started {first.name}"]
+    queue = {r["summary"]["seed"]: r["queue"] for r in store.load_results(results)}
+    assert queue[0] == {"job": alone.name, "started_at_frames": 0, "beside": []}
+    assert queue[1] == {"job": first.name, "started_at_frames": 0, "beside": [second.name]}
+    assert queue[2] == {"job": second.name, "started_at_frames": 0, "beside": [first.name]}
+    # a partner with frames behind it does not hold its group back
+    resumed = _tiny_job(tmp_path, "random", 3)
+    resumed.run_dir.mkdir(parents=True)
+    (resumed.run_dir / "progress.json").write_text(json.dumps({"frames": 50}))
+    (resumed.run_dir / "checkpoint.pt").write_bytes(b"")
+    fresh = _tiny_job(tmp_path, "random", 4)
+    fresh.together, resumed.together = (resumed.name,), (fresh.name,)
+    assert sweep._next_group([fresh, resumed], results, None, 2) == [fresh]
+    assert sweep._next_group([fresh, second], results, None, 2) == [fresh]  # not a partner
+
+
+def _result(results: Path, job: sweep.Job) -> Path:
+    return store.result_path(results, job.runs_root, job.run_dir)
+
+
+def test_the_suite_queues_each_together_group_side_by_side(tmp_path):
+    path = _write_suite(tmp_path, """
+blocks:
+  - [{experiment: bench_table1_inverted_pendulum, only: {delay.high: 10, seed: [1, 2]}}]
+together: [[conservative_bpql, bpql]]
+""")
+    jobs = sweep.load_suite(path)
+    assert [(job.seed, job.name.split()[-1].removeprefix("algo=")) for job in jobs] == [
+        (1, "conservative_sac"), (1, "normal_sac"), (1, "conservative_bpql"), (1, "bpql"),
+        (2, "conservative_sac"), (2, "normal_sac"), (2, "conservative_bpql"), (2, "bpql")]
+    assert jobs[2].together == (jobs[3].name,) and jobs[3].together == (jobs[2].name,)
+    assert jobs[0].together == ()
+    # the real suite pairs them too
+    real = {job.name: job for job in sweep.suite_jobs("cpu_scale")}
+    assert real["experiment=bench_table1_inverted_pendulum delay.high=20 seed=1 "
+                "algo=bpql"].together == (
+        "experiment=bench_table1_inverted_pendulum delay.high=20 seed=1 algo=conservative_bpql",)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("together: [bpql]", "together: got ['bpql']; allowed: a list of groups"),
+    ("together: [[bpql]]", "each a list of two or more algo names"),
+    ("pairs: [[bpql, sac]]", "unknown key pairs; allowed: blocks, together"),
+])
+def test_a_bad_together_entry_is_refused_naming_it(tmp_path, text, message):
+    path = _write_suite(tmp_path, f"blocks:\n  - [bench_reference_inverted_pendulum]\n{text}\n")
+    with pytest.raises(sweep.SuiteError, match=re.escape(message)):
+        sweep.load_suite(path)
+
+
 def test_a_job_that_cannot_fit_the_time_left_is_not_started(tmp_path, capsys):
     job = _tiny_job(tmp_path, "sac")
     assert sweep.run([job], tmp_path / "results", parallel=1, minutes=0.1) == 0
@@ -240,7 +298,19 @@ def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
                                        "not_recorded": pytest.approx(1.2)}
     text = "\n".join(lines)
     assert "1 pairs ran on different machines and are left out of the medians" in text
-    assert "| 0.500 | no |" in text
+    assert "| 0.500 | no | not recorded |" in text
+    assert "ran together" not in text  # no pair has the sweep's queue entries
+
+    def queued(record: dict, job: str, beside: list[str], started: int = 0) -> dict:
+        return {**record, "queue": {"job": job, "beside": beside, "started_at_frames": started}}
+
+    records[0], records[1] = queued(records[0], "c0", ["b0"]), queued(records[1], "b0", ["c0"])
+    _, numbers = report.wall_clock_section(aggregate.cells_of(records))
+    assert numbers["pairs"][0]["together"] is True
+    assert numbers["median_ratio"]["together"] == pytest.approx(0.9)
+    for changed in (queued(records[0], "c0", ["b0", "x"]), queued(records[0], "c0", ["b0"], 5)):
+        _, numbers = report.wall_clock_section(aggregate.cells_of([changed, *records[1:]]))
+        assert numbers["pairs"][0]["together"] is False  # a third run beside, or resumed
 
 
 def test_result_files_record_the_machine_boot(tmp_path):

@@ -456,6 +456,16 @@ def same_machine(first: dict, second: dict) -> bool | None:
     return None if a is None or b is None else a == b
 
 
+def ran_together(first: dict, second: dict) -> bool | None:
+    """Whether two runs ran start to end side by side and beside nothing else, from the
+    sweep's ``queue`` entries; None where either lacks one (run before the sweep kept it)."""
+    a, b = first.get("queue"), second.get("queue")
+    if a is None or b is None:
+        return None
+    return (a["beside"] == [b["job"]] and b["beside"] == [a["job"]]
+            and a["started_at_frames"] == 0 and b["started_at_frames"] == 0)
+
+
 def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
     """Figure 5: wall-clock of BPQL (constant) against conservative-BPQL (random).
 
@@ -467,11 +477,14 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
              "run beside one other training run on 2 cores). *Same machine*: both runs' result "
              "files carry the same boot id; *not recorded*: a file from before the boot id was "
              "recorded, so the two may have run in different sessions, on machines of "
-             "different speed.", "",
+             "different speed. *Together*: the sweep started the two at once, from their "
+             "first step, and nothing else ran beside either (`together` in the suite file).",
+             "",
              "| env | delay | seed | BPQL s | conservative-BPQL s | ratio (cons. / const.) "
-             "| same machine |",
-             "|---|---|---:|---:|---:|---:|---|"]
+             "| same machine | together |",
+             "|---|---|---:|---:|---:|---:|---|---|"]
     ratios: dict[bool | None, list[float]] = {True: [], False: [], None: []}
+    paired: list[float] = []
     numbers = []
     for block in BLOCKS:
         constant = cells.get((block.env, "bpql", block.delay, block.frames))
@@ -484,13 +497,17 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
             seconds_b = b[seed]["summary"]["wall_clock_s"]
             ratio = seconds_b / seconds_a
             machine = same_machine(a[seed], b[seed])
+            together = ran_together(a[seed], b[seed])
             ratios[machine].append(ratio)
+            if machine and together:
+                paired.append(ratio)
             numbers.append({"env": block.env, "delay": block.delay, "seed": seed,
                             "bpql_s": seconds_a, "conservative_bpql_s": seconds_b,
-                            "ratio": ratio, "same_machine": machine})
-            label = {True: "yes", False: "no", None: "not recorded"}[machine]
+                            "ratio": ratio, "same_machine": machine, "together": together})
+            label = {True: "yes", False: "no", None: "not recorded"}
             lines.append(f"| {block.env} | {block.delay} | {seed} | {seconds_a:.0f} | "
-                         f"{seconds_b:.0f} | {ratio:.3f} | {label} |")
+                         f"{seconds_b:.0f} | {ratio:.3f} | {label[machine]} | "
+                         f"{label[together]} |")
     summary = {}
     for machine, key, name in ((True, "same_machine", "run on the same machine"),
                                (None, "not_recorded", "whose machines were not recorded")):
@@ -500,6 +517,11 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
             lines += ["", f"Median ratio over {len(values)} pairs {name}: "
                       f"**{statistics.median(values):.3f}** (min {min(values):.3f}, "
                       f"max {max(values):.3f})."]
+    if paired:
+        summary["together"] = statistics.median(paired)
+        lines += ["", f"Median ratio over the {len(paired)} pairs that ran together (the fair "
+                  f"comparison): **{statistics.median(paired):.3f}** (min {min(paired):.3f}, "
+                  f"max {max(paired):.3f})."]
     if ratios[False]:
         lines += ["", f"{len(ratios[False])} pairs ran on different machines and are left out "
                   "of the medians."]

@@ -65,14 +65,23 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def export_run(run_dir: Path, destination: Path, experiment: str) -> dict[str, Any]:
-    """Writes the result file of a finished run (atomically); returns what it wrote."""
+def export_run(run_dir: Path, destination: Path, experiment: str,
+               queue: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Writes the result file of a finished run (atomically); returns what it wrote.
+
+    ``queue``: what the sweep that finished the run knows of it (``job``, its name;
+    ``started_at_frames``, the frames behind it when that sweep launched it; ``beside``, the
+    jobs that ran next to it), stored as the record's ``queue`` entry so wall-clock times can
+    be read fairly.
+    """
     summary = finished_summary(run_dir)
     if summary is None:
         raise ValueError(f"run_dir: {run_dir} has not finished (no finished summary.json)")
     config = json.loads((Path(run_dir) / "config.json").read_text())
     record = {"experiment": experiment, "config": config, "summary": summary,
               "machine": _machine()}
+    if queue is not None:
+        record["queue"] = queue
     destination.parent.mkdir(parents=True, exist_ok=True)
     tmp = destination.with_name(destination.name + ".tmp")
     tmp.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

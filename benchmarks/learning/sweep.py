@@ -9,7 +9,8 @@ does (the cartesian product, first key slowest), orders each block seed by seed 
 the jobs ``--jobs`` at a time as ``recipes/train.py`` subprocesses, with no barrier between
 experiments (Hydra's launcher waits for a whole multirun before the next one starts). A
 block entry can also take part of a multirun (``{experiment: name, only: {seed: [0, 1]}}``)
-to bring those cells forward; each job runs in the first block that lists it.
+to bring those cells forward; each job runs in the first block that lists it. The suite's
+``together`` groups algos whose jobs start at once, one per core (Figure 5's pairs).
 
 Resumable by construction: a job whose result file exists is skipped; a job whose run
 folder has a checkpoint resumes from it (the train recipe's exact resume); a finished run
@@ -57,6 +58,8 @@ class Job:
     env_id: str
     kind: str  # "learning" or "random"
     seed: int
+    #: names of the jobs this one starts together with, one per core (the suite's ``together``)
+    together: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -137,17 +140,67 @@ def load_suite(path: Path) -> list[Job]:
 
     A block entry may select part of an experiment's multirun (``only``); a job listed by
     several blocks runs in the first, so an early block can bring some cells forward and a
-    later one, naming the whole experiment, picks up the rest.
+    later one, naming the whole experiment, picks up the rest. ``together`` (optional) lists
+    groups of algo names: jobs that differ only in an algo of one group are queued side by
+    side, at the place of the group's last job, and started together (:func:`run`).
     """
+    suite = OmegaConf.load(path)
+    unknown = sorted(set(suite) - {"blocks", "together"})
+    if unknown:
+        raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
+                         "blocks, together")
     jobs: list[Job] = []
-    for index, block in enumerate(OmegaConf.load(path).blocks):
+    for index, block in enumerate(suite.blocks):
         block_jobs = []
         for entry in block:
             name, combos = _entry_overrides(entry, f"{path.name}, block {index}")
             block_jobs.extend(make_job(name, overrides) for overrides in combos)
         jobs.extend(sorted(block_jobs, key=lambda job: job.seed))  # stable: file order kept
     unique = {job.run_dir: job for job in reversed(jobs)}  # first occurrence wins
-    return [job for job in jobs if unique[job.run_dir] is job]
+    jobs = [job for job in jobs if unique[job.run_dir] is job]
+    for group in _together_groups(suite.get("together"), path.name):
+        jobs = _pair(jobs, group)
+    return jobs
+
+
+def _together_groups(groups, where: str) -> list[set[str]]:
+    groups = [] if groups is None else OmegaConf.to_container(groups)
+    if not isinstance(groups, list) or not all(
+            isinstance(g, list) and len(g) >= 2 and all(isinstance(a, str) for a in g)
+            for g in groups):
+        raise SuiteError(f"{where}: together: got {groups!r}; allowed: a list of groups, each "
+                         "a list of two or more algo names")
+    return [set(group) for group in groups]
+
+
+def _algo(job: Job) -> str | None:
+    return next((o.split("=", 1)[1] for o in job.overrides if o.startswith("algo=")), None)
+
+
+def _pair(jobs: list[Job], algos: set[str]) -> list[Job]:
+    """Gives jobs that differ only in an algo of ``algos`` their partners' names, and queues
+    each such set side by side where its last job was."""
+    sets: dict[tuple[str, ...], list[Job]] = {}
+    for job in jobs:
+        if _algo(job) in algos:
+            rest = tuple(o for o in job.overrides if not o.startswith("algo="))
+            sets.setdefault(rest, []).append(job)
+    last_of: dict[int, list[Job]] = {}
+    grouped: set[int] = set()
+    for members in sets.values():
+        if len(members) < 2:
+            continue
+        for job in members:
+            job.together = tuple(other.name for other in members if other is not job)
+            grouped.add(id(job))
+        last_of[id(members[-1])] = members
+    ordered = []
+    for job in jobs:
+        if id(job) in last_of:
+            ordered.extend(last_of[id(job)])
+        elif id(job) not in grouped:
+            ordered.append(job)
+    return ordered
 
 
 def measured_rates(results_root: Path) -> dict[tuple[str, str], float]:
@@ -189,9 +242,9 @@ def _status(job: Job, results_root: Path) -> str:
     return "new"
 
 
-def _export(job: Job, results_root: Path) -> None:
+def _export(job: Job, results_root: Path, queue: dict | None = None) -> None:
     destination = result_path(results_root, job.runs_root, job.run_dir)
-    export_run(job.run_dir, destination, job.experiment)
+    export_run(job.run_dir, destination, job.experiment, queue)
     print(f"exported {destination}", flush=True)
 
 
@@ -210,6 +263,12 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     SIGTERM (kill, a scheduler's stop) ends the queue like Ctrl-C: its running jobs are
     stopped with it rather than left running unattended beside the next queue's, and they
     resume from their checkpoints next time.
+
+    A job with pending partners (``Job.together``) waits until there is a core for each and
+    starts with them, so each runs beside the others only (Figure 5's "same machine, same
+    run"); meanwhile a free core idles rather than take a job that would split them. Each
+    result file records the frames its run had when this queue launched it and the jobs
+    that ran beside it (``queue``).
     """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -228,16 +287,23 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     done = len(jobs) - len(pending) - len(elsewhere)
     print(f"{done} of {len(jobs)} jobs done; {len(pending)} to run", flush=True)
     running: dict[subprocess.Popen, Job] = {}
+    beside: dict[str, set[str]] = {}
+    started_at: dict[str, int] = {}
     failures = 0
     try:
         while pending or running:
             while pending and len(running) < parallel:
-                job = _next_fitting(pending, results_root, deadline)
-                if job is None:
-                    break
-                pending.remove(job)
-                running[_launch(job)] = job
-                print(f"started {job.name}", flush=True)
+                group = _next_group(pending, results_root, deadline, parallel)
+                if group is None or len(running) + len(group) > parallel:
+                    break  # nothing fits, or a group waits for a core per job
+                for job in group:
+                    pending.remove(job)
+                    started_at[job.name] = frames_done(job)
+                    beside[job.name] = {other.name for other in running.values()}
+                    for other in running.values():
+                        beside[other.name].add(job.name)
+                    running[_launch(job)] = job
+                    print(f"started {job.name}", flush=True)
             if not running:
                 print(f"{len(pending)} jobs left: none fits in the time left", flush=True)
                 break
@@ -246,7 +312,9 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
                 job = running.pop(process)
                 process.log.close()
                 if process.returncode == 0 and finished_summary(job.run_dir) is not None:
-                    _export(job, results_root)
+                    _export(job, results_root, {"job": job.name,
+                                                "started_at_frames": started_at[job.name],
+                                                "beside": sorted(beside[job.name])})
                 else:
                     failures += 1
                     print(f"FAILED ({process.returncode}) {job.name}; log: "
@@ -257,12 +325,23 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     return 1 if failures else 0
 
 
-def _next_fitting(pending: list[Job], results_root: Path, deadline: float | None) -> Job | None:
-    if deadline is None:
-        return pending[0]
-    rates = measured_rates(results_root)
-    left = deadline - time.monotonic()
-    return next((job for job in pending if estimate_s(job, rates) <= left), None)
+def _next_group(pending: list[Job], results_root: Path, deadline: float | None,
+                parallel: int) -> list[Job] | None:
+    """The next job that fits in the time left, with its pending partners when there are
+    cores enough for all, all fit and none has started (a resumed run cannot be timed side
+    by side from its first step, so its group does not wait for it); None if nothing fits."""
+    rates = measured_rates(results_root) if deadline is not None else {}
+    left = None if deadline is None else deadline - time.monotonic()
+
+    def fits(job: Job) -> bool:
+        return left is None or estimate_s(job, rates) <= left
+
+    job = next((job for job in pending if fits(job)), None)
+    if job is None:
+        return None
+    group = [job, *[other for other in pending if other.name in job.together]]
+    fresh = all(frames_done(member) == 0 for member in group)
+    return group if len(group) <= parallel and fresh and all(map(fits, group)) else [job]
 
 
 def main() -> int:

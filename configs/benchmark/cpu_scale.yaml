@@ -24,3 +24,7 @@ blocks:
   - [bench_table1_inverted_pendulum]                    # issue 4, Table 1: Δmax 10 and 20
   - [bench_fig3_inverted_pendulum]                                            # issue 4, Figure 3
   - [bench_other_agents_half_cheetah]                                         # issue 6
+# Jobs that differ only in an algo of one group start together, one per core, so that each
+# runs beside the other alone: Figure 5 compares BPQL's wall-clock with conservative-BPQL's
+# (issue 4: "same machine, same run"). Each pair is queued where its last job (BPQL) was.
+together: [[conservative_bpql, bpql]]
