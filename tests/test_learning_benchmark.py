@@ -290,14 +290,17 @@ def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
         on(_record("conservative_bpql", 1, [1.0], wall=50.0), "b"),
         on(_record("bpql", 1, [1.0], wall=100.0), "c"),
         on(_record("conservative_bpql", 2, [1.0], wall=120.0), None),
-        on(_record("bpql", 2, [1.0], wall=100.0), "a"),
+        on(_record("bpql", 2, [1.0], wall=100.0), None),
+        # a file without a boot id predates one with it: another session, another machine
+        on(_record("conservative_bpql", 3, [1.0], wall=200.0), None),
+        on(_record("bpql", 3, [1.0], wall=100.0), "a"),
     ]
     lines, numbers = report.wall_clock_section(aggregate.cells_of(records))
-    assert [p["same_machine"] for p in numbers["pairs"]] == [True, False, None]
+    assert [p["same_machine"] for p in numbers["pairs"]] == [True, False, None, False]
     assert numbers["median_ratio"] == {"same_machine": pytest.approx(0.9),
                                        "not_recorded": pytest.approx(1.2)}
     text = "\n".join(lines)
-    assert "1 pairs ran on different machines and are left out of the medians" in text
+    assert "2 pairs ran on different machines and are left out of the medians" in text
     assert "| 0.500 | no | not recorded |" in text
     assert "ran together" not in text  # no pair has the sweep's queue entries
 

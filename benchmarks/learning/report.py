@@ -449,11 +449,16 @@ def quantile_verdicts(numbers: dict) -> list[str]:
     return out if len(out) > 1 else []
 
 
+def _pairs(count: int) -> str:
+    return f"{count} pair" if count == 1 else f"{count} pairs"
+
+
 def same_machine(first: dict, second: dict) -> bool | None:
-    """Whether two result records ran on one machine boot; None where either lacks a boot id
-    (result files exported before ``store`` recorded it)."""
+    """Whether two result records ran on one machine boot; None where both lack a boot id
+    (result files exported before ``store`` recorded it). Where only one has it, the other
+    ran in an earlier session, so on another machine: False."""
     a, b = first.get("machine", {}).get("boot_id"), second.get("machine", {}).get("boot_id")
-    return None if a is None or b is None else a == b
+    return None if a is None and b is None else a == b
 
 
 def ran_together(first: dict, second: dict) -> bool | None:
@@ -475,10 +480,12 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
     lines = ["### Figure 5: wall-clock, BPQL (constant) against conservative-BPQL (random)", "",
              "Each run's `wall_clock_s` (collection, updates and evaluations; one thread; each "
              "run beside one other training run on 2 cores). *Same machine*: both runs' result "
-             "files carry the same boot id; *not recorded*: a file from before the boot id was "
-             "recorded, so the two may have run in different sessions, on machines of "
-             "different speed. *Together*: the sweep started the two at once, from their "
-             "first step, and nothing else ran beside either (`together` in the suite file).",
+             "files carry the same boot id; *no*: different boot ids, or only one file has "
+             "one (the other predates it, so ran in an earlier session); *not recorded*: both "
+             "files predate the boot id, so the two may have run in different sessions, on "
+             "machines of different speed. *Together*: the sweep started the two at once, "
+             "from their first step, and nothing else ran beside either (`together` in the "
+             "suite file).",
              "",
              "| env | delay | seed | BPQL s | conservative-BPQL s | ratio (cons. / const.) "
              "| same machine | together |",
@@ -514,16 +521,16 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
         if ratios[machine]:
             values = ratios[machine]
             summary[key] = statistics.median(values)
-            lines += ["", f"Median ratio over {len(values)} pairs {name}: "
+            lines += ["", f"Median ratio over {_pairs(len(values))} {name}: "
                       f"**{statistics.median(values):.3f}** (min {min(values):.3f}, "
                       f"max {max(values):.3f})."]
     if paired:
         summary["together"] = statistics.median(paired)
-        lines += ["", f"Median ratio over the {len(paired)} pairs that ran together (the fair "
+        lines += ["", f"Median ratio over the {_pairs(len(paired))} that ran together (the fair "
                   f"comparison): **{statistics.median(paired):.3f}** (min {min(paired):.3f}, "
                   f"max {max(paired):.3f})."]
     if ratios[False]:
-        lines += ["", f"{len(ratios[False])} pairs ran on different machines and are left out "
+        lines += ["", f"{_pairs(len(ratios[False]))} ran on different machines and are left out "
                   "of the medians."]
     if numbers:
         lines += ["", "The paper reports no significant difference (its Figure 5); the two runs "
