@@ -271,6 +271,8 @@ def test_table_rows_normalized_score_and_identity_check():
     assert aggregate.identical_curves(conservative, constant) == (2, 1)
     text = "\n".join(report.verdicts(report.BLOCKS[0], list(rows.values()), cells))
     assert "identical, episode for episode, in 1 of 2 shared seeds" in text
+    assert "not identical: seed 1 (machines not recorded; final 6.0 against 7.0)" in text
+    assert "*identical* here" not in text
     assert "normal SAC" in text  # listed as missing
     assert "conservative-BPQL 0.28 on final returns and 0.28 on AUCs" in text
     assert "the paper's 0.68 at 1M steps: a 100k-step score" in text

@@ -17,7 +17,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Cell", "area_under_curve", "cells_of", "identical_curves", "normalized_score"]
+__all__ = ["Cell", "area_under_curve", "cells_of", "evaluation_returns", "identical_curves",
+           "normalized_score"]
 
 
 def area_under_curve(evaluations: Sequence[dict[str, Any]]) -> float:
@@ -103,9 +104,10 @@ def identical_curves(a: Cell, b: Cell) -> tuple[int, int]:
     runs_a = {r["summary"]["seed"]: r for r in a.runs}
     runs_b = {r["summary"]["seed"]: r for r in b.runs}
     shared = sorted(set(runs_a) & set(runs_b))
-
-    def returns(run):
-        return [e["returns"] for e in run["summary"]["evaluations"]]
-
-    same = sum(returns(runs_a[s]) == returns(runs_b[s]) for s in shared)
+    same = sum(evaluation_returns(runs_a[s]) == evaluation_returns(runs_b[s]) for s in shared)
     return len(shared), same
+
+
+def evaluation_returns(run: dict[str, Any]) -> list[list[float]]:
+    """Every episode return of every evaluation of a result record."""
+    return [e["returns"] for e in run["summary"]["evaluations"]]

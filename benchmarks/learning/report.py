@@ -18,7 +18,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from aggregate import Cell, cells_of, identical_curves, normalized_score
+from aggregate import Cell, cells_of, evaluation_returns, identical_curves, normalized_score
 from store import REPO, RESULTS, load_results, result_path
 
 #: The paper's Table 1 and Table 2 (1M steps, 5 seeds, -v3/-v2 tasks), for reference only:
@@ -156,13 +156,7 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
     conservative = cells.get((block.env, "conservative_bpql", block.delay, block.frames))
     constant = cells.get((block.env, "bpql", block.delay, block.frames))
     if conservative is not None and constant is not None:
-        shared, same = identical_curves(conservative, constant)
-        out.append(
-            f"- **Proposition 3.1 in practice** (conservative-BPQL under random delays ≈ BPQL "
-            f"under constant Δmax): the evaluation returns are identical, episode for episode, "
-            f"in {same} of {shared} shared seeds. Same seed, same networks, same draws: the "
-            "conservative agent's inputs do not depend on the delays, so the two runs are the "
-            "same computation, and the paper's *nearly identical* is *identical* here.")
+        out.append(proposition_3_1_verdict(conservative, constant))
     normal = by_algo.get("normal_sac")
     cbpql = by_algo.get("conservative_bpql")
     def shown(row):
@@ -211,6 +205,31 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
         out.append(f"- Cells with fewer than {SEEDS} seeds so far (seeds done): "
                    f"{', '.join(short)}.")
     return out
+
+
+def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
+    """Conservative-BPQL (random delays) against BPQL (constant Δmax), seed by seed; a pair
+    that is not identical is named, with whether its two runs shared a machine."""
+    shared, same = identical_curves(conservative, constant)
+    text = (f"- **Proposition 3.1 in practice** (conservative-BPQL under random delays ≈ BPQL "
+            f"under constant Δmax): the evaluation returns are identical, episode for episode, "
+            f"in {same} of {shared} shared seeds. Same seed, same networks, same draws: the "
+            "conservative agent's inputs do not depend on the delays, so the two runs are the "
+            "same computation")
+    if same == shared:
+        return text + ", and the paper's *nearly identical* is *identical* here."
+    a, b = conservative.by_seed(), constant.by_seed()
+    differ = []
+    for seed in sorted(set(a) & set(b)):
+        if evaluation_returns(a[seed]) == evaluation_returns(b[seed]):
+            continue
+        machine = {True: "on one machine", False: "on two machines",
+                   None: "machines not recorded"}[same_machine(a[seed], b[seed])]
+        differ.append(f"seed {seed} ({machine}; final {a[seed]['summary']['final_eval_return']:.1f}"
+                      f" against {b[seed]['summary']['final_eval_return']:.1f})")
+    return (text + " only where every floating-point operation rounds the same way, which two "
+            "CPUs need not do, and training amplifies the first difference; not identical: "
+            + ", ".join(differ) + ".")
 
 
 def against_paper(row: dict) -> str | None:
