@@ -185,20 +185,17 @@ def _pair(jobs: list[Job], algos: set[str]) -> list[Job]:
         if _algo(job) in algos:
             rest = tuple(o for o in job.overrides if not o.startswith("algo="))
             sets.setdefault(rest, []).append(job)
-    last_of: dict[int, list[Job]] = {}
-    grouped: set[int] = set()
-    for members in sets.values():
-        if len(members) < 2:
-            continue
+    groups = [members for members in sets.values() if len(members) >= 2]
+    for members in groups:
         for job in members:
             job.together = tuple(other.name for other in members if other is not job)
-            grouped.add(id(job))
-        last_of[id(members[-1])] = members
+    at_last = {members[-1].run_dir: members for members in groups}
+    grouped = {job.run_dir for members in groups for job in members}
     ordered = []
     for job in jobs:
-        if id(job) in last_of:
-            ordered.extend(last_of[id(job)])
-        elif id(job) not in grouped:
+        if job.run_dir in at_last:
+            ordered.extend(at_last[job.run_dir])
+        elif job.run_dir not in grouped:
             ordered.append(job)
     return ordered
 
