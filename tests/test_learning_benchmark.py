@@ -387,6 +387,60 @@ def test_figure_3_normalizes_each_agent_to_its_own_first_rate(tmp_path):
     assert (tmp_path / "fig3.png").exists()
 
 
+def _fig3_records(normal: dict[float, list[float]], conservative: float = 900.0) -> list:
+    """Figure 3 records: conservative-BPQL the same at every μ, normal-BPQL's final return
+    per seed at each μ as given."""
+    records = []
+    for rate, finals in normal.items():
+        for seed, value in enumerate(finals):
+            delay = f"poisson{rate}-max10"
+            records += [_record("conservative_bpql", seed, [conservative], delay,
+                                "InvertedPendulum-v5", 30_000),
+                        _record("normal_bpql", seed, [value], delay, "InvertedPendulum-v5",
+                                30_000)]
+    return records
+
+
+def test_figure_3_checks_conservative_runs_are_one_computation_across_rates(tmp_path):
+    records = _fig3_records({r: [800.0, 800.0] for r in report.FIG3_RATES})
+    table1 = [_record("conservative_bpql", seed, [900.0], "uniform1-10", "InvertedPendulum-v5",
+                      30_000) for seed in (0, 1)]
+    table1[1]["summary"]["evaluations"][0]["returns"] = [900.0, 899.0]
+    table1[1]["machine"] = {"boot_id": "other"}
+    next(r for r in records if r["config"]["delay"]["name"] == "poisson1.0-max10"
+         and r["summary"]["seed"] == 1 and r["config"]["algo"]["name"] == "conservative_bpql"
+         )["machine"] = {"boot_id": "this"}
+    text = "\n".join(report.fig3_section(aggregate.cells_of(records + table1), tmp_path)[0])
+    # 2 seeds x (4 other rates + Table 1) compared with the same seed at μ = 1
+    assert "9 of 10 runs have the same evaluation returns" in text
+    assert "not identical: seed 1, Table 1's uniform {1..10} (two machines)" in text
+    assert "normalized return spans 0.00" in text
+    assert "Ours does not show it at this budget" in text
+
+
+@pytest.mark.parametrize(("normal", "verdict"), [
+    ({1.0: [800, 820], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
+     "Ours supports it"),
+    ({1.0: [100, 120], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
+     "Ours contradicts it"),
+    ({1.0: [500, 520], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
+     "Ours is mixed"),
+])
+def test_figure_3_reads_the_normal_agent_against_its_own_first_rate(tmp_path, normal, verdict):
+    text = "\n".join(report.fig3_section(aggregate.cells_of(_fig3_records(normal)),
+                                         tmp_path)[0])
+    assert verdict in text
+    # conservative-BPQL stays at 900: normal-BPQL's 110 at μ = 9 lies below it
+    assert "μ = 9 below it." in text
+
+
+def test_figure_3_gives_no_verdict_on_partial_rates(tmp_path):
+    text = "\n".join(report.fig3_section(
+        aggregate.cells_of(_fig3_records({1.0: [800.0], 5.0: [700.0]})), tmp_path)[0])
+    assert "1 of 1 runs have the same evaluation returns" in text
+    assert "Not all μ are done yet" in text and "deteriorates" not in text
+
+
 def test_quantile_table_reports_the_fraction_of_reused_states():
     record = _record("conservative_bpql_q0.9", 0, [500.0], report.LOGNORMAL,
                      "InvertedPendulum-v5", 30_000)

@@ -384,15 +384,79 @@ def fig3_section(cells: dict, plots: Path) -> tuple[list[str], dict]:
 
     _plot(plots / "fig3.png", draw)
     lines += ["", "```bash", f"{MULTIRUN}bench_fig3_inverted_pendulum", "```"]
-    ratios = {a: [numbers[str(r)][a]["normalized"] for r in FIG3_RATES
-                  if numbers[str(r)][a]["normalized"] is not None] for a in agents}
-    if len(ratios["conservative_bpql"]) == len(FIG3_RATES):
-        spread = max(ratios["conservative_bpql"]) - min(ratios["conservative_bpql"])
-        lines += ["", f"- **Invariance in μ**: conservative-BPQL's normalized return spans "
-                  f"{spread:.2f} over μ = 1..9 (the paper: flat)."]
-    else:
-        lines += ["", "- Not all μ are done yet; no verdict on the invariance in μ."]
+    lines += ["", *fig3_verdicts(cells, numbers)]
     return [*lines, ""], numbers
+
+
+def _relation(a: tuple[float, float], b: tuple[float, float]) -> str:
+    """a against b at twice their summed seed std: above, below or not distinguishable."""
+    gap, spread = a[0] - b[0], 2 * (a[1] + b[1])
+    return "above" if gap > spread else "below" if -gap > spread else "not distinguishable from"
+
+
+def fig3_verdicts(cells: dict, numbers: dict) -> list[str]:
+    """Figure 3's claims: conservative-BPQL is invariant in μ (here exactly: with Δmax fixed,
+    its runs at one seed are one computation, the same as Table 1's at Δmax 10), and the
+    normal agent deteriorates as μ grows."""
+    env, frames = "InvertedPendulum-v5", 30_000
+    runs = {rate: cells.get((env, "conservative_bpql", f"poisson{rate}-max10", frames))
+            for rate in FIG3_RATES}
+    table1 = cells.get((env, "conservative_bpql", "uniform1-10", frames))
+    compared, differ = 0, []
+    first = runs[FIG3_RATES[0]]
+    for seed, record in ({} if first is None else first.by_seed()).items():
+        others = [(f"μ = {rate:g}", runs[rate].by_seed().get(seed)) for rate in FIG3_RATES[1:]
+                  if runs[rate] is not None]
+        if table1 is not None:
+            others.append(("Table 1's uniform {1..10}", table1.by_seed().get(seed)))
+        for name, other in others:
+            if other is None:
+                continue
+            compared += 1
+            if evaluation_returns(other) != evaluation_returns(record):
+                machine = {True: "one machine", False: "two machines",
+                           None: "machines not recorded"}[same_machine(record, other)]
+                differ.append(f"seed {seed}, {name} ({machine})")
+    out = []
+    if compared:
+        out.append(
+            f"- **Invariance in μ, run by run**: with Δmax fixed the conservative agent's "
+            "inputs do not depend on the delays (Proposition 3.1), so at one seed its runs at "
+            "every μ, and Table 1's at uniform delays {1..10}, are one computation: "
+            f"{compared - len(differ)} of {compared} runs have the same evaluation returns, "
+            "episode for episode, as the same seed at μ = 1"
+            + ("." if not differ else "; not identical: " + ", ".join(differ)
+               + " (floating-point rounding differs between CPUs, and training amplifies it)."))
+    ratios = [numbers[str(r)]["conservative_bpql"]["normalized"] for r in FIG3_RATES]
+    if None in ratios:
+        return [*out, "- Not all μ are done yet for conservative-BPQL; no verdict on the "
+                      "spread of its normalized return."]
+    out.append(f"- **Invariance in μ**: conservative-BPQL's normalized return spans "
+               f"{max(ratios) - min(ratios):.2f} over μ = 1..9 (the paper: flat).")
+    normal = {r: numbers[str(r)]["normal_bpql"] for r in FIG3_RATES}
+    if any(len(normal[r]["seeds"]) < 2 for r in FIG3_RATES):
+        return [*out, "- The normal agent needs two seeds at every μ before a verdict."]
+    base = normal[FIG3_RATES[0]]["final"]
+    against = [(r, _relation(normal[r]["final"], base)) for r in FIG3_RATES[1:]]
+    falls = [r for r, rel in against if rel == "below"]
+    rises = [r for r, rel in against if rel == "above"]
+    verdict = ("supports it" if falls and not rises else
+               "contradicts it" if rises and not falls else
+               "is mixed" if falls else "does not show it at this budget")
+    out.append(
+        "- **The normal agent deteriorates as μ grows** (the paper's Figure 3): normal-BPQL's "
+        "final return at each μ against its μ = 1 return, at twice the summed seed std: "
+        + "; ".join(f"μ = {r:g} {rel} it" for r, rel in against) + f". Ours {verdict}.")
+    conservative = {r: numbers[str(r)]["conservative_bpql"]["final"] for r in FIG3_RATES}
+    out.append(
+        "- **Normal against conservative, absolute**: Theorem 3.3's 0 ≤ J_meta − J*_max says "
+        "the meta-policy (the optimal constant-delay policy for each realized delay) does at "
+        "least as well as the optimal conservative one, the gap closing as E_λ[Δ] → Δmax; "
+        "learned agents need not. Normal-BPQL's final return against "
+        "conservative-BPQL's: " + "; ".join(
+            f"μ = {r:g} {_relation(normal[r]['final'], conservative[r])} it"
+            for r in FIG3_RATES) + ".")
+    return out
 
 
 def quantile_section(cells: dict) -> tuple[list[str], dict]:
