@@ -136,6 +136,20 @@ def test_jobs_queued_together_start_together_and_record_who_ran_beside_them(tmp_
     assert sweep._next_group([fresh, second], results, None, 2) == [fresh]  # not a partner
 
 
+def test_nothing_starts_beside_a_group_until_its_last_member_ends(tmp_path, capsys):
+    short, long = _tiny_job(tmp_path, "random", 0), _tiny_job(tmp_path, "sac", 0)
+    long.overrides.append("total_frames=400")  # trains 4x the steps: ends well after short
+    short.together, long.together = (long.name,), (short.name,)
+    after = _tiny_job(tmp_path, "random", 1)
+    results = tmp_path / "results"
+    assert sweep.run([short, long, after], results, parallel=2, minutes=None) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out.index(f"started {after.name}") > out.index(f"exported {_result(results, long)}")
+    queue = {(r["config"]["algo"]["name"], r["summary"]["seed"]): r["queue"]
+             for r in store.load_results(results)}
+    assert queue["sac", 0]["beside"] == [short.name] and queue["random", 1]["beside"] == []
+
+
 def _result(results: Path, job: sweep.Job) -> Path:
     return store.result_path(results, job.runs_root, job.run_dir)
 

@@ -261,11 +261,12 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     stopped with it rather than left running unattended beside the next queue's, and they
     resume from their checkpoints next time.
 
-    A job with pending partners (``Job.together``) waits until there is a core for each and
-    starts with them, so each runs beside the others only (Figure 5's "same machine, same
-    run"); meanwhile a free core idles rather than take a job that would split them. Each
-    result file records the frames its run had when this queue launched it and the jobs
-    that ran beside it (``queue``).
+    A job with pending partners (``Job.together``) waits until nothing else runs and starts
+    with them, and nothing new starts until the last of them ends, so each runs beside the
+    others only, from first step to last (Figure 5's "same machine, same run"); meanwhile a
+    free core idles rather than take a job that would run beside them. Each result file
+    records the frames its run had when this queue launched it and the jobs that ran beside
+    it (``queue``).
     """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -286,13 +287,19 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     running: dict[subprocess.Popen, Job] = {}
     beside: dict[str, set[str]] = {}
     started_at: dict[str, int] = {}
+    alone: set[str] = set()  # running jobs launched as a group: nothing starts beside them
     failures = 0
     try:
         while pending or running:
             while pending and len(running) < parallel:
+                if alone & {job.name for job in running.values()}:
+                    break  # a group runs alone until its last member ends
                 group = _next_group(pending, results_root, deadline, parallel)
-                if group is None or len(running) + len(group) > parallel:
-                    break  # nothing fits, or a group waits for a core per job
+                if group is None or (len(group) > 1 and running) or (
+                        len(running) + len(group) > parallel):
+                    break  # nothing fits, or a group waits until nothing else runs
+                if len(group) > 1:
+                    alone.update(job.name for job in group)
                 for job in group:
                     pending.remove(job)
                     started_at[job.name] = frames_done(job)
