@@ -295,6 +295,25 @@ def test_table_rows_normalized_score_and_identity_check():
     assert [p["ratio"] for p in numbers["pairs"]] == [pytest.approx(1.01), 1.0]
 
 
+def test_conservative_against_normal_is_judged_on_final_return_and_on_auc():
+    # one conservative seed dips at its last evaluation, as InvertedPendulum's do
+    records = [_record("conservative_bpql", 0, [900.0, 1000.0, 1000.0]),
+               _record("conservative_bpql", 1, [900.0, 1000.0, 200.0]),
+               _record("normal_sac", 0, [10.0, 20.0, 20.0]),
+               _record("normal_sac", 1, [10.0, 20.0, 20.0])]
+    cells = aggregate.cells_of(records)
+    rows = report.block_rows(report.BLOCKS[0], cells)
+    line = next(v for v in report.verdicts(report.BLOCKS[0], rows, cells)
+                if "Conservative ≫ normal" in v)
+    final, auc = line.split("on AUC")
+    assert "the claim is not shown at this budget (gap 580.0" in final
+    assert "the claim holds" in auc
+    one_seed = aggregate.cells_of(records[::2])
+    line = next(v for v in report.verdicts(report.BLOCKS[0], report.block_rows(
+        report.BLOCKS[0], one_seed), one_seed) if "Conservative ≫ normal" in v)
+    assert line.count("needs two seeds of each before a verdict") == 2
+
+
 def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
     """Sessions' machines differ in speed: a pair across boots is listed, not medianed."""
     def on(record: dict, boot: str | None) -> dict:

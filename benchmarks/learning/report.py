@@ -166,14 +166,20 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
         return all(row and len(row["seeds"]) >= 2 for row in rows)
 
     if normal and cbpql and normal["final"] and cbpql["final"]:
-        gap = cbpql["final"][0] - normal["final"][0]
-        spread = cbpql["final"][1] + normal["final"][1]
-        verdict = ("needs two seeds of each before a verdict" if not enough(normal, cbpql)
-                   else "holds" if gap > 2 * spread else "is not shown at this budget")
+        def claim(measure: str) -> str:
+            gap = cbpql[measure][0] - normal[measure][0]
+            spread = cbpql[measure][1] + normal[measure][1]
+            verdict = ("needs two seeds of each before a verdict" if not enough(normal, cbpql)
+                       else "holds" if gap > 2 * spread else "is not shown at this budget")
+            return (f"the claim {verdict} (gap {gap:.1f} against twice the summed seed std, "
+                    f"{2 * spread:.1f})")
+
+        seeds = len(cbpql["seeds"]), len(normal["seeds"])
         out.append(
             f"- **Conservative ≫ normal**: conservative-BPQL {shown(cbpql)} against "
-            f"normal SAC {shown(normal)} (final return); the claim {verdict} "
-            f"(gap {gap:.1f} against twice the summed seed std, {2 * spread:.1f}).")
+            f"normal SAC {shown(normal)} on final return: {claim('final')}; on AUC (the whole "
+            f"curve, less at the mercy of one evaluation) {_pm(cbpql['auc'], seeds[0])} "
+            f"against {_pm(normal['auc'], seeds[1])}: {claim('auc')}.")
     csac = by_algo.get("conservative_sac")
     if csac and cbpql and csac["final"] and cbpql["final"]:
         caveat = "" if enough(csac, cbpql) else " (fewer than two seeds each so far)"
