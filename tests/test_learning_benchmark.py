@@ -314,6 +314,25 @@ def test_conservative_against_normal_is_judged_on_final_return_and_on_auc():
     assert line.count("needs two seeds of each before a verdict") == 2
 
 
+def test_a_table_whose_steps_mostly_fell_in_the_delay_warm_up_says_so():
+    block = report.BLOCKS[3]  # InvertedPendulum-v5 at Δmax 20
+    records = [_record("conservative_bpql", seed, [35.0], block.delay, block.env, 30_000)
+               for seed in (0, 1)]
+    for record, excluded in zip(records, (20_000, 19_000), strict=True):
+        record["summary"]["frames"] = 30_000
+        record["summary"]["replay"] = {"excluded": excluded}
+    cells = aggregate.cells_of(records)
+    text = "\n".join(report.verdicts(block, report.block_rows(block, cells), cells))
+    assert "only 35% of conservative-BPQL's steps reached replay" in text
+    # measured on the environment itself: a no-op InvertedPendulum lasts about 24 steps
+    assert "under no-ops lasts a median of 24 steps" in text
+    for record in records:
+        record["summary"]["replay"]["excluded"] = 1_000
+    cells = aggregate.cells_of(records)
+    assert "warm-up ate" not in "\n".join(
+        report.verdicts(block, report.block_rows(block, cells), cells))
+
+
 def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
     """Sessions' machines differ in speed: a pair across boots is listed, not medianed."""
     def on(record: dict, boot: str | None) -> dict:

@@ -200,6 +200,8 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
                          "not report" if cbpql["normalized_auc"] > 1 else "")
             + ("" if enough(cbpql, by_algo["sac"]) else " (fewer than two seeds each so far)")
             + ".")
+    if conservative is not None:
+        out += warmup_verdict(conservative, block)
     out += other_agents_verdicts(rows, cells, block)
     missing = [LABELS.get(r["algo"], r["algo"]) for r in rows if not r["seeds"]]
     if missing:
@@ -211,6 +213,52 @@ def verdicts(block: Block, rows: list[dict], cells: dict) -> list[str]:
         out.append(f"- Cells with fewer than {SEEDS} seeds so far (seeds done): "
                    f"{', '.join(short)}.")
     return out
+
+
+def written_fraction(cell: Cell) -> float | None:
+    """The mean fraction of a cell's steps written to replay (the rest are each episode's
+    first Δ steps, before x_t exists); None where its runs kept no replay counts."""
+    runs = [r["summary"] for r in cell.runs if "replay" in r["summary"]]
+    if not runs:
+        return None
+    return statistics.fmean(1 - s["replay"]["excluded"] / s["frames"] for s in runs)
+
+
+def noop_episode_lengths(env_id: str, episodes: int = 200, limit: int = 1000) -> list[int]:
+    """How long an episode lasts under the zero action, seeds 0..episodes-1: what the delay
+    warm-up's no-ops leave the agent."""
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make(env_id)
+    lengths = []
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+        steps, ended = 0, False
+        while not ended and steps < limit:
+            _, _, terminated, truncated, _ = env.step(zero)
+            steps, ended = steps + 1, terminated or truncated
+        lengths.append(steps)
+    env.close()
+    return lengths
+
+
+def warmup_verdict(conservative: Cell, block: Block) -> list[str]:
+    """Flags a table where most of conservative-BPQL's steps fell in the delay warm-up."""
+    written = written_fraction(conservative)
+    if written is None or written >= 0.5:
+        return []
+    lengths = noop_episode_lengths(block.env)
+    within = sum(n <= block.max_delay for n in lengths) / len(lengths)
+    return [f"- **The delay warm-up ate most episodes**: only {written:.0%} of conservative-"
+            f"BPQL's steps reached replay. Each episode's first Δmax = {block.max_delay} steps "
+            f"are no-ops, before x_t exists, and a {block.env} episode under no-ops lasts a "
+            f"median of {statistics.median(lengths):g} steps ({min(lengths)} to "
+            f"{max(lengths)}; {within:.0%} end within {block.max_delay}; {len(lengths)} "
+            "seeds), so most episodes end before the agent acts or soon after, whatever it "
+            "learned: the returns say more about the warm-up than about the agents. The "
+            "paper does not say how its agents act in the warm-up."]
 
 
 def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
