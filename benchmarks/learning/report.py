@@ -253,12 +253,13 @@ def warmup_verdict(conservative: Cell, block: Block) -> list[str]:
     within = sum(n <= block.max_delay for n in lengths) / len(lengths)
     return [f"- **The delay warm-up ate most episodes**: only {written:.0%} of conservative-"
             f"BPQL's steps reached replay. Each episode's first Δmax = {block.max_delay} steps "
-            f"are no-ops, before x_t exists, and a {block.env} episode under no-ops lasts a "
+            f"are no-ops, before x_t exists, and an episode of {block.env} under no-ops lasts a "
             f"median of {statistics.median(lengths):g} steps ({min(lengths)} to "
             f"{max(lengths)}; {within:.0%} end within {block.max_delay}; {len(lengths)} "
             "seeds), so most episodes end before the agent acts or soon after, whatever it "
             "learned: the returns say more about the warm-up than about the agents. The "
-            "paper does not say how its agents act in the warm-up."]
+            "paper names the warm-up (Appendix, computational overheads) but not what its "
+            "agents do during it."]
 
 
 def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
