@@ -258,7 +258,7 @@ def warmup_verdict(conservative: Cell, block: Block) -> list[str]:
             f"{max(lengths)}; {within:.0%} end within {block.max_delay}; {len(lengths)} "
             "seeds), so most episodes end before the agent acts or soon after, whatever it "
             "learned: the returns say more about the warm-up than about the agents. The "
-            "paper names the warm-up (Appendix, computational overheads) but not what its "
+            "paper names the warm-up (Section 4, computational overheads) but not what its "
             "agents do during it."]
 
 
