@@ -458,14 +458,16 @@ def test_figure_3_checks_conservative_runs_are_one_computation_across_rates(tmp_
     table1 = [_record("conservative_bpql", seed, [900.0], "uniform1-10", "InvertedPendulum-v5",
                       30_000) for seed in (0, 1)]
     table1[1]["summary"]["evaluations"][0]["returns"] = [900.0, 899.0]
-    table1[1]["machine"] = {"boot_id": "other"}
-    next(r for r in records if r["config"]["delay"]["name"] == "poisson1.0-max10"
-         and r["summary"]["seed"] == 1 and r["config"]["algo"]["name"] == "conservative_bpql"
-         )["machine"] = {"boot_id": "this"}
+    table1[1]["machine"], table1[1]["config"]["git_commit"] = {"boot_id": "other"}, "b" * 40
+    first = next(r for r in records if r["config"]["delay"]["name"] == "poisson1.0-max10"
+                 and r["summary"]["seed"] == 1
+                 and r["config"]["algo"]["name"] == "conservative_bpql")
+    first["machine"], first["config"]["git_commit"] = {"boot_id": "this"}, "a" * 40
     text = "\n".join(report.fig3_section(aggregate.cells_of(records + table1), tmp_path)[0])
     # 2 seeds x (4 other rates + Table 1) compared with the same seed at μ = 1
     assert "9 of 10 runs have the same evaluation returns" in text
-    assert "not identical: seed 1, Table 1's uniform {1..10} (two machines)" in text
+    assert ("not identical: seed 1, Table 1's uniform {1..10} (on two machines, code versions "
+            "aaaaaaa and bbbbbbb)") in text
     assert "normalized return spans 0.00" in text
     assert "Ours does not show it at this budget" in text
 

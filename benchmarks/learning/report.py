@@ -278,10 +278,9 @@ def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
     for seed in sorted(set(a) & set(b)):
         if evaluation_returns(a[seed]) == evaluation_returns(b[seed]):
             continue
-        machine = {True: "on one machine", False: "on two machines",
-                   None: "machines not recorded"}[same_machine(a[seed], b[seed])]
-        differ.append(f"seed {seed} ({machine}; final {a[seed]['summary']['final_eval_return']:.1f}"
-                      f" against {b[seed]['summary']['final_eval_return']:.1f})")
+        finals = [r[seed]["summary"]["final_eval_return"] for r in (a, b)]
+        differ.append(f"seed {seed} ({provenance(a[seed], b[seed])}; final {finals[0]:.1f}"
+                      f" against {finals[1]:.1f})")
     return (text + " only where every floating-point operation rounds the same way, which two "
             "CPUs need not do, and training amplifies the first difference; not identical: "
             + ", ".join(differ) + ".")
@@ -469,9 +468,7 @@ def fig3_verdicts(cells: dict, numbers: dict) -> list[str]:
                 continue
             compared += 1
             if evaluation_returns(other) != evaluation_returns(record):
-                machine = {True: "one machine", False: "two machines",
-                           None: "machines not recorded"}[same_machine(record, other)]
-                differ.append(f"seed {seed}, {name} ({machine})")
+                differ.append(f"seed {seed}, {name} ({provenance(record, other)})")
     out = []
     if compared:
         out.append(
@@ -597,6 +594,16 @@ def same_machine(first: dict, second: dict) -> bool | None:
     ran in an earlier session, so on another machine: False."""
     a, b = first.get("machine", {}).get("boot_id"), second.get("machine", {}).get("boot_id")
     return None if a is None and b is None else a == b
+
+
+def provenance(first: dict, second: dict) -> str:
+    """Whether two result records share a machine and a code version, in words."""
+    machine = {True: "on one machine", False: "on two machines",
+               None: "machines not recorded"}[same_machine(first, second)]
+    commits = first["config"].get("git_commit"), second["config"].get("git_commit")
+    if None in commits or commits[0] == commits[1]:
+        return machine
+    return f"{machine}, code versions {commits[0][:7]} and {commits[1][:7]}"
 
 
 def ran_together(first: dict, second: dict) -> bool | None:
