@@ -478,7 +478,8 @@ def fig3_verdicts(cells: dict, numbers: dict) -> list[str]:
             f"{compared - len(differ)} of {compared} runs have the same evaluation returns, "
             "episode for episode, as the same seed at μ = 1"
             + ("." if not differ else "; not identical: " + ", ".join(differ)
-               + " (floating-point rounding differs between CPUs, and training amplifies it)."))
+               + " (another CPU or code version need not round every operation the same way, "
+               "and training amplifies the first difference)."))
     ratios = [numbers[str(r)]["conservative_bpql"]["normalized"] for r in FIG3_RATES]
     if None in ratios:
         return [*out, "- Not all μ are done yet for conservative-BPQL; no verdict on the "
