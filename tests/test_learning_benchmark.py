@@ -493,6 +493,12 @@ def test_figure_3_gives_no_verdict_on_partial_rates(tmp_path):
         aggregate.cells_of(_fig3_records({1.0: [800.0], 5.0: [700.0]})), tmp_path)[0])
     assert "1 of 1 runs have the same evaluation returns" in text
     assert "Not all μ are done yet" in text and "deteriorates" not in text
+    # every μ done, but μ = 1 has a seed more: its mean is over other seeds
+    uneven = {rate: [800.0, 800.0] for rate in report.FIG3_RATES}
+    records = [r for r in _fig3_records(uneven) if r["summary"]["seed"] == 0
+               or r["config"]["delay"]["name"] == "poisson1.0-max10"]
+    text = "\n".join(report.fig3_section(aggregate.cells_of(records), tmp_path)[0])
+    assert "Not all μ are done yet with the same seeds" in text and "spans" not in text
 
 
 def test_quantile_table_reports_the_fraction_of_reused_states():

@@ -481,13 +481,16 @@ def fig3_verdicts(cells: dict, numbers: dict) -> list[str]:
                + " (another CPU or code version need not round every operation the same way, "
                "and training amplifies the first difference)."))
     ratios = [numbers[str(r)]["conservative_bpql"]["normalized"] for r in FIG3_RATES]
-    if None in ratios:
-        return [*out, "- Not all μ are done yet for conservative-BPQL; no verdict on the "
-                      "spread of its normalized return."]
+    seed_sets = {tuple(numbers[str(r)][a]["seeds"]) for r in FIG3_RATES
+                 for a in ("conservative_bpql", "normal_bpql")}
+    if None in ratios or len(seed_sets) > 1:
+        return [*out, "- Not all μ are done yet with the same seeds for both agents; no "
+                      "verdict on the normalized returns (a ratio of means over different "
+                      "seeds would measure the seeds)."]
     out.append(f"- **Invariance in μ**: conservative-BPQL's normalized return spans "
                f"{max(ratios) - min(ratios):.2f} over μ = 1..9 (the paper: flat).")
     normal = {r: numbers[str(r)]["normal_bpql"] for r in FIG3_RATES}
-    if any(len(normal[r]["seeds"]) < 2 for r in FIG3_RATES):
+    if len(next(iter(seed_sets))) < 2:
         return [*out, "- The normal agent needs two seeds at every μ before a verdict."]
     base = normal[FIG3_RATES[0]]["final"]
     against = [(r, _relation(normal[r]["final"], base)) for r in FIG3_RATES[1:]]
