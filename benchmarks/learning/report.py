@@ -679,8 +679,9 @@ def wall_clock_section(cells: dict) -> tuple[list[str], dict]:
                   f"comparison): **{statistics.median(paired):.3f}** (min {min(paired):.3f}, "
                   f"max {max(paired):.3f})."]
     if ratios[False]:
-        lines += ["", f"{_pairs(len(ratios[False]))} ran on different machines and are left out "
-                  "of the medians."]
+        verb = "is" if len(ratios[False]) == 1 else "are"
+        lines += ["", f"{_pairs(len(ratios[False]))} ran on different machines and {verb} left "
+                  "out of the medians."]
     if numbers:
         lines += ["", "The paper reports no significant difference (its Figure 5); the two runs "
                   "compute the same updates (Proposition 3.1 above), so any difference is the "
