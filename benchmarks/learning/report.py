@@ -324,11 +324,8 @@ def other_agents_verdicts(rows: list[dict], cells: dict, block: Block) -> list[s
         row = by_algo.get(algo)
         if cbpql is None or row is None or len(row["seeds"]) < 2 or len(cbpql["seeds"]) < 2:
             continue
-        gap = cbpql["auc"][0] - row["auc"][0]
-        spread = 2 * (cbpql["auc"][1] + row["auc"][1])
-        relation = ("above" if gap > spread else "below" if -gap > spread
-                    else "not distinguishable from")
-        compared.append(f"{relation} {LABELS[algo]}'s {row['auc'][0]:.1f}")
+        compared.append(f"{_relation(cbpql['auc'], row['auc'])} {LABELS[algo]}'s "
+                        f"{row['auc'][0]:.1f}")
     if compared:
         out.append(f"- **Conservative-BPQL against the other agents** (the paper: the best on "
                    f"every task), on AUC at two summed seed stds: "
