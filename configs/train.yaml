@@ -22,6 +22,9 @@ gamma: 0.99
 lr: 3.0e-4
 tau: 0.005                  # soft update: target <- 0.995 target + 0.005 online
 alpha_init: 0.2
+temperature_loss: log_alpha # log_alpha: TorchRL's -log α (log π + H̄) | alpha: BPQL code's -α (...)
+init: default               # default: PyTorch's | orthogonal: BPQL code's (zero biases)
+update_order: joint         # joint: one step on the summed losses | sequential: critic first
 hidden: [256, 256]
 eval_every: 5000
 eval_episodes: 5

@@ -1,7 +1,17 @@
 """Loss modules: BPQL (the beta critic on the original state) on top of TorchRL's SAC, and
-delayed-SAC's dynamics-model regression."""
+delayed-SAC's dynamics-model regression; the temperature-loss and initialisation choices
+that the SAC family shares."""
 
 from torchrl_delay.objectives.bpql import BPQLLoss
 from torchrl_delay.objectives.dynamics import DynamicsLoss
+from torchrl_delay.objectives.initialisation import INIT_SCHEMES, initialise_
+from torchrl_delay.objectives.temperature import TEMPERATURE_LOSSES, SACTemperatureLoss
 
-__all__ = ["BPQLLoss", "DynamicsLoss"]
+__all__ = [
+    "INIT_SCHEMES",
+    "TEMPERATURE_LOSSES",
+    "BPQLLoss",
+    "DynamicsLoss",
+    "SACTemperatureLoss",
+    "initialise_",
+]

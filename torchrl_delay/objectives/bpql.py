@@ -37,6 +37,7 @@ from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
+from torchrl_delay.objectives.temperature import TemperatureLossMixin, check_temperature_loss
 
 __all__ = ["BPQLLoss"]
 
@@ -45,7 +46,7 @@ def _keys_read(module: TensorDictModule) -> set[NestedKey]:
     return {key if isinstance(key, str) or len(key) > 1 else key[0] for key in module.in_keys}
 
 
-class BPQLLoss(SACLoss):
+class BPQLLoss(TemperatureLossMixin, SACLoss):
     """The BPQL loss: actor on x_t (``augmented_state``), twin beta critic on s_t (``state``).
 
     Args:
@@ -59,6 +60,9 @@ class BPQLLoss(SACLoss):
         loss_function: critic regression loss (default ``"l2"``, as BPQL).
         alpha_init: initial temperature (default 0.2, the paper's Table 4).
         target_entropy: ``"auto"`` is -dim(A).
+        temperature_loss: ``"log_alpha"`` (TorchRL's -log α (log π + H̄), the default) or
+            ``"alpha"`` (BPQL's code's -α (log π + H̄));
+            see :mod:`torchrl_delay.objectives.temperature`.
         fast: run the batched update path when the modules allow it (the actor and
             critic that :mod:`torchrl_delay.models` builds, TD(0), a mean or sum
             reduction); it gives SACLoss's values at a fraction of its overhead. Otherwise,
@@ -107,8 +111,10 @@ class BPQLLoss(SACLoss):
         augmented_state_key: NestedKey | None = None,
         state_key: NestedKey | None = None,
         fast: bool = True,
+        temperature_loss: str = "log_alpha",
         **kwargs,
     ) -> None:
+        self.temperature_loss = check_temperature_loss(temperature_loss)
         if "value_network" in kwargs and kwargs["value_network"] is not None:
             raise ValueError(
                 "value_network: BPQL has no state-value network (SAC version 2); got one."

@@ -18,7 +18,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import LossModule, SACLoss
+from torchrl.objectives import LossModule
 
 from torchrl_delay.agents import (
     conservative_agent,
@@ -35,7 +35,7 @@ from torchrl_delay.delays import (
 )
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
-from torchrl_delay.objectives import BPQLLoss, DynamicsLoss
+from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACTemperatureLoss, initialise_
 from torchrl_delay.training.config import Algorithm, max_delay_of
 from torchrl_delay.transforms import DelayedObservation
 
@@ -198,12 +198,15 @@ def make_learner(cfg: Mapping, algo: Algorithm, env: EnvBase) -> Learner:
                          hidden)
     with torch.no_grad():  # materialise the modules' shapes on a real input
         actor(env.fake_tensordict())
-    kwargs = {"alpha_init": cfg["alpha_init"], "action_spec": action_spec}
+    kwargs = {"alpha_init": cfg["alpha_init"], "action_spec": action_spec,
+              "temperature_loss": cfg["temperature_loss"]}
     if algo.loss == "bpql":
         loss = BPQLLoss(actor, critic, augmented_state_key=algo.actor_key,
                         state_key=algo.critic_key, **kwargs)
     else:
-        loss = SACLoss(actor, critic, num_qvalue_nets=2, loss_function="l2", **kwargs)
+        loss = SACTemperatureLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
+                                  **kwargs)
+    initialise_(loss, cfg["init"])  # after the loss: it stacks (and resamples) the critics
     loss.make_value_estimator(gamma=cfg["gamma"])
     if algo.loss != "delayed_sac":
         return Learner(actor, FastTanhActor(actor), loss)

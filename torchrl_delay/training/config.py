@@ -12,6 +12,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from torchrl_delay.objectives.initialisation import INIT_SCHEMES
+from torchrl_delay.objectives.temperature import TEMPERATURE_LOSSES
+
 __all__ = ["ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "max_delay_of", "validate"]
 
 
@@ -80,6 +83,7 @@ VIEW_KEYS = {
 }
 DELAY_KINDS = ("none", "constant", "uniform", "truncated_poisson", "lognormal")
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
+UPDATE_ORDERS = ("joint", "sequential")
 ENV_IDS = (
     "Ant-v5",
     "HalfCheetah-v5",
@@ -197,6 +201,10 @@ def validate(cfg: Mapping) -> Algorithm:
         _fail("lr", cfg["lr"], "a number > 0")
     if cfg["alpha_init"] <= 0:
         _fail("alpha_init", cfg["alpha_init"], "a number > 0")
+    for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
+                         ("update_order", UPDATE_ORDERS)):
+        if cfg[key] not in allowed:
+            _fail(key, cfg[key], ", ".join(allowed))
     hidden = list(cfg["hidden"])
     if not hidden or any(not isinstance(w, int) or w <= 0 for w in hidden):
         _fail("hidden", hidden, "a non-empty list of positive integers")

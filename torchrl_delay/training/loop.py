@@ -166,12 +166,14 @@ class _Run:
 
     def update(self, count: int) -> dict[str, float]:
         totals: dict[str, torch.Tensor] = {}
+        sequential = self.cfg["update_order"] == "sequential"
         for _ in range(count):
-            losses = self.learner.losses(self.buffer.sample())
-            total = sum(value for key, value in losses.items() if key.startswith("loss_"))
-            self.optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            self.optimizer.step()
+            batch = self.buffer.sample()
+            losses = self.learner.losses(batch)
+            if sequential:
+                losses = self._sequential_step(batch, losses)
+            else:
+                self._step(losses, "loss_")
             self.updater.step()
             for key in ("loss_actor", "loss_qvalue", "alpha", "entropy", "loss_model",
                         "model_error"):
@@ -179,6 +181,26 @@ class _Run:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
         self.updates += count
         return {key: float(value) / count for key, value in totals.items()}
+
+    def _step(self, losses: Mapping[str, torch.Tensor], *prefixes: str) -> None:
+        """One optimiser step on the sum of the terms whose names start with ``prefixes``.
+
+        Adam skips the parameters the terms do not reach (their gradients stay None), so a
+        step on some terms moves only the parameters they depend on.
+        """
+        total = sum(value for key, value in losses.items() if key.startswith(prefixes))
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.optimizer.step()
+
+    def _sequential_step(self, batch, losses: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """BPQL's code's order (``update_order: sequential``): the critic (and model) step
+        first; then the actor and temperature terms are computed again on the same batch,
+        with the critic just updated, and take their step. Returns the terms reported."""
+        self._step(losses, "loss_qvalue", "loss_model")
+        after = dict(self.learner.loss(batch).items())
+        self._step(after, "loss_actor", "loss_alpha")
+        return {**losses, **{key: after[key] for key in ("loss_actor", "alpha", "entropy")}}
 
 
 def train(cfg: Mapping) -> dict[str, Any]:

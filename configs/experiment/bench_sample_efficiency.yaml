@@ -1,0 +1,50 @@
+# @package _global_
+# Issue 15's ablation: what makes BPQL's own code learn sooner than ours. BPQL under a
+# constant observation delay of 5 on HalfCheetah-v5 (the paper's BPQL baseline; our
+# conservative-BPQL under uniform {1..5} delays is the same computation), the paper's
+# hyperparameters (train.yaml) but for the four choices each variant names:
+#   init             default (PyTorch's) | orthogonal (BPQL's code: orthogonal, zero biases)
+#   alpha_init       0.2 (the paper's Table 4) | 1.0 (BPQL's code: log α = 0)
+#   temperature_loss log_alpha (TorchRL's) | alpha (BPQL's code: -α (log π + H̄))
+#   update_order     joint (one step on the summed losses, TorchRL's convention) |
+#                    sequential (BPQL's code: critic step, then actor and α on the new critic)
+# 40k steps (the issue's target is the mean evaluation at 25k..40k; 60k runs did not fit a
+# session's two cores for 3 seeds of every variant). A Hydra multirun on its own:
+#   python recipes/train.py -m experiment=bench_sample_efficiency hydra/launcher=local
+# or as a resumable queue: python benchmarks/learning/sweep.py --suite sample_efficiency
+defaults:
+  - override /algo: bpql
+  - override /env: half_cheetah
+  - override /delay: constant
+
+delay:
+  value: 5
+total_frames: 40000
+progress: false
+runs_root: benchmarks/runs/sample_efficiency
+run_dir: ${runs_root}/${variant}/${algo.name}/${env.name}/${delay.name}/seed${seed}
+
+variant: today
+variants:
+  today: {init: default, alpha_init: 0.2, temperature_loss: log_alpha, update_order: joint}
+  orthogonal: {init: orthogonal, alpha_init: 0.2, temperature_loss: log_alpha,
+               update_order: joint}
+  temperature: {init: default, alpha_init: 1.0, temperature_loss: alpha, update_order: joint}
+  orthogonal_temperature: {init: orthogonal, alpha_init: 1.0, temperature_loss: alpha,
+                           update_order: joint}
+  authors: {init: orthogonal, alpha_init: 1.0, temperature_loss: alpha,
+            update_order: sequential}
+init: ${variants.${variant}.init}
+alpha_init: ${variants.${variant}.alpha_init}
+temperature_loss: ${variants.${variant}.temperature_loss}
+update_order: ${variants.${variant}.update_order}
+
+hydra:
+  sweep:
+    subdir: ${variant}/${algo.name}/${env.name}/${delay.name}/seed${seed}
+  sweeper:
+    params:
+      seed: 0,1,2
+      # BPQL's code's full recipe first; today's defaults last (the committed Table 1 runs
+      # already hold them, at 100k steps, from earlier code versions)
+      variant: authors,orthogonal_temperature,temperature,orthogonal,today

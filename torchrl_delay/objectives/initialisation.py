@@ -1,0 +1,68 @@
+"""Weight initialisation of a SAC-family loss's networks: PyTorch's default, or orthogonal.
+
+``"orthogonal"`` is BPQL's code's (``utils.weight_init``): every ``nn.Linear`` weight an
+orthogonal matrix (gain 1), every bias zero, for the actor and each of the twin critics;
+the target critics start as copies. It must be applied to the *loss*, after it is built:
+TorchRL's ``SACLoss`` stacks ``num_qvalue_nets`` copies of the critic and resamples each
+stacked weight uniformly between the original's minimum and maximum
+(``LossModule.convert_to_functional``), which would turn an orthogonal critic into a
+uniform one with about twice its scale. So :func:`initialise_` writes the stacked tensors
+themselves, one orthogonal matrix per critic.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torchrl.objectives import LossModule
+
+__all__ = ["INIT_SCHEMES", "initialise_", "orthogonal_linear_"]
+
+INIT_SCHEMES = ("default", "orthogonal")
+
+
+def _linear_keys(module: nn.Module) -> list[tuple[str, ...]]:
+    return [tuple(name.split(".")) if name else () for name, child in module.named_modules()
+            if isinstance(child, nn.Linear)]
+
+
+def _orthogonal_stack_(weight: torch.Tensor) -> None:
+    """An orthogonal matrix in every trailing 2-D slice of ``weight``, independently."""
+    matrices = weight.reshape(-1, *weight.shape[-2:])
+    for matrix in matrices.unbind(0):  # a handful of stacked critics, once, at start
+        nn.init.orthogonal_(matrix)
+
+
+@torch.no_grad()
+def orthogonal_linear_(module: nn.Module) -> nn.Module:
+    """Orthogonal weights and zero biases for every ``nn.Linear`` of ``module``."""
+    for child in module.modules():
+        if isinstance(child, nn.Linear):
+            nn.init.orthogonal_(child.weight)
+            if child.bias is not None:
+                child.bias.zero_()
+    return module
+
+
+@torch.no_grad()
+def initialise_(loss: LossModule, scheme: str) -> LossModule:
+    """Initialises the actor and the (stacked) critics of a SAC or BPQL loss in place.
+
+    ``"default"`` leaves PyTorch's initialisation (and TorchRL's resampling of the stacked
+    critics) as it is. ``"orthogonal"`` is described in the module docstring; the target
+    critics are then copied from the critics, as at any loss's construction.
+    """
+    if scheme not in INIT_SCHEMES:
+        raise ValueError(f"init: got {scheme!r}; allowed: {', '.join(INIT_SCHEMES)}")
+    if scheme == "default":
+        return loss
+    # the actor's parameters are the actor module's own (shared with the acting policy)
+    orthogonal_linear_(loss.actor_network)
+    params = loss.qvalue_network_params
+    for key in _linear_keys(loss.qvalue_network):
+        _orthogonal_stack_(params.get((*key, "weight")).data)
+        bias = params.get((*key, "bias"), None)
+        if bias is not None:
+            bias.data.zero_()
+    loss.target_qvalue_network_params.data.update_(params.data)
+    return loss
