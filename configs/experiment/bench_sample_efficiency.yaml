@@ -8,8 +8,7 @@
 #   temperature_loss log_alpha (TorchRL's) | alpha (BPQL's code: -α (log π + H̄))
 #   update_order     joint (one step on the summed losses, TorchRL's convention) |
 #                    sequential (BPQL's code: critic step, then actor and α on the new critic)
-# 40k steps (the issue's target is the mean evaluation at 25k..40k; 60k runs did not fit a
-# session's two cores for 3 seeds of every variant). A Hydra multirun on its own:
+# 60k steps; the issue's target is the mean evaluation at 25k..40k. A Hydra multirun alone:
 #   python recipes/train.py -m experiment=bench_sample_efficiency hydra/launcher=local
 # or as a resumable queue: python benchmarks/learning/sweep.py --suite sample_efficiency
 defaults:
@@ -19,7 +18,7 @@ defaults:
 
 delay:
   value: 5
-total_frames: 40000
+total_frames: 60000
 progress: false
 runs_root: benchmarks/runs/sample_efficiency
 run_dir: ${runs_root}/${variant}/${algo.name}/${env.name}/${delay.name}/seed${seed}
