@@ -1,0 +1,92 @@
+"""Issue 15's ablation: its suite expands to the variants it names, and its numbers."""
+
+from __future__ import annotations
+
+import statistics
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "learning"))
+
+import sample_efficiency as se
+import sweep
+
+from torchrl_delay.training.config import validate
+
+CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
+
+
+def test_each_variant_is_the_config_its_name_says_and_has_its_own_run_folder():
+    jobs = sweep.suite_jobs("sample_efficiency")
+    assert len(jobs) == 15 and len({job.run_dir for job in jobs}) == 15
+    assert [job.seed for job in jobs[:12]] == [0] * 4 + [1] * 4 + [2] * 4
+    assert all("variant=today" in job.name for job in jobs[12:])  # re-runs of Table 1's
+    expected = {
+        "today": ("default", 0.2, "log_alpha", "joint"),
+        "orthogonal": ("orthogonal", 0.2, "log_alpha", "joint"),
+        "temperature": ("default", 1.0, "alpha", "joint"),
+        "orthogonal_temperature": ("orthogonal", 1.0, "alpha", "joint"),
+        "authors": ("orthogonal", 1.0, "alpha", "sequential"),
+    }
+    seen = set()
+    for job in jobs:
+        cfg = OmegaConf.to_container(sweep._compose(job.overrides), resolve=True)
+        validate(cfg)
+        assert tuple(cfg[key] for key in CHOICES) == expected[cfg["variant"]]
+        assert (cfg["algo"]["name"], cfg["env"]["id"], cfg["delay"]["name"]) == (
+            "bpql", "HalfCheetah-v5", "constant5")
+        assert cfg["total_frames"] == 60_000 and cfg["hidden"] == [256, 256]
+        assert job.run_dir.parts[-5] == cfg["variant"]
+        seen.add(cfg["variant"])
+    assert seen == set(expected) == set(se.VARIANTS)
+
+
+def _record(variant: str | None, seed: int, curve: dict[int, float], *, algo="bpql",
+            delay="constant5", max_delay=5, **config) -> dict:
+    evaluations = [{"frames": f, "mean": v} for f, v in sorted(curve.items())]
+    return {"config": {"env": {"id": "HalfCheetah-v5"}, "algo": {"name": algo},
+                       "delay": {"name": delay}, "alpha_init": 0.2, "variant": variant,
+                       **config},
+            "summary": {"seed": seed, "evaluations": evaluations, "max_delay": max_delay}}
+
+
+def _curve(scale: float) -> dict[int, float]:
+    return {f: scale * f / 1000 for f in range(5000, 100_001, 5000)}
+
+
+def test_early_return_is_the_mean_at_25k_30k_35k_40k_and_refuses_a_gap():
+    assert se.early_return([{"frames": f, "mean": v} for f, v in _curve(1.0).items()]) == 32.5
+    with pytest.raises(ValueError, match=r"no evaluation at \[35000\]"):
+        se.early_return([{"frames": f, "mean": 1.0} for f in (25_000, 30_000, 40_000)])
+
+
+def test_rows_cut_table1_runs_at_60k_and_prefer_the_ablations_own_runs():
+    table1 = [_record(None, s, _curve(1.0 + s), delay="uniform1-5") for s in range(3)]
+    table1.append(_record(None, 0, _curve(50.0), delay="uniform1-5", init="orthogonal"))
+    ablation = [_record("orthogonal", s, {f: v for f, v in _curve(2.0 * (s + 1)).items()
+                                          if f <= 60_000}) for s in range(3)]
+    rows = se.variant_rows(ablation, table1)
+    assert [r["variant"] for r in rows] == ["today", "orthogonal"]  # VARIANTS' order
+    today, orthogonal = rows
+    assert today["source"] == "table1" and today["seeds"] == [0, 1, 2]
+    assert today["early_by_seed"] == [32.5, 65.0, 97.5]  # the orthogonal Table 1 run is left out
+    assert today["at_60k"][0] == pytest.approx(statistics.fmean([60.0, 120.0, 180.0]))
+    assert today["curve"]["frames"][-1] == 60_000  # cut at 60k
+    # the AUC of a line through the origin from 5k to 60k: its mean value, 32.5 * scale
+    assert today["auc"][0] == pytest.approx(statistics.fmean([32.5, 65.0, 97.5]))
+    assert orthogonal["early"] == pytest.approx((130.0, statistics.stdev([65.0, 130.0, 195.0])))
+    own = [_record("today", 0, {f: 1.0 for f in range(5000, 60_001, 5000)})]
+    assert se.variant_rows(own, table1)[0]["source"] == "ablation"
+
+
+def test_verdicts_compare_each_variant_with_today_at_shared_seeds():
+    table1 = [_record(None, s, _curve(1.0), delay="uniform1-5") for s in range(3)]
+    ablation = [_record("authors", s, _curve(60.0)) for s in range(3)]
+    lines = se.verdicts(se.variant_rows(ablation, table1))
+    assert "It meets the target" in lines[0] and "all of BPQL's code's choices" in lines[0]
+    assert "above them at 3 of 3 shared seeds" in lines[1]
+    weak = [_record("authors", s, _curve(30.0)) for s in range(2)]
+    assert "Fewer than 3 seeds" in se.verdicts(se.variant_rows(weak, table1))[0]
