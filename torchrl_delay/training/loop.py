@@ -44,6 +44,7 @@ from torchrl_delay.training.checkpoint import (
 )
 from torchrl_delay.training.config import ConfigError, max_delay_of, validate
 from torchrl_delay.training.run_lock import hold_run_lock
+from torchrl_delay.transforms import SeededTransform
 
 __all__ = ["PROGRESS_NAME", "derived_seed", "evaluate", "train"]
 
@@ -151,7 +152,12 @@ class _Run:
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
             "torch_rng": torch.get_rng_state(),
+            # the delay transforms' queues and counters (late, skipped, frozen, ...)
+            "delay_transforms": [t.state_dict() for t in self._delay_transforms()],
         }
+
+    def _delay_transforms(self) -> list[SeededTransform]:
+        return [t for t in transforms_of(self.env) if isinstance(t, SeededTransform)]
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.frames, self.updates = state["frames"], state["updates"]
@@ -163,6 +169,10 @@ class _Run:
         restore_buffer(self.buffer, state["buffer"])
         self.writer.load_state_dict(state["writer"])
         torch.set_rng_state(state["torch_rng"])
+        # a checkpoint from before the transforms' state was kept restarts their counters
+        for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
+                                    strict=False):
+            transform.load_state_dict(saved)
 
     def update(self, count: int) -> dict[str, float]:
         totals: dict[str, torch.Tensor] = {}

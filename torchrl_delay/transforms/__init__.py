@@ -1,5 +1,6 @@
 """TorchRL transforms for delayed environments."""
 
+from torchrl_delay.transforms._common import SeededTransform
 from torchrl_delay.transforms.action_delay import DelayedAction
 from torchrl_delay.transforms.observation_delay import WARMUP_ACTIONS, DelayedObservation
 from torchrl_delay.transforms.rules import (
@@ -18,5 +19,6 @@ __all__ = [
     "LateStateError",
     "LatestRule",
     "NormalRule",
+    "SeededTransform",
     "UsageRule",
 ]

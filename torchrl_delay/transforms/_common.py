@@ -1,11 +1,18 @@
-"""Pieces both delay transforms need: reset masks, seeded generators, default actions."""
+"""Pieces both delay transforms need: reset masks, seeded generators, default actions, and
+the running state that travels with a transform (clone, state_dict, ``.to``)."""
 
 from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Unbounded
 from torchrl.envs.transforms import Transform
+
+from torchrl_delay.transforms.rules import RuleStep
 
 __all__ = [
     "SeededTransform",
@@ -87,17 +94,137 @@ def action_history_spec(action_spec, batch: torch.Size, length: int):
     return Unbounded(shape=shape, dtype=action_spec.dtype, device=action_spec.device)
 
 
+def _map_tensors(value: Any, fn) -> Any:
+    """``value`` with ``fn`` applied to every tensor in it (lists, tuples, dicts, RuleSteps)."""
+    if isinstance(value, torch.Tensor):
+        return fn(value)
+    if isinstance(value, list | tuple):
+        return type(value)(_map_tensors(v, fn) for v in value)
+    if isinstance(value, dict):
+        return {k: _map_tensors(v, fn) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.replace(value, **{f.name: _map_tensors(getattr(value, f.name), fn)
+                                             for f in dataclasses.fields(value)})
+    return value
+
+
 class SeededTransform(Transform):
-    """A transform with its own seeded generator, acting on its parent's action."""
+    """A transform with its own seeded generator, acting on its parent's action.
+
+    Its *running state* (the arrival queue, built at the first reset; the generator; the
+    usage rule's per-environment memory) travels with it:
+
+    - :meth:`clone` gives an independent copy: rolling the clone out leaves the original's
+      queue, counters and generator where they were (TorchRL's ``Transform.clone`` copies
+      attributes shallowly, which would share the queue);
+    - ``state_dict()`` holds it under ``_extra_state`` as plain tensors and numbers, and
+      ``load_state_dict`` restores it; on a transform not reset yet (a fresh env at a
+      resume) it is applied at the first reset, once the queue exists, and that reset then
+      counts as a later one (the in-flight states of the cut episode are counted as they
+      would have been);
+    - ``.to(device)`` moves every tensor of it. A generator cannot change device, so on a
+      new device it is replaced by one seeded from a draw of the old.
+    """
 
     _seed: int | None = None
     _generator: torch.Generator | None = None
+    _ready: bool = False
+    _queue: Any = None
+    _restored: dict | None = None
+    #: attributes holding the running state besides the queue and the generator
+    _rule_attributes: tuple[str, ...] = ()
+
+    # ----------------------------------------------------------------- running state
+    def _runtime(self) -> dict[str, Any]:
+        names = ("_queue", "_generator", *self._rule_attributes)
+        return {name: self.__dict__[name] for name in names if name in self.__dict__}
+
+    def clone(self):
+        duplicate = super().clone()
+        # one memo: the copied queue keeps pointing at the copied generator, and the delay
+        # process (configuration, no state) stays shared
+        duplicate.__dict__.update(copy.deepcopy(self._runtime(), {id(self.delay): self.delay}))
+        if self._restored is not None:
+            duplicate._restored = copy.deepcopy(self._restored)
+        return duplicate
+
+    def get_extra_state(self) -> dict[str, Any]:
+        """The running state, as plain values (a copy: later steps do not change it)."""
+        if not self._ready:
+            return {"ready": False} if self._restored is None else copy.deepcopy(self._restored)
+        queue = {name: value for name, value in vars(self._queue).items()
+                 if name not in ("delay", "generator")}
+        if queue.get("last_decision") is not None:
+            queue["last_decision"] = dataclasses.asdict(queue["last_decision"])
+        rules = {name: vars(getattr(self, name)) for name in self._rule_attributes}
+        return copy.deepcopy({"ready": True, "queue": queue, "rules": rules,
+                              "generator": self._generator.get_state()})
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        if not state.get("ready"):
+            self._restored = None
+            return
+        if self._ready:
+            self._restore(state)
+        else:  # the queue is built at the first reset, for the parent's batch
+            self._restored = copy.deepcopy(state)
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        queue = self._queue
+        saved = copy.deepcopy(state["queue"])
+        if saved["n_envs"] != queue.n_envs or saved["window"] != queue.window:
+            raise ValueError(
+                f"state_dict: a queue of {saved['n_envs']} environments and {saved['window']} "
+                f"slots cannot be loaded into one of {queue.n_envs} and {queue.window}"
+            )
+        if saved.get("last_decision") is not None:
+            saved["last_decision"] = RuleStep(**saved["last_decision"])
+        vars(queue).update(saved)
+        if state["generator"] is not None:
+            self._generator.set_state(state["generator"])
+        for name, attributes in state["rules"].items():
+            vars(getattr(self, name)).update(copy.deepcopy(attributes))
+
+    def _begin(self, tensordict_reset: TensorDictBase) -> bool:
+        """Builds the queue at the first reset (or a new batch size), and applies a loaded
+        state; returns whether this reset starts from nothing."""
+        first = not self._ready or tensordict_reset.batch_size != self._batch_shape
+        if first:
+            self._allocate(tensordict_reset)
+            if self._restored is not None:
+                state, self._restored = self._restored, None
+                self._restore(state)
+                first = False
+        return first
+
+    def _apply(self, fn, recurse: bool = True):
+        super()._apply(fn, recurse)
+        if not self._ready:
+            return self
+        owners = [self._queue, *(getattr(self, n) for n in self._rule_attributes)]
+        for owner in owners:
+            for name, value in list(vars(owner).items()):
+                if name not in ("delay", "generator"):
+                    setattr(owner, name, _map_tensors(value, fn))
+        for name, value in list(vars(self).items()):
+            if isinstance(value, torch.Tensor):  # the constants built at allocation
+                setattr(self, name, fn(value))
+        device = self._queue.start.device
+        if self._generator.device != device:
+            seed = int(torch.randint(0, 2**62, (), generator=self._generator))
+            self._generator = torch.Generator(device=device)
+            self._generator.manual_seed(seed)
+            self._queue.generator = self._generator
+        return self
 
     def set_seed(self, seed: int) -> None:
-        """Reseeds the transform's generator (takes effect immediately)."""
+        """Reseeds the transform's generator (takes effect immediately, and supersedes the
+        generator of a loaded state not applied yet)."""
         self._seed = int(seed)
         if self._generator is not None:
             self._generator.manual_seed(self._seed)
+        if self._restored is not None:
+            self._restored["generator"] = None
 
     def _action_spec(self):
         return self.parent.full_action_spec[self.parent.action_key]

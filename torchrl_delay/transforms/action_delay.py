@@ -117,9 +117,7 @@ class DelayedAction(SeededTransform):
         return data
 
     def _reset(self, tensordict, tensordict_reset):
-        first = not self._ready or tensordict_reset.batch_size != self._batch_shape
-        if first:
-            self._allocate(tensordict_reset)
+        first = self._begin(tensordict_reset)
         queue = self._queue
         reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
         queue.begin_episodes(reset, first)

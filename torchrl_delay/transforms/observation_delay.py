@@ -131,6 +131,7 @@ class DelayedObservation(SeededTransform):
     """
 
     invertible = True
+    _rule_attributes = ("rule",)
 
     def __init__(
         self,
@@ -457,9 +458,7 @@ class DelayedObservation(SeededTransform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        first = not self._ready or tensordict_reset.batch_size != self._batch_shape
-        if first:
-            self._allocate(tensordict_reset)
+        first = self._begin(tensordict_reset)
         queue = self._queue
         reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
         rows = queue.begin_episodes(reset, first)
