@@ -9,6 +9,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+from torchrl.data import Composite
 from torchrl.envs import TransformedEnv
 
 from torchrl_delay import DelayedAction, DelayedObservation, UniformDelay
@@ -109,7 +110,7 @@ def test_a_queue_of_another_batch_is_refused_naming_the_sizes():
     _rollout(_env(source), 3)
     other = _observation_delay()
     TransformedEnv(StepIndexEnv(batch_size=(2,)), other).reset()
-    with pytest.raises(ValueError, match="a queue of 3 environments .* into one of 2"):
+    with pytest.raises(ValueError, match=r"a queue of 3 environments .* into one of 2"):
         other.load_state_dict(source.state_dict())
 
 
@@ -170,3 +171,40 @@ def test_a_resumed_run_counts_the_delay_events_of_an_uninterrupted_one(algo, cou
     for name in ("late_states", "skipped_states", "frozen_steps"):
         assert resumed.get(name) == whole.get(name), name
     assert resumed["replay"] == whole["replay"]
+
+
+class _GroupedDoneEnv(StepIndexEnv):
+    """StepIndexEnv with its episode ends under ``("episode", ...)``: reset key
+    ``("episode", "_reset")``, done key ``("episode", "done")``."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        flat = self.full_done_spec
+        self.full_done_spec = Composite(episode=flat.clone(), shape=self.batch_size)
+
+    def _observe(self, applied_action):
+        out = super()._observe(applied_action)
+        ends = out.select("done", "terminated", "truncated")
+        return out.exclude("done", "terminated", "truncated").set("episode", ends)
+
+    def _reset(self, tensordict=None, **kwargs):
+        if tensordict is not None and ("episode", "_reset") in tensordict.keys(True):
+            tensordict = tensordict.clone(False).set("_reset", tensordict["episode", "_reset"])
+        return super()._reset(tensordict, **kwargs)
+
+
+def test_done_and_reset_keys_are_read_from_the_parent_env():
+    """The same episodes, with the episode ends under another name: the same outputs, and
+    the partial resets the grouped reset key asks for."""
+    lengths = [3, 100, 5]
+    flat_t, grouped_t = _observation_delay(), _observation_delay()
+    flat = TransformedEnv(StepIndexEnv(batch_size=(B,), episode_length=lengths), flat_t)
+    grouped = TransformedEnv(_GroupedDoneEnv(batch_size=(B,), episode_length=lengths),
+                             grouped_t)
+    assert grouped.reset_keys == [("episode", "_reset")]
+    a, b = _rollout(flat, 12, seed=1), _rollout(grouped, 12, seed=1)
+    for key in ("observation", "delay_done", "delay_used_step", "state_age", "augmented_state"):
+        assert torch.equal(a["next", key], b["next", key]), key
+    assert torch.equal(a["next", "done"], b["next", "episode", "done"])
+    assert bool(grouped_t._queue.dones.any())  # the terminal states' flags were recorded
+    assert torch.equal(flat_t.unused_at_episode_end, grouped_t.unused_at_episode_end)

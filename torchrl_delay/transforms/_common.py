@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Unbounded
 from torchrl.envs.transforms import Transform
 
@@ -25,10 +26,11 @@ __all__ = [
 
 
 def reset_rows_mask(
-    tensordict: TensorDictBase | None, n_envs: int, device: torch.device, everything: bool
+    tensordict: TensorDictBase | None, n_envs: int, device: torch.device, everything: bool,
+    reset_key: NestedKey = "_reset",
 ) -> torch.Tensor:
     """Which environments a reset call resets, as a bool tensor of shape (n_envs,)."""
-    mask = None if everything or tensordict is None else tensordict.get("_reset", None)
+    mask = None if everything or tensordict is None else tensordict.get(reset_key, None)
     if mask is None:
         return torch.ones(n_envs, dtype=torch.bool, device=device)
     return mask.reshape(n_envs, -1).any(-1)
@@ -228,3 +230,17 @@ class SeededTransform(Transform):
 
     def _action_spec(self):
         return self.parent.full_action_spec[self.parent.action_key]
+
+    def _parent_keys(self) -> tuple[NestedKey, NestedKey]:
+        """The parent env's reset key and its episode-end (``done``) key, as it names them."""
+        parent = self.parent
+        reset_keys = list(parent.reset_keys)
+        dones = [key for key in parent.done_keys
+                 if (key if isinstance(key, str) else key[-1]) == "done"]
+        if len(reset_keys) != 1 or len(dones) != 1:
+            raise ValueError(
+                f"{type(self).__name__}: the parent env has reset keys {reset_keys} and done "
+                f"keys {list(parent.done_keys)}; one reset key and one 'done' entry are "
+                "supported (a single agent group)"
+            )
+        return reset_keys[0], dones[0]

@@ -91,6 +91,7 @@ class DelayedAction(SeededTransform):
         action_shape = action_spec.shape[len(batch_shape) :]
         self._batch_shape, self._action_shape, self._n_envs = batch_shape, action_shape, n_envs
         self._action_key = self.parent.action_key
+        self._reset_key, _ = self._parent_keys()
         self._initial = default_action(
             action_spec, action_shape, device, self.initial_action, "initial_action"
         )
@@ -119,7 +120,8 @@ class DelayedAction(SeededTransform):
     def _reset(self, tensordict, tensordict_reset):
         first = self._begin(tensordict_reset)
         queue = self._queue
-        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
+        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first,
+                                self._reset_key)
         queue.begin_episodes(reset, first)
         # Before the episode, the pending actions are the initial action.
         queue.history = torch.where(

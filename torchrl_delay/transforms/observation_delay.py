@@ -305,6 +305,7 @@ class DelayedObservation(SeededTransform):
         self._batch_shape, self._n_envs = batch_shape, n_envs
         self._flat_batch = len(batch_shape) == 1  # outputs need no reshape
         self._action_key, self._reward_key = self.parent.action_key, self.parent.reward_key
+        self._reset_key, self._done_key = self._parent_keys()
         self._action_shape = action_spec.shape[len(batch_shape) :]
         self._action_dims = len(self._action_shape)
         missing = [k for k in self.in_keys if data.get(k, None) is None]
@@ -460,7 +461,8 @@ class DelayedObservation(SeededTransform):
     ) -> TensorDictBase:
         first = self._begin(tensordict_reset)
         queue = self._queue
-        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first)
+        reset = reset_rows_mask(tensordict, self._n_envs, queue.start.device, first,
+                                self._reset_key)
         rows = queue.begin_episodes(reset, first)
         delays = queue.draw_delays(reset)[rows] if self.draws_delays else None
         states = [self._flat(tensordict_reset.get(k)) for k in self.in_keys]
@@ -524,7 +526,7 @@ class DelayedObservation(SeededTransform):
         reward = done = None
         if queue.feedback:
             reward = self._flat(next_tensordict.get(self._reward_key))
-            done = self._flat(next_tensordict.get("done")).reshape(self._n_envs, -1).any(-1)
+            done = self._flat(next_tensordict.get(self._done_key)).reshape(self._n_envs, -1).any(-1)
         states = [self._flat(next_tensordict.get(k)) for k in self.in_keys]
         delays = queue.draw_delays() if self.draws_delays else None
         queue.record(states, delays, reward, done)
