@@ -30,6 +30,7 @@ eval_every: 5000
 eval_episodes: 5
 checkpoint_every: 5000
 threads: 1
+device: cpu                 # cpu | cuda | auto: policy, replay, losses (the simulator: CPU)
 logger: csv                 # csv | tensorboard | wandb | none
 wandb_project: torchrl_delay
 resume: true

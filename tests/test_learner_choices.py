@@ -211,3 +211,45 @@ def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_criti
     joint_actor = list(joint.loss.actor_network_params.values(True, True))
     assert not all(torch.allclose(a.detach(), e) for a, e in
                    zip(joint_actor, expected_actor[:-1], strict=True))
+
+
+def _placed_run(tmp_path: Path, device: str) -> _Run:
+    run = _Run(_cfg("algo=bpql", f"device={device}", f"run_dir={tmp_path / device}"))
+    with torch.no_grad():
+        run.writer.extend(run.env.rollout(60, run.policy, break_when_any_done=False))
+    return run
+
+
+def _devices(run: _Run) -> set[torch.device]:
+    """Where the run's pieces live: the env's outputs, the delay queue, the replay storage,
+    the learner's parameters and targets, the temperature."""
+    transform = next(t for t in run.env.transform if hasattr(t, "_queue"))
+    sample = run.buffer.sample()
+    tensors = [run.env.reset()["augmented_state"], transform._queue.arrival,
+               *transform._queue.states, sample["true_observation"], run.loss.log_alpha,
+               *run.loss.parameters(), *run.loss.buffers()]
+    return {t.device for t in tensors}
+
+
+def test_device_auto_is_the_cpu_here_and_everything_lives_there(tmp_path):
+    if torch.cuda.is_available():
+        pytest.skip("auto is CUDA on this machine (test_the_cuda_device_holds_the_run covers it)")
+    run = _placed_run(tmp_path, "auto")
+    assert run.device == torch.device("cpu") and _devices(run) == {torch.device("cpu")}
+    run.update(2)  # the update runs there too
+
+
+def test_an_unavailable_device_fails_at_start_naming_the_key(tmp_path):
+    if torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(ConfigError, match="device: got 'cuda'; allowed: cpu or auto"):
+        validate(_cfg("device=cuda"))
+    with pytest.raises(ConfigError, match="device: got 'tpu'; allowed: cpu, cuda, auto"):
+        validate(_cfg("device=tpu"))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_the_cuda_device_holds_the_run(tmp_path):
+    run = _placed_run(tmp_path, "cuda")
+    assert {d.type for d in _devices(run)} == {"cuda"}
+    run.update(2)

@@ -82,7 +82,8 @@ class CausalWriter:
                 f"{self._pending.shape[0]}; use one CausalWriter per collector"
             )
         rows = torch.cat([self._pending, flat], dim=1)
-        valid = torch.cat([self._pending_valid, torch.ones(flat.shape, dtype=torch.bool)], 1)
+        valid = torch.cat([self._pending_valid,
+                           torch.ones(flat.shape, dtype=torch.bool, device=flat.device)], 1)
         release = self._release_mask(rows, valid)
         self._keep_pending(rows, valid & ~release)
         return self._write(rows, release)
@@ -98,12 +99,12 @@ class CausalWriter:
     def _init_pending(self, flat: TensorDictBase) -> None:
         envs = flat.shape[0]
         self._pending = flat[:, :1].expand(envs, self.delay).clone().zero_()
-        self._pending_valid = torch.zeros(envs, self.delay, dtype=torch.bool)
+        self._pending_valid = torch.zeros(envs, self.delay, dtype=torch.bool, device=flat.device)
 
     def _release_mask(self, rows: TensorDictBase, valid: torch.Tensor) -> torch.Tensor:
         """A transition is out once Δ later ones of its env exist, or its episode ended."""
         length = rows.shape[1]
-        position = torch.arange(length)
+        position = torch.arange(length, device=valid.device)
         done = rows.get(self.done_key).reshape(rows.shape[0], length, -1).any(-1) & valid
         last_done = torch.where(done, position, -1).amax(1, keepdim=True)
         return valid & ((position < length - self.delay) | (position <= last_done))
@@ -149,5 +150,6 @@ class CausalWriter:
         if state["pending"] is None:
             self._pending = self._pending_valid = None
         else:
-            self._pending = TensorDict(state["pending"], batch_size=valid.shape)
+            self._pending = TensorDict(state["pending"], batch_size=valid.shape,
+                                       device=valid.device)
             self._pending_valid = valid

@@ -69,12 +69,18 @@ def delay_process(delay: Mapping) -> DelayProcess | None:
 
 
 def make_env(
-    cfg: Mapping, algo: Algorithm, seed: int, render_mode: str | None = None
+    cfg: Mapping, algo: Algorithm, seed: int, render_mode: str | None = None,
+    device: torch.device | str = "cpu",
 ) -> TransformedEnv:
-    """The gymnasium task, in float32, with the agent's view of the delays on top."""
+    """The gymnasium task, in float32, with the agent's view of the delays on top.
+
+    The simulator steps on the CPU; its outputs are put on ``device``, where the delay
+    transforms keep their queues and the policy acts.
+    """
     kwargs = {"render_mode": render_mode} if render_mode else {}
     base = GymEnv(
-        cfg["env"]["id"], max_episode_steps=cfg["env"].get("max_episode_steps"), **kwargs
+        cfg["env"]["id"], max_episode_steps=cfg["env"].get("max_episode_steps"),
+        device=device, **kwargs
     )
     env = TransformedEnv(base, DoubleToFloat())
     transform = delay_transform(cfg["delay"], algo)
@@ -187,15 +193,16 @@ class Learner:
 
 
 def make_learner(cfg: Mapping, algo: Algorithm, env: EnvBase) -> Learner:
-    """The actor, the acting policy and the losses of the algorithm."""
+    """The actor, the acting policy and the losses of the algorithm, on the env's device."""
     hidden = list(cfg["hidden"])
     action_spec = env.full_action_spec[env.action_key]
     action_size = action_spec.shape[-1]
+    device = env.device
     # Delayed-SAC's actor lives on the original state; the others read what the policy reads.
     actor_key = algo.critic_key if algo.loss == "delayed_sac" else algo.actor_key
-    actor = make_actor(actor_key, _features(env, actor_key), action_spec, hidden)
+    actor = make_actor(actor_key, _features(env, actor_key), action_spec, hidden).to(device)
     critic = make_qvalue([algo.critic_key], _features(env, algo.critic_key) + action_size,
-                         hidden)
+                         hidden).to(device)
     with torch.no_grad():  # materialise the modules' shapes on a real input
         actor(env.fake_tensordict())
     kwargs = {"alpha_init": cfg["alpha_init"], "action_spec": action_spec,
@@ -206,13 +213,14 @@ def make_learner(cfg: Mapping, algo: Algorithm, env: EnvBase) -> Learner:
     else:
         loss = SACTemperatureLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
                                   **kwargs)
+    loss.to(device)
     initialise_(loss, cfg["init"])  # after the loss: it stacks (and resamples) the critics
     loss.make_value_estimator(gamma=cfg["gamma"])
     if algo.loss != "delayed_sac":
         return Learner(actor, FastTanhActor(actor), loss)
     state_size = _features(env, algo.critic_key)
-    model = DynamicsModel(state_size, action_size, hidden)
-    model_loss = DynamicsLoss(model)
+    model = DynamicsModel(state_size, action_size, hidden).to(device)
+    model_loss = DynamicsLoss(model).to(device)
     model_loss.set_keys(state=algo.critic_key)
     history = (_features(env, "augmented_state") - state_size) // action_size
     policy = PredictiveActor(actor, model, state_size, history,

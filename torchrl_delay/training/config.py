@@ -12,10 +12,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import torch
+
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.temperature import TEMPERATURE_LOSSES
 
-__all__ = ["ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "max_delay_of", "validate"]
+__all__ = ["ADDED_KEYS", "ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "complete",
+           "max_delay_of", "resolve_device", "validate"]
 
 
 class ConfigError(ValueError):
@@ -93,6 +96,30 @@ ENV_IDS = (
     "InvertedPendulum-v5",
     "Pendulum-v1",
 )
+
+
+DEVICES = ("cpu", "cuda", "auto")
+#: keys added to the train config after runs were saved without them, with the value that
+#: reproduces those runs (what the code did before the key existed)
+ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
+              "device": "cpu"}
+
+
+def complete(cfg: Mapping) -> dict:
+    """``cfg`` with :data:`ADDED_KEYS` filled in where a saved config lacks them."""
+    return {**ADDED_KEYS, **cfg}
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` (the current CUDA device) or ``auto`` (CUDA when there is one)."""
+    if name not in DEVICES:
+        _fail("device", name, ", ".join(DEVICES))
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        _fail("device", "cuda", "cpu or auto: torch sees no CUDA device here "
+              f"(torch {torch.__version__}, CUDA build: {torch.version.cuda is not None})")
+    return torch.device(name)
 
 
 def _fail(key: str, got: Any, allowed: str) -> None:
@@ -205,6 +232,7 @@ def validate(cfg: Mapping) -> Algorithm:
                          ("update_order", UPDATE_ORDERS)):
         if cfg[key] not in allowed:
             _fail(key, cfg[key], ", ".join(allowed))
+    resolve_device(cfg["device"])
     hidden = list(cfg["hidden"])
     if not hidden or any(not isinstance(w, int) or w <= 0 for w in hidden):
         _fail("hidden", hidden, "a non-empty list of positive integers")

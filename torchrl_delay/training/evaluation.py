@@ -16,7 +16,7 @@ from typing import Any
 import torch
 
 from torchrl_delay.training.builders import make_env, make_learner
-from torchrl_delay.training.config import validate
+from torchrl_delay.training.config import complete, validate
 from torchrl_delay.training.loop import evaluate
 
 __all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
@@ -25,8 +25,9 @@ __all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
 def load_policy(run_dir: Path, render: bool = False):
     """(config, env, policy) of a finished run; the env has the run's delay process."""
     run_dir = Path(run_dir)
-    saved = torch.load(run_dir / "policy.pt", weights_only=False)
-    cfg = saved["config"]
+    saved = torch.load(run_dir / "policy.pt", weights_only=False, map_location="cpu")
+    cfg = complete(saved["config"])  # evaluated on the CPU, wherever it trained
+    cfg["device"] = "cpu"
     algo = validate(cfg)
     env = make_env(cfg, algo, int(cfg["seed"]), render_mode="rgb_array" if render else None)
     learner = make_learner(cfg, algo, env)

@@ -42,7 +42,7 @@ from torchrl_delay.training.checkpoint import (
     load,
     restore_buffer,
 )
-from torchrl_delay.training.config import ConfigError, max_delay_of, validate
+from torchrl_delay.training.config import ConfigError, max_delay_of, resolve_device, validate
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.transforms import SeededTransform
 
@@ -120,9 +120,10 @@ class _Run:
         self.algo = validate(cfg)
         self.run_dir = Path(cfg["run_dir"])
         self.seed = int(cfg["seed"])
+        self.device = resolve_device(cfg["device"])
         torch.manual_seed(derived_seed(self.seed, "init"))  # network initialisation
-        self.env = make_env(cfg, self.algo, self.seed)
-        self.eval_env = make_env(cfg, self.algo, self.seed + 1)
+        self.env = make_env(cfg, self.algo, self.seed, device=self.device)
+        self.eval_env = make_env(cfg, self.algo, self.seed + 1, device=self.device)
         if self.algo.loss == "none":
             self.policy: TensorDictModuleBase = RandomPolicy(self.env.full_action_spec)
             self.learner = self.loss = self.optimizer = self.updater = None
@@ -135,7 +136,8 @@ class _Run:
             self.updater = SoftUpdate(self.loss, tau=cfg["tau"])
             keys = self.learner.in_keys
         self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(cfg["buffer_size"]), batch_size=cfg["batch_size"]
+            storage=LazyTensorStorage(cfg["buffer_size"], device=self.device),
+            batch_size=cfg["batch_size"],
         )
         replay_delay = 0 if self.algo.view == "none" else max_delay_of(cfg["delay"])
         self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
@@ -152,6 +154,8 @@ class _Run:
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
             "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda"
+            else None,
             # the delay transforms' queues and counters (late, skipped, frozen, ...)
             "delay_transforms": [t.state_dict() for t in self._delay_transforms()],
         }
@@ -169,6 +173,8 @@ class _Run:
         restore_buffer(self.buffer, state["buffer"])
         self.writer.load_state_dict(state["writer"])
         torch.set_rng_state(state["torch_rng"])
+        if state.get("cuda_rng") is not None and self.device.type == "cuda":
+            torch.cuda.set_rng_state(state["cuda_rng"], self.device)
         # a checkpoint from before the transforms' state was kept restarts their counters
         for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
                                     strict=False):
