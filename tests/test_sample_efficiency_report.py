@@ -90,3 +90,39 @@ def test_verdicts_compare_each_variant_with_today_at_shared_seeds():
     assert "above them at 3 of 3 shared seeds" in lines[1]
     weak = [_record("authors", s, _curve(30.0)) for s in range(2)]
     assert "Fewer than 3 seeds" in se.verdicts(se.variant_rows(weak, table1))[0]
+
+
+def _finished(algo: str, delay: str, seed: int, scale: float) -> dict:
+    record = _record(None, seed, _curve(scale), algo=algo, delay=delay)
+    record["config"]["total_frames"] = 100_000
+    record["summary"]["final_eval_return"] = record["summary"]["evaluations"][-1]["mean"]
+    return record
+
+
+def test_rerun_rows_set_each_new_cell_beside_the_old_one_at_the_shared_seeds():
+    old = [_finished("conservative_bpql", "uniform1-5", s, 1.0) for s in range(3)]
+    old += [_finished("sac", "none", s, 3.0) for s in range(3)]
+    new = [_finished("conservative_bpql", "uniform1-5", s, 2.0) for s in (0, 1)]
+    new.append(_finished("normal_sac", "uniform1-5", 0, 1.0))
+    rows = se.rerun_rows(new, old)
+    assert [r["algo"] for r in rows] == ["conservative_bpql", "normal_sac"]
+    cbpql = rows[0]
+    assert cbpql["new"]["seeds"] == cbpql["old"]["seeds"] == [0, 1]  # seed 2 not re-run
+    assert cbpql["new"]["final"] == (200.0, 0.0) and cbpql["old"]["final"] == (100.0, 0.0)
+    assert cbpql["change"]["final"] == 100.0 and cbpql["change"]["early"] == 32.5
+    assert rows[1]["old"] is None  # no old normal SAC runs in this synthetic set
+    lines, _ = se.rerun_section(new, old)
+    assert any(line.startswith("Not re-run yet: sac (none), bpql") for line in lines)
+
+
+def test_the_rerun_suite_runs_the_table1_cells_on_train_yamls_learner_defaults():
+    jobs = sweep.suite_jobs("defaults_rerun")
+    assert len(jobs) == 15 and [job.seed for job in jobs[:6]] == [0, 0, 1, 1, 2, 2]
+    defaults = OmegaConf.to_container(sweep._compose([]), resolve=True)
+    for job in jobs:
+        cfg = OmegaConf.to_container(sweep._compose(job.overrides), resolve=True)
+        validate(cfg)
+        assert tuple(cfg[key] for key in CHOICES) == tuple(defaults[key] for key in CHOICES)
+        assert cfg["total_frames"] == 100_000 and cfg["hidden"] == [256, 256]
+        assert "defaults_rerun" in str(job.run_dir)
+    assert {sweep._algo(job) for job in jobs[:6]} == {"conservative_bpql", "sac"}

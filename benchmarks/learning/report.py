@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aggregate import Cell, cells_of, evaluation_returns, identical_curves, normalized_score
-from sample_efficiency import sample_efficiency_section
+from sample_efficiency import rerun_section, sample_efficiency_section
 from store import REPO, RESULTS, load_results, result_path
 
 #: The paper's Table 1 and Table 2 (1M steps, 5 seeds, -v3/-v2 tasks), for reference only:
@@ -811,6 +811,9 @@ def main() -> int:
     ablation_root = RESULTS / "sample_efficiency"
     section, tables["sample_efficiency"] = sample_efficiency_section(
         load_results(ablation_root), records, ablation_root / "plots" / "variants.png")
+    lines += section
+    section, tables["defaults_rerun"] = rerun_section(
+        load_results(RESULTS / "defaults_rerun"), records)
     lines += section
     for block in BLOCKS:
         rows = block_rows(block, cells)

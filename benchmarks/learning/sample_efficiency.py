@@ -23,7 +23,7 @@ from aggregate import area_under_curve
 from store import REPO
 
 __all__ = ["AUTHORS_CODE", "EARLY_FRAMES", "TARGET", "VARIANTS", "early_return",
-           "sample_efficiency_section", "variant_rows"]
+           "rerun_rows", "rerun_section", "sample_efficiency_section", "variant_rows"]
 
 #: the ablation's variants, in the order of the table
 VARIANTS = {
@@ -218,3 +218,86 @@ def sample_efficiency_section(ablation: list[dict[str, Any]], table1: list[dict[
     numbers = {"rows": [{k: v for k, v in row.items()} for row in rows],
                "authors_code": AUTHORS_CODE, "target": TARGET}
     return lines, numbers
+
+
+#: the re-run cells (issue 15, step 4), in the table's order: (algo, delay config name)
+RERUN_CELLS = (("sac", "none"), ("conservative_bpql", "uniform1-5"), ("bpql", "uniform1-5"),
+               ("conservative_sac", "uniform1-5"), ("normal_sac", "uniform1-5"))
+RERUN_FRAMES = 100_000
+
+
+def _cell(records: Iterable[dict[str, Any]], algo: str, delay: str) -> list[dict[str, Any]]:
+    return sorted((r for r in records
+                   if r["config"]["env"]["id"] == "HalfCheetah-v5"
+                   and r["config"]["algo"]["name"] == algo
+                   and r["config"]["delay"]["name"] == delay
+                   and int(r["config"]["total_frames"]) == RERUN_FRAMES),
+                  key=lambda r: r["summary"]["seed"])
+
+
+def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    curves = [r["summary"]["evaluations"] for r in runs]
+    return {"seeds": [r["summary"]["seed"] for r in runs],
+            "final": _stats([r["summary"]["final_eval_return"] for r in runs]),
+            "auc": _stats([area_under_curve(c) for c in curves]),
+            "early": _stats([early_return(c) for c in curves])}
+
+
+def rerun_rows(new: Iterable[dict[str, Any]], old: Iterable[dict[str, Any]]
+               ) -> list[dict[str, Any]]:
+    """Each re-run cell on the new defaults beside the same cell on the old ones, at the
+    seeds both hold (the change is new minus old)."""
+    new, old = list(new), list(old)
+    rows = []
+    for algo, delay in RERUN_CELLS:
+        fresh = _cell(new, algo, delay)
+        if not fresh:
+            continue
+        seeds = {r["summary"]["seed"] for r in fresh}
+        before = [r for r in _cell(old, algo, delay) if r["summary"]["seed"] in seeds]
+        row = {"algo": algo, "delay": delay, "new": _summary(fresh),
+               "old": _summary(before) if before else None}
+        if before:
+            row["change"] = {name: row["new"][name][0] - row["old"][name][0]
+                             for name in ("final", "auc", "early")}
+        rows.append(row)
+    return rows
+
+
+def rerun_section(new: list[dict[str, Any]], old: list[dict[str, Any]]
+                  ) -> tuple[list[str], list[dict[str, Any]]]:
+    """The report's table of the re-run cells (Markdown lines) and its rows."""
+    rows = rerun_rows(new, old)
+    lines = [
+        "### Table 1 on HalfCheetah-v5 on the new defaults (issue 15, step 4)", "",
+        "Each cell re-run on the defaults this section chose (`configs/train.yaml`), beside "
+        "the same cell of the table above on the paper's Table 4 defaults, at the seeds both "
+        "hold; change = new - old. Run it: `python benchmarks/learning/sweep.py --suite "
+        "defaults_rerun`.", "",
+        "| agent | seeds | final (new) | final (old) | change | AUC (new) | AUC (old) | change "
+        "| early return (new) | early return (old) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+
+    def pm(stats):
+        return f"{stats[0]:.1f} ± {stats[1]:.1f}"
+
+    for row in rows:
+        new_, old_ = row["new"], row["old"]
+        if old_ is None:
+            lines.append(f"| {row['algo']} | {new_['seeds']} | {pm(new_['final'])} | – | – | "
+                         f"{pm(new_['auc'])} | – | – | {pm(new_['early'])} | – |")
+            continue
+        change = row["change"]
+        lines.append(
+            f"| {row['algo']} | {','.join(map(str, new_['seeds']))} | {pm(new_['final'])} | "
+            f"{pm(old_['final'])} | {change['final']:+.1f} | {pm(new_['auc'])} | "
+            f"{pm(old_['auc'])} | {change['auc']:+.1f} | {pm(new_['early'])} | "
+            f"{pm(old_['early'])} |")
+    if not rows:
+        lines.append("| (no re-run has finished yet) | | | | | | | | | |")
+    missing = [f"{algo} ({delay})" for algo, delay in RERUN_CELLS
+               if not any(r["algo"] == algo for r in rows)]
+    if missing:
+        lines += ["", f"Not re-run yet: {', '.join(missing)}."]
+    return [*lines, ""], rows
