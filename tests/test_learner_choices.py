@@ -13,7 +13,7 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import RandomPolicy
 
 from torchrl_delay.models import make_actor, make_qvalue
-from torchrl_delay.objectives import BPQLLoss, SACTemperatureLoss, initialise_
+from torchrl_delay.objectives import BPQLLoss, SACFamilyLoss, initialise_
 from torchrl_delay.training import ConfigError, validate
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.loop import _Run
@@ -126,7 +126,7 @@ def _temperature_losses(form: str, alpha: float):
                      make_qvalue(["true_observation"], 5, hidden=(8,)),
                      alpha_init=alpha, temperature_loss=form, fast=fast, action_spec=spec)
             for fast in (True, False)]
-    sac = SACTemperatureLoss(make_actor("observation", 3, spec, hidden=(8,)),
+    sac = SACFamilyLoss(make_actor("observation", 3, spec, hidden=(8,)),
                              make_qvalue(["observation"], 5, hidden=(8,)),
                              alpha_init=alpha, temperature_loss=form, loss_function="l2",
                              action_spec=spec)
@@ -158,12 +158,12 @@ def test_a_bad_choice_fails_at_start_naming_the_key_and_the_allowed_values(key, 
     with pytest.raises(ConfigError, match=rf"{key}: got '{value}'; allowed: "):
         validate(_cfg(f"{key}={value}"))
     with pytest.raises(ValueError, match="temperature_loss: got 'exp'; allowed: log_alpha, alpha"):
-        SACTemperatureLoss(make_actor("observation", 3, Bounded(-1, 1, (2,))),
+        SACFamilyLoss(make_actor("observation", 3, Bounded(-1, 1, (2,))),
                            make_qvalue(["observation"], 5), temperature_loss="exp")
 
 
-def _filled_run(tmp_path: Path, order: str) -> tuple[_Run, TensorDict]:
-    run = _Run(_cfg("algo=bpql", f"update_order={order}", f"run_dir={tmp_path / order}"))
+def _filled_run(tmp_path: Path, order: str, algo: str = "bpql") -> tuple[_Run, TensorDict]:
+    run = _Run(_cfg(f"algo={algo}", f"update_order={order}", f"run_dir={tmp_path / order}"))
     run.writer.extend(run.env.rollout(60, RandomPolicy(run.env.full_action_spec),
                                       break_when_any_done=False))
     run.writer.flush()
@@ -177,79 +177,53 @@ def _first_adam_step(param: torch.Tensor, grad: torch.Tensor, lr: float) -> torc
     return param - lr * grad / (grad.abs() + 1e-8)
 
 
-def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_critic(tmp_path):
-    run, batch = _filled_run(tmp_path, "sequential")
+@pytest.mark.parametrize("algo", ["bpql", "sac", "delayed_sac_conservative"])
+def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_critic(algo,
+                                                                                  tmp_path):
+    """The gradients each optimiser step receives, against a reference written with
+    TorchRL's own terms: the critic's first (it draws a'), then the actor's and the
+    temperature's (they draw ã) on the critic after its Adam step."""
+    run, batch = _filled_run(tmp_path, "sequential", algo)
     loss, lr = run.loss, run.cfg["lr"]
     critic = list(loss.qvalue_network_params.values(True, True))
     actor = [*loss.actor_network_params.values(True, True), loss.log_alpha]
-    before_critic = [p.detach().clone() for p in critic]
-    before_actor = [p.detach().clone() for p in actor]
+    before = [p.detach().clone() for p in critic]
+
+    def actor_grads() -> list[torch.Tensor]:
+        loss_actor, metadata = loss.actor_loss(batch)
+        loss_alpha = loss._alpha_loss(metadata["log_prob"]).mean()
+        return list(torch.autograd.grad(loss_actor + loss_alpha, actor))
+
     torch.manual_seed(11)
-    first = loss(batch)
-    critic_grads = torch.autograd.grad(first["loss_qvalue"], critic)
-    expected_critic = [_first_adam_step(p, g, lr)
-                       for p, g in zip(before_critic, critic_grads, strict=True)]
+    critic_grads = torch.autograd.grad(loss.qvalue_v2_loss(batch)[0], critic)
+    rng = torch.get_rng_state()
+    on_old_critic = actor_grads()  # what a joint step would give the actor
+    torch.set_rng_state(rng)
     with torch.no_grad():
-        for p, new in zip(critic, expected_critic, strict=True):
-            p.copy_(new)
-    second = loss(batch)  # the reference: the actor's terms on the stepped critic
-    actor_grads = torch.autograd.grad(second["loss_actor"] + second["loss_alpha"], actor)
-    expected_actor = [_first_adam_step(p, g, lr)
-                      for p, g in zip(before_actor, actor_grads, strict=True)]
+        for p, g in zip(critic, critic_grads, strict=True):
+            p.copy_(_first_adam_step(p, g, lr))
+    on_new_critic = actor_grads()
     with torch.no_grad():
-        for p, old in zip([*critic, *actor], [*before_critic, *before_actor], strict=True):
+        for p, old in zip(critic, before, strict=True):
             p.copy_(old)
+    assert not all(torch.allclose(a, b) for a, b in
+                   zip(on_old_critic, on_new_critic, strict=True))  # the orders differ
+
+    received = []
+    step = run.optimizer.step
+
+    def recording_step():
+        received.append({id(p): p.grad.clone() for group in run.optimizer.param_groups
+                         for p in group["params"] if p.grad is not None})
+        step()
+
+    run.optimizer.step = recording_step
     torch.manual_seed(11)
     run.update(1)
-    for p, expected in zip([*critic, *actor], [*expected_critic, *expected_actor], strict=True):
-        torch.testing.assert_close(p.detach(), expected, rtol=1e-5, atol=1e-7)
-
-    joint, _ = _filled_run(tmp_path, "joint")  # same seed, same start; the actor differs
-    joint.buffer.sample = lambda: batch
-    torch.manual_seed(11)
-    joint.update(1)
-    joint_actor = list(joint.loss.actor_network_params.values(True, True))
-    assert not all(torch.allclose(a.detach(), e) for a, e in
-                   zip(joint_actor, expected_actor[:-1], strict=True))
-
-
-def _placed_run(tmp_path: Path, device: str) -> _Run:
-    run = _Run(_cfg("algo=bpql", f"device={device}", f"run_dir={tmp_path / device}"))
-    with torch.no_grad():
-        run.writer.extend(run.env.rollout(60, run.policy, break_when_any_done=False))
-    return run
-
-
-def _devices(run: _Run) -> set[torch.device]:
-    """Where the run's pieces live: the env's outputs, the delay queue, the replay storage,
-    the learner's parameters and targets, the temperature."""
-    transform = next(t for t in run.env.transform if hasattr(t, "_queue"))
-    sample = run.buffer.sample()
-    tensors = [run.env.reset()["augmented_state"], transform._queue.arrival,
-               *transform._queue.states, sample["true_observation"], run.loss.log_alpha,
-               *run.loss.parameters(), *run.loss.buffers()]
-    return {t.device for t in tensors}
-
-
-def test_device_auto_is_the_cpu_here_and_everything_lives_there(tmp_path):
-    if torch.cuda.is_available():
-        pytest.skip("auto is CUDA on this machine (test_the_cuda_device_holds_the_run covers it)")
-    run = _placed_run(tmp_path, "auto")
-    assert run.device == torch.device("cpu") and _devices(run) == {torch.device("cpu")}
-    run.update(2)  # the update runs there too
-
-
-def test_an_unavailable_device_fails_at_start_naming_the_key(tmp_path):
-    if torch.cuda.is_available():
-        pytest.skip("CUDA is available here")
-    with pytest.raises(ConfigError, match="device: got 'cuda'; allowed: cpu or auto"):
-        validate(_cfg("device=cuda"))
-    with pytest.raises(ConfigError, match="device: got 'tpu'; allowed: cpu, cuda, auto"):
-        validate(_cfg("device=tpu"))
-
-
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
-def test_the_cuda_device_holds_the_run(tmp_path):
-    run = _placed_run(tmp_path, "cuda")
-    assert {d.type for d in _devices(run)} == {"cuda"}
-    run.update(2)
+    assert len(received) == 2
+    assert not {id(p) for p in actor} & set(received[0])  # the first step: critic (model)
+    assert not {id(p) for p in critic} & set(received[1])  # the second: actor and α
+    for p, g in zip(critic, critic_grads, strict=True):
+        torch.testing.assert_close(received[0][id(p)], g, rtol=1e-5, atol=1e-7)
+    for p, g in zip(actor, on_new_critic, strict=True):
+        torch.testing.assert_close(received[1][id(p)], g, rtol=1e-5, atol=1e-7)

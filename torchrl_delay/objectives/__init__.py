@@ -5,13 +5,13 @@ that the SAC family shares."""
 from torchrl_delay.objectives.bpql import BPQLLoss
 from torchrl_delay.objectives.dynamics import DynamicsLoss
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES, initialise_
-from torchrl_delay.objectives.temperature import TEMPERATURE_LOSSES, SACTemperatureLoss
+from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES, SACFamilyLoss
 
 __all__ = [
     "INIT_SCHEMES",
     "TEMPERATURE_LOSSES",
     "BPQLLoss",
     "DynamicsLoss",
-    "SACTemperatureLoss",
+    "SACFamilyLoss",
     "initialise_",
 ]

@@ -37,7 +37,7 @@ from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
-from torchrl_delay.objectives.temperature import TemperatureLossMixin, check_temperature_loss
+from torchrl_delay.objectives.sac_family import SACFamilyMixin, check_temperature_loss
 
 __all__ = ["BPQLLoss"]
 
@@ -46,7 +46,7 @@ def _keys_read(module: TensorDictModule) -> set[NestedKey]:
     return {key if isinstance(key, str) or len(key) > 1 else key[0] for key in module.in_keys}
 
 
-class BPQLLoss(TemperatureLossMixin, SACLoss):
+class BPQLLoss(SACFamilyMixin, SACLoss):
     """The BPQL loss: actor on x_t (``augmented_state``), twin beta critic on s_t (``state``).
 
     Args:
@@ -62,7 +62,7 @@ class BPQLLoss(TemperatureLossMixin, SACLoss):
         target_entropy: ``"auto"`` is -dim(A).
         temperature_loss: ``"log_alpha"`` (TorchRL's -log α (log π + H̄), the default) or
             ``"alpha"`` (BPQL's code's -α (log π + H̄));
-            see :mod:`torchrl_delay.objectives.temperature`.
+            see :mod:`torchrl_delay.objectives.sac_family`.
         fast: run the batched update path when the modules allow it (the actor and
             critic that :mod:`torchrl_delay.models` builds, TD(0), a mean or sum
             reduction); it gives SACLoss's values at a fraction of its overhead. Otherwise,
@@ -153,39 +153,60 @@ class BPQLLoss(TemperatureLossMixin, SACLoss):
         """The BPQL terms (see the module docstring); same values as SACLoss's forward."""
         if not self.uses_fast_path:
             return super().forward(tensordict)
+        loss_qvalue, metadata = self.qvalue_v2_loss(tensordict)
+        loss_actor, actor_metadata = self.actor_loss(tensordict)
+        log_prob = actor_metadata["log_prob"]
+        weights = self._maybe_get_priority_weight(tensordict)
+        tensordict.set(self.tensor_keys.priority, metadata["td_error"])
+        out = {
+            "loss_actor": loss_actor,
+            "loss_qvalue": loss_qvalue,
+            "loss_alpha": self._reduce_loss(self._alpha_loss(log_prob), tensordict=tensordict,
+                                            weights=weights),
+            "alpha": self._alpha,
+            "entropy": -log_prob.mean(),
+        }
+        return TensorDict(out, batch_size=[])
+
+    def qvalue_v2_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """L_Q (reduced) and the per-sample TD error, on the fast path when it applies."""
+        if not self.uses_fast_path:
+            return super().qvalue_v2_loss(tensordict)
         keys = self.tensor_keys
         state_key = self.qvalue_network.in_keys[0]
-        weights = self._maybe_get_priority_weight(tensordict)
         alpha = self._alpha
         next_td = tensordict.get("next")
-        with self.actor_network_params.to_module(self.actor_network):
-            with torch.no_grad():
-                next_action, next_log_prob = self._policy.sample(next_td.get(keys.augmented_state))
-                next_q = self._critics(
-                    self.target_qvalue_network_params, next_td.get(state_key), next_action
-                )
-                next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).min(0).values
-                not_terminated = (~next_td.get(keys.terminated)).to(next_value.dtype)
-                gamma = self.value_estimator.gamma
-                target = next_td.get(keys.reward) + gamma * not_terminated * next_value
-            action, log_prob = self._policy.sample(tensordict.get(keys.augmented_state))
+        with self.actor_network_params.to_module(self.actor_network), torch.no_grad():
+            next_action, next_log_prob = self._policy.sample(next_td.get(keys.augmented_state))
+            next_q = self._critics(
+                self.target_qvalue_network_params, next_td.get(state_key), next_action
+            )
+            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).min(0).values
+            not_terminated = (~next_td.get(keys.terminated)).to(next_value.dtype)
+            gamma = self.value_estimator.gamma
+            target = next_td.get(keys.reward) + gamma * not_terminated * next_value
         q = self._critics(self.qvalue_network_params, tensordict.get(state_key),
                           tensordict.get(keys.action))
         loss_qvalue = distance_loss(q, target.expand_as(q), loss_function=self.loss_function)
         loss_qvalue = loss_qvalue.squeeze(-1).sum(0)
-        new_q = self._critics(self._cached_detached_qvalue_params, tensordict.get(state_key),
-                              action)
-        loss_actor = alpha * log_prob - new_q.min(0).values.squeeze(-1)
-        loss_alpha = self._alpha_loss(log_prob.detach())
-        tensordict.set(keys.priority, (q - target).abs().max(0).values.squeeze(-1).detach())
-        out = {
-            "loss_actor": self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights),
-            "loss_qvalue": self._reduce_loss(loss_qvalue, tensordict=tensordict, weights=weights),
-            "loss_alpha": self._reduce_loss(loss_alpha, tensordict=tensordict, weights=weights),
-            "alpha": alpha,
-            "entropy": -log_prob.detach().mean(),
-        }
-        return TensorDict(out, batch_size=[])
+        weights = self._maybe_get_priority_weight(tensordict)
+        td_error = (q - target).abs().max(0).values.squeeze(-1).detach()
+        return self._reduce_loss(loss_qvalue, tensordict=tensordict, weights=weights), {
+            "td_error": td_error}
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """L_π (reduced) and log π of the sampled actions, on the fast path when it applies."""
+        if not self.uses_fast_path:
+            return super().actor_loss(tensordict)
+        keys = self.tensor_keys
+        with self.actor_network_params.to_module(self.actor_network):
+            action, log_prob = self._policy.sample(tensordict.get(keys.augmented_state))
+        new_q = self._critics(self._cached_detached_qvalue_params,
+                              tensordict.get(self.qvalue_network.in_keys[0]), action)
+        loss_actor = self._alpha * log_prob - new_q.min(0).values.squeeze(-1)
+        weights = self._maybe_get_priority_weight(tensordict)
+        return self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights), {
+            "log_prob": log_prob.detach()}
 
     def set_keys(self, **kwargs) -> None:
         """As :meth:`LossModule.set_keys`; a re-mapping the modules do not fit is undone."""

@@ -35,7 +35,7 @@ from torchrl_delay.delays import (
 )
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
-from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACTemperatureLoss, initialise_
+from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACFamilyLoss, initialise_
 from torchrl_delay.training.config import Algorithm, max_delay_of
 from torchrl_delay.transforms import DelayedObservation
 
@@ -182,6 +182,17 @@ class Learner:
             out.update(self.model_loss(batch).items())
         return out
 
+    def critic_losses(self, batch) -> dict[str, torch.Tensor]:
+        """The critic's term (and the model's): the first half of a sequential update."""
+        out = dict(self.loss.critic_terms(batch).items())
+        if self.model_loss is not None:
+            out.update(self.model_loss(batch).items())
+        return out
+
+    def actor_losses(self, batch) -> dict[str, torch.Tensor]:
+        """The actor's and the temperature's terms, on the critic as it is now."""
+        return dict(self.loss.actor_terms(batch).items())
+
     def state_dict(self) -> dict:
         return {name: loss.state_dict() for name, loss in self._losses.items()}
 
@@ -211,7 +222,7 @@ def make_learner(cfg: Mapping, algo: Algorithm, env: EnvBase) -> Learner:
         loss = BPQLLoss(actor, critic, augmented_state_key=algo.actor_key,
                         state_key=algo.critic_key, **kwargs)
     else:
-        loss = SACTemperatureLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
+        loss = SACFamilyLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
                                   **kwargs)
     loss.to(device)
     initialise_(loss, cfg["init"])  # after the loss: it stacks (and resamples) the critics

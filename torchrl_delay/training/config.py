@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
-from torchrl_delay.objectives.temperature import TEMPERATURE_LOSSES
+from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
 __all__ = ["ADDED_KEYS", "ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "complete",
            "max_delay_of", "resolve_device", "validate"]

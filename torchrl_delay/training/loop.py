@@ -185,10 +185,10 @@ class _Run:
         sequential = self.cfg["update_order"] == "sequential"
         for _ in range(count):
             batch = self.buffer.sample()
-            losses = self.learner.losses(batch)
             if sequential:
-                losses = self._sequential_step(batch, losses)
+                losses = self._sequential_step(batch)
             else:
+                losses = self.learner.losses(batch)
                 self._step(losses, "loss_")
             self.updater.step()
             for key in ("loss_actor", "loss_qvalue", "alpha", "entropy", "loss_model",
@@ -209,14 +209,15 @@ class _Run:
         total.backward()
         self.optimizer.step()
 
-    def _sequential_step(self, batch, losses: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """BPQL's code's order (``update_order: sequential``): the critic (and model) step
-        first; then the actor and temperature terms are computed again on the same batch,
-        with the critic just updated, and take their step. Returns the terms reported."""
-        self._step(losses, "loss_qvalue", "loss_model")
-        after = dict(self.learner.loss(batch).items())
-        self._step(after, "loss_actor", "loss_alpha")
-        return {**losses, **{key: after[key] for key in ("loss_actor", "alpha", "entropy")}}
+    def _sequential_step(self, batch) -> dict[str, torch.Tensor]:
+        """BPQL's code's order (``update_order: sequential``): the critic (and the model)
+        take their step first; then the actor and temperature terms, computed on the critic
+        just updated, take theirs. The same terms and noise draws as one joint step."""
+        critic = self.learner.critic_losses(batch)
+        self._step(critic, "loss_")
+        actor = self.learner.actor_losses(batch)
+        self._step(actor, "loss_")
+        return {**critic, **actor}
 
 
 def train(cfg: Mapping) -> dict[str, Any]:
