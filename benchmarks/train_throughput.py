@@ -7,6 +7,9 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
 - ``recipe``: the train recipe's own segment loop (TorchRL Collector, DelayedObservation,
   CausalWriter into a TensorDictReplayBuffer, BPQLLoss, one Adam, SoftUpdate), timed
   after a warm-up that fills the buffer; no evaluation or checkpoint inside the timing.
+  Update order pinned to ``joint`` (the order these rows were first measured in).
+- ``recipe_sequential``: the same with ``update_order=sequential`` (critic step first,
+  the train default since issue 15).
 - ``recipe_sacloss``: the same with ``BPQLLoss(fast=False)``, i.e. TorchRL's SACLoss
   forward, to show what the fast path buys.
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
@@ -48,8 +51,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
 
 
-def recipe_config(steps: int, warmup: int, threads: int) -> dict:
-    overrides = [
+def recipe_config(steps: int, warmup: int, threads: int, update_order: str = "joint") -> dict:
+    """The recipe at the paper's sizes; ``update_order`` pinned (joint: the order these rows
+    were first measured in) so that a change of the train default does not move them."""
+    overrides = [f"update_order={update_order}",
         "algo=conservative_bpql", "env=half_cheetah", "delay=uniform", "delay.high=5",
         "experiment=paper", f"total_frames={warmup + steps}", f"init_random_frames={warmup}",
         f"update_after={warmup}", f"checkpoint_every={warmup}", "eval_every=1000000000",
@@ -61,9 +66,10 @@ def recipe_config(steps: int, warmup: int, threads: int) -> dict:
     return cfg
 
 
-def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True) -> tuple[float, float]:
+def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True,
+                update_order: str = "joint") -> tuple[float, float]:
     """(steps/s of the recipe's loop after warm-up, updates/s of its update alone)."""
-    cfg = recipe_config(steps, warmup, threads)
+    cfg = recipe_config(steps, warmup, threads, update_order)
     torch.set_num_threads(threads)
     run = _Run(cfg)
     run.loss.fast = fast
@@ -127,12 +133,14 @@ def main() -> None:
     if args.quick:
         args.steps, args.warmup, args.repeats = 100, 300, 1
     rates: dict[str, list[float]] = {k: [] for k in (
-        "recipe", "recipe_sacloss", "trainer", "plain", "plain_fused_adam", "update_only",
-        "plain_update_only")}
+        "recipe", "recipe_sequential", "recipe_sacloss", "trainer", "plain", "plain_fused_adam",
+        "update_only", "plain_update_only")}
     for repeat in range(args.repeats):
         loop, update = recipe_rate(args.steps, args.warmup, args.threads, fast=True)
         rates["recipe"].append(loop)
         rates["update_only"].append(update)
+        rates["recipe_sequential"].append(recipe_rate(
+            args.steps, args.warmup, args.threads, update_order="sequential")[0])
         loop_slow, _ = recipe_rate(args.steps, args.warmup, args.threads, fast=False)
         rates["recipe_sacloss"].append(loop_slow)
         rates["trainer"].append(trainer_rate(args.steps, args.warmup, args.threads))
@@ -159,6 +167,7 @@ def main() -> None:
             "recipe_sacloss / plain": by["recipe_sacloss"] / by["plain"],
             "recipe / plain_fused_adam": by["recipe"] / by["plain_fused_adam"],
             "trainer / recipe": by["trainer"] / by["recipe"],
+            "recipe_sequential / recipe": by["recipe_sequential"] / by["recipe"],
         },
     }
     RESULTS.mkdir(exist_ok=True)
