@@ -21,10 +21,14 @@ buffer_size: 1000000
 gamma: 0.99
 lr: 3.0e-4
 tau: 0.005                  # soft update: target <- 0.995 target + 0.005 online
-alpha_init: 0.2
-temperature_loss: log_alpha # log_alpha: TorchRL's -log α (log π + H̄) | alpha: BPQL code's -α (...)
-init: default               # default: PyTorch's | orthogonal: BPQL code's (zero biases)
-update_order: joint         # joint: one step on the summed losses | sequential: critic first
+# The SAC family's learner choices, for every agent alike. BPQL's code's, not Table 4's nor
+# TorchRL's: they measured faster (issue 15's ablation, BENCHMARKS.md). The paper's Table 4
+# with TorchRL's conventions: init=default alpha_init=0.2 temperature_loss=log_alpha
+# update_order=joint.
+alpha_init: 1.0             # Table 4: 0.2; BPQL's code: 1 (log α = 0)
+temperature_loss: alpha     # alpha: BPQL code's -α (log π + H̄) | log_alpha: TorchRL's -log α (...)
+init: orthogonal            # orthogonal: BPQL code's, zero biases | default: PyTorch's
+update_order: sequential    # sequential: critic step, then actor and α | joint: one summed step
 hidden: [256, 256]
 eval_every: 5000
 eval_episodes: 5

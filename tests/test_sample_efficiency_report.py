@@ -126,3 +126,11 @@ def test_the_rerun_suite_runs_the_table1_cells_on_train_yamls_learner_defaults()
         assert cfg["total_frames"] == 100_000 and cfg["hidden"] == [256, 256]
         assert "defaults_rerun" in str(job.run_dir)
     assert {sweep._algo(job) for job in jobs[:6]} == {"conservative_bpql", "sac"}
+
+
+def test_the_cpu_scale_suite_stays_on_the_learner_choices_its_runs_were_made_with():
+    """Its finished runs used Table 4's choices; a job still to run must match them."""
+    jobs = sweep.suite_jobs("cpu_scale")
+    for job in jobs[:: max(len(jobs) // 12, 1)]:
+        cfg = OmegaConf.to_container(sweep._compose(job.overrides), resolve=True)
+        assert tuple(cfg[key] for key in CHOICES) == ("default", 0.2, "log_alpha", "joint")

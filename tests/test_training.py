@@ -248,8 +248,10 @@ def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delt
     assert "recipes/train.py" in (ROOT / "README.md").read_text().splitlines()[3]
     paper = _cfg("experiment=paper")  # the quick job changes only what its file says
     assert (paper["hidden"], paper["lr"], paper["total_frames"]) == ([256, 256], 3e-4, 1_000_000)
-    assert (paper["batch_size"], paper["gamma"], paper["tau"], paper["alpha_init"]) == (
-        256, 0.99, 0.005, 0.2)
+    assert (paper["batch_size"], paper["gamma"], paper["tau"]) == (256, 0.99, 0.005)
+    # issue 15: BPQL's code's learner choices, not Table 4's (α = 0.2) nor TorchRL's
+    assert (paper["alpha_init"], paper["temperature_loss"], paper["init"],
+            paper["update_order"]) == (1.0, "alpha", "orthogonal", "sequential")
 
 
 def test_conservative_bpql_under_random_delays_trains_exactly_as_bpql_under_constant_delay(

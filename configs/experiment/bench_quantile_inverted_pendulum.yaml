@@ -13,6 +13,13 @@ total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
+# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
+# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+init: default
+alpha_init: 0.2
+temperature_loss: log_alpha
+update_order: joint
+
 hydra:
   sweeper:
     params:

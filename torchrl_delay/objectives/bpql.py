@@ -19,9 +19,14 @@ x_t would be conservative-SAC, an actor that read s_t would cheat, since s_t is 
 observable at time t. It also takes the paper's defaults (Table 4): squared error,
 α initialised to 0.2 and tuned towards H̄ = -dim(A).
 
-Departures from BPQL's code, kept on purpose: the temperature loss is TorchRL's
-(gradient through log α, not α), and α starts at Table 4's 0.2 where the code starts at
-1. Truncation is not termination: only ``terminated`` cuts the bootstrap.
+The loss's own defaults are the paper's (α starts at Table 4's 0.2; TorchRL's log-α
+temperature loss). The train recipe's protocol (``configs/train.yaml``) departs from them
+for every SAC-family agent alike, towards BPQL's code, because its choices measured
+faster (issue 15's ablation, ``BENCHMARKS.md``): α starting at 1 with the loss
+-α (log π + H̄) (``alpha_init``, ``temperature_loss``; :mod:`.sac_family`), orthogonal
+weights and zero biases (:func:`~torchrl_delay.objectives.initialise_`), and the update
+order it chose (:meth:`critic_terms` / :meth:`actor_terms` for a critic-first step).
+Truncation is not termination: only ``terminated`` cuts the bootstrap.
 """
 
 from __future__ import annotations
