@@ -88,6 +88,10 @@ def test_verdicts_compare_each_variant_with_today_at_shared_seeds():
     lines = se.verdicts(se.variant_rows(ablation, table1))
     assert "It meets the target" in lines[0] and "all of BPQL's code's choices" in lines[0]
     assert "above them at 3 of 3 shared seeds" in lines[1]
+    both = ablation + [_record("orthogonal_temperature", s, _curve(59.0)) for s in range(3)]
+    order = next(line for line in se.verdicts(se.variant_rows(both, table1))
+                 if "update order alone" in line)
+    assert "early return +32.5" in order  # (60 - 59) x the 32.5 of a unit line
     weak = [_record("authors", s, _curve(30.0)) for s in range(2)]
     assert "Fewer than 3 seeds" in se.verdicts(se.variant_rows(weak, table1))[0]
 

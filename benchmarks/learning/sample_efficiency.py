@@ -27,7 +27,7 @@ __all__ = ["AUTHORS_CODE", "EARLY_FRAMES", "TARGET", "VARIANTS", "early_return",
 
 #: the ablation's variants, in the order of the table
 VARIANTS = {
-    "today": "today's defaults (default init, α₀ 0.2, log-α loss, joint step)",
+    "today": "Table 4's choices (default init, α₀ 0.2, log-α loss, joint step)",
     "orthogonal": "orthogonal init",
     "temperature": "α₀ = 1 and the α loss (BPQL's code's temperature)",
     "orthogonal_temperature": "orthogonal init + BPQL's code's temperature",
@@ -135,7 +135,19 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
                + ("It meets the target." if best["early"][0] >= TARGET and len(best["seeds"]) >= 3
                   else "It does not meet the target." if len(best["seeds"]) >= 3
                   else "Fewer than 3 seeds: no verdict on the target yet."))
-    today = next((r for r in rows if r["variant"] == "today"), None)
+    by_name = {row["variant"]: row for row in rows}
+    if "authors" in by_name and "orthogonal_temperature" in by_name:
+        first, joint = by_name["authors"], by_name["orthogonal_temperature"]
+        parts = []
+        for name, label in (("early", "early return"), ("auc", "AUC"), ("at_60k", "return at 60k")):
+            gap, spread = first[name][0] - joint[name][0], first[name][1] + joint[name][1]
+            parts.append(f"{label} {gap:+.1f} (summed seed std {spread:.1f})")
+        within = all(abs(first[n][0] - joint[n][0]) <= first[n][1] + joint[n][1]
+                     for n in ("early", "auc", "at_60k"))
+        out.append("- The update order alone (critic step first against one summed step, both "
+                   "with orthogonal init and BPQL's code's temperature): " + "; ".join(parts)
+                   + (": within seed noise on each." if within else "."))
+    today = by_name.get("today")
     if today is not None:
         for row in rows:
             if row is today:
@@ -147,7 +159,7 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
             gap = row["early"][0] - today["early"][0]
             spread = row["early"][1] + today["early"][1]
             out.append(f"- {VARIANTS[row['variant']]}: early return {gap:+.1f} against "
-                       f"today's defaults; above them at {above} of {len(shared)} shared "
+                       f"Table 4's choices; above them at {above} of {len(shared)} shared "
                        f"seeds; the gap is {'larger' if abs(gap) > spread else 'not larger'} "
                        f"than the summed seed std ({spread:.1f}).")
     return out
@@ -192,7 +204,8 @@ def sample_efficiency_section(ablation: list[dict[str, Any]], table1: list[dict[
         "return: the mean of the evaluations at 25k, 30k, 35k and 40k steps (the issue's "
         "target statistic); AUC: the time average of the evaluation curve to 60k. Run it: "
         "`python benchmarks/learning/sweep.py --suite sample_efficiency`, or "
-        "`python recipes/train.py -m hydra/launcher=local experiment=bench_sample_efficiency`.",
+        "`python recipes/train.py -m hydra/launcher=local experiment=bench_sample_efficiency`. "
+        "The last row's choices are the train defaults since issue 15 (README, Training).",
         "",
         "| variant | seeds | early return | per seed | AUC to 60k | return at 60k |",
         "|---|---|---:|---|---:|---:|",
@@ -271,7 +284,7 @@ def rerun_section(new: list[dict[str, Any]], old: list[dict[str, Any]]
     lines = [
         "### Table 1 on HalfCheetah-v5 on the new defaults (issue 15, step 4)", "",
         "Each cell re-run on the defaults this section chose (`configs/train.yaml`), beside "
-        "the same cell of the table above on the paper's Table 4 defaults, at the seeds both "
+        "the same cell of Table 1 below (the paper's Table 4 choices), at the seeds both "
         "hold; change = new - old. Run it: `python benchmarks/learning/sweep.py --suite "
         "defaults_rerun`.", "",
         "| agent | seeds | final (new) | final (old) | change | AUC (new) | AUC (old) | change "
