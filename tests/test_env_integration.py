@@ -385,7 +385,8 @@ def test_observation_and_action_delay_compose():
     assert torch.equal(applied[:, 1:][same_episode], executed[:, :-1][same_episode])
 
 
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+DEVICES = ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA device"))]
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -400,6 +401,14 @@ def test_runs_on_the_environment_device(device, rule):
     rollout = env.rollout(10, step_policy, break_when_any_done=False)
     assert rollout["augmented_state"].device.type == device
     assert env.transform._queue.arrival.device.type == device
+    # the same outputs as on the CPU (on the CPU: as a second, separately built run)
+    reference = TransformedEnv(
+        StepIndexEnv(batch_size=(3,), episode_length=[4, 6, 9]),
+        DelayedObservation(UniformDelay(0, 3), rule, info="all", seed=0),
+    ).rollout(10, step_policy, break_when_any_done=False)
+    for key in ("augmented_state", "delay_used_step", "delay_drawn"):
+        assert torch.equal(rollout[key].cpu(), reference[key]), key
+    assert int(reference["delay_drawn"].max()) > 0  # the delays were drawn and used
 
 
 def test_several_entries_are_delayed_together():

@@ -41,7 +41,6 @@ def test_each_agent_trains_and_reports_what_its_rule_counts(algo, tmp_path):
         assert {"loss_model", "model_error"} <= logged
     if algo == "freeze_bpql":
         assert summary["frozen_steps"] > 0  # {1..5} exceeds max length 3 often
-        assert summary["skipped_states"] >= 0
     if algo == "conservative_bpql_quantile":
         assert summary["late_states"] > 0  # the tail beyond the 0.95 quantile
     assert (tmp_path / "policy.pt").exists()

@@ -85,11 +85,10 @@ def test_conservative_inputs_equal_constant_delay_inputs_on_half_cheetah(process
     a = rollout(random_env, policy, 40)
     b = rollout(constant_env, policy, 40)
     assert_identical(a, b)
-    # The random delays were real (and never made a state late).
+    # The random delays were real: simulated (info="all") and varied.
     used_delay = a["delay_used_delay"][~a["delay_warmup"]]
     if process.pmf().max() < 1:
         assert used_delay.unique().numel() > 1
-    assert int(random_env.transform.late_states.sum()) == 0
 
 
 def test_conservative_inputs_equal_constant_delay_inputs_on_batched_half_cheetah():

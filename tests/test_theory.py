@@ -135,6 +135,7 @@ def theorem_3_4_holds(mdp: FiniteMDP, process) -> bool:
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,  # the bound's violation, not a solver crash
     reason=(
         "Theorem 3.4 is false: with γ = 0.9 and delays uniform on {1, 2} (the paper's Λ), the "
         "one-step-memory MDP has J_meta - J*_max = 0.5 (J*_1 - J*_2) = 0.5 (9 - 4.05) = 2.475 > "
@@ -148,10 +149,12 @@ def test_theorem_3_4_on_the_one_step_memory_mdp():
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,  # the bound's violation, not a solver crash
     reason=(
         "Theorem 3.4 is false on this random 3-state, 3-action MDP too (γ = 0.761, delays 0 or 1 "
-        "w.p. 0.853 / 0.147): J_meta - J*_1 = 1.075 > R_max (1 - γ). Found by a search over 300 "
-        "random MDPs, 3 of which broke the bound."
+        "w.p. 0.853 / 0.147): J_meta - J*_1 = 1.075 > R_max (1 - γ^1) / (1 - γ) = R_max. "
+        "These delays are outside the paper's support {1, ..., Δmax}. Found by a search over "
+        "300 random MDPs, 3 of which broke the bound."
     ),
 )
 def test_theorem_3_4_on_a_random_counterexample():

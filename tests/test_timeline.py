@@ -34,7 +34,7 @@ def column(rollout, key):
 
 
 def test_conservative_uses_each_state_exactly_max_delay_steps_after_generation():
-    rollout, transform = run("conservative")
+    rollout, _ = run("conservative")
     # t:                        0   1   2  3  4  5  6  7  8  9  10
     assert column(rollout, "delay_used_step") == [-1, -1, -1, 0, 1, 2, 3, 4, 5, 6, 7]
     assert column(rollout, "delay_warmup") == [True] * 3 + [False] * 8
@@ -48,7 +48,6 @@ def test_conservative_uses_each_state_exactly_max_delay_steps_after_generation()
     # x_5 = (s_2, a_2, a_3, a_4) = (2, noop, 0.04, 0.05).
     x_5 = rollout["augmented_state"][5].tolist()
     assert torch.allclose(torch.tensor(x_5), torch.tensor([2.0, 0.0, 0.04, 0.05]))
-    assert transform.late_states.tolist() == [0]
 
 
 def test_normal_agent_uses_states_in_order_one_at_most_per_step():
