@@ -212,3 +212,23 @@ BAD = [
 def test_bad_theory_arguments_raise(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+def test_theorem_3_4_fails_inside_the_papers_support_on_a_two_state_two_action_mdp():
+    """Draw 1297 of ``benchmarks/theorem_3_4_search.py --mdps 3000 --seed 1``: delays on
+    {1, 2} (no mass on 0), 2 states, 2 actions; the gap exceeds the bound (asserted, not
+    expected to fail)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from theorem_3_4_search import draw, gap_and_bound
+
+    generator = torch.Generator()
+    generator.manual_seed(1)
+    for _ in range(1297):
+        draw(generator, 2)
+    mdp, process = draw(generator, 2)
+    assert mdp.reward.shape == (2, 2) and process.pmf()[0] == 0 and process.max_delay == 2
+    gap, bound = gap_and_bound(mdp, process)
+    assert gap > bound + 0.2  # 2.211 > 1.955
