@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import SACLoss
@@ -158,20 +158,8 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         """The BPQL terms (see the module docstring); same values as SACLoss's forward."""
         if not self.uses_fast_path:
             return super().forward(tensordict)
-        loss_qvalue, metadata = self.qvalue_v2_loss(tensordict)
-        loss_actor, actor_metadata = self.actor_loss(tensordict)
-        log_prob = actor_metadata["log_prob"]
-        weights = self._maybe_get_priority_weight(tensordict)
-        tensordict.set(self.tensor_keys.priority, metadata["td_error"])
-        out = {
-            "loss_actor": loss_actor,
-            "loss_qvalue": loss_qvalue,
-            "loss_alpha": self._reduce_loss(self._alpha_loss(log_prob), tensordict=tensordict,
-                                            weights=weights),
-            "alpha": self._alpha,
-            "entropy": -log_prob.mean(),
-        }
-        return TensorDict(out, batch_size=[])
+        # the critic's term, then the actor's and α's: SACLoss's draw order (a', then ã)
+        return self.critic_terms(tensordict).update(self.actor_terms(tensordict))
 
     def qvalue_v2_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         """L_Q (reduced) and the per-sample TD error, on the fast path when it applies."""

@@ -189,7 +189,7 @@ class _Run:
                 losses = self._sequential_step(batch)
             else:
                 losses = self.learner.losses(batch)
-                self._step(losses, "loss_")
+                self._step(losses)
             self.updater.step()
             for key in ("loss_actor", "loss_qvalue", "alpha", "entropy", "loss_model",
                         "model_error"):
@@ -198,13 +198,13 @@ class _Run:
         self.updates += count
         return {key: float(value) / count for key, value in totals.items()}
 
-    def _step(self, losses: Mapping[str, torch.Tensor], *prefixes: str) -> None:
-        """One optimiser step on the sum of the terms whose names start with ``prefixes``.
+    def _step(self, losses: Mapping[str, torch.Tensor]) -> None:
+        """One optimiser step on the sum of the ``loss_*`` terms.
 
         Adam skips the parameters the terms do not reach (their gradients stay None), so a
         step on some terms moves only the parameters they depend on.
         """
-        total = sum(value for key, value in losses.items() if key.startswith(prefixes))
+        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
@@ -214,9 +214,9 @@ class _Run:
         take their step first; then the actor and temperature terms, computed on the critic
         just updated, take theirs. The same terms and noise draws as one joint step."""
         critic = self.learner.critic_losses(batch)
-        self._step(critic, "loss_")
+        self._step(critic)
         actor = self.learner.actor_losses(batch)
-        self._step(actor, "loss_")
+        self._step(actor)
         return {**critic, **actor}
 
 
