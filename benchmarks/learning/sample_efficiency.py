@@ -19,6 +19,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from aggregate import _mean_std as _stats  # the seed statistic the report uses
 from aggregate import area_under_curve
 from store import REPO
 
@@ -55,10 +56,6 @@ def early_return(evaluations: Sequence[dict[str, Any]]) -> float:
 
 def _upto(evaluations: Sequence[dict[str, Any]], frames: int) -> list[dict[str, Any]]:
     return [e for e in evaluations if e["frames"] <= frames]
-
-
-def _stats(values: Sequence[float]) -> tuple[float, float]:
-    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
 
 
 def _is_ablation_run(record: dict[str, Any]) -> bool:
