@@ -11,6 +11,7 @@ defaults:
   - experiment: quick
 
 seed: 0
+seeds: null                 # [0,1,2,...]: those seeds in one process, each its own run
 total_frames: 1000000
 frames_per_batch: 50        # BPQL's update_every: 50 steps, then 50 updates
 init_random_frames: 10000   # BPQL's start_step: uniform random actions before

@@ -6,6 +6,8 @@ the command line. The run folder (``run_dir``) receives the resolved config, the
 metrics, ``evaluations.json``, ``checkpoint.pt``, ``policy.pt`` and ``summary.json``.
 A killed run resumes from its last checkpoint when started again; a finished one is
 skipped. Sweeps: ``python recipes/train.py -m seed=0,1,2 algo=bpql,conservative_bpql``.
+Several seeds in one process, each its own run (the same folders and files as ``seed=k``),
+with one stacked update for all: ``python recipes/train.py seeds=[0,1,2,3,4]``.
 """
 
 from __future__ import annotations
@@ -13,16 +15,24 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_delay.training import train
+from torchrl_delay.training import train, train_seeds, validate
 
 
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    summary = train(OmegaConf.to_container(cfg, resolve=True))
-    final = summary["final_eval_return"]
-    final = "no evaluation" if final is None else f"final evaluation return {final:.1f}"
-    print(f"{summary['algo']} on {summary['env']}: {summary['frames']} frames, {final}, "
-          f"run folder {cfg.run_dir}")
+    if cfg.get("seeds") is None:
+        summaries = [train(OmegaConf.to_container(cfg, resolve=True))]
+    else:  # each seed's config is its single-seed run's: seed=k, its own run_dir
+        validate(OmegaConf.to_container(cfg, resolve=True))  # seeds=... among the rest
+        summaries = train_seeds([
+            OmegaConf.to_container(OmegaConf.merge(cfg, {"seed": seed, "seeds": None}),
+                                   resolve=True)
+            for seed in cfg.seeds])
+    for summary in summaries:
+        final = summary["final_eval_return"]
+        final = "no evaluation" if final is None else f"final evaluation return {final:.1f}"
+        print(f"{summary['algo']} on {summary['env']}, seed {summary['seed']}: "
+              f"{summary['frames']} frames, {final}")
 
 
 if __name__ == "__main__":

@@ -53,13 +53,17 @@ class StackedMLP:
     def from_module(cls, module: TensorDictModule, prefix: tuple[str, ...] = ("module",)):
         if not isinstance(module.module, ConcatInputs):
             return None
-        net = module.module.net
+        return cls.from_sequential(module.module.net, (*prefix, "net"))
+
+    @classmethod
+    def from_sequential(cls, net: nn.Module, prefix: tuple[str, ...]):
+        """The layers of ``net`` (an ``nn.Sequential``), its parameters read at ``prefix``."""
         if not isinstance(net, nn.Sequential):
             return None
         layers: list = []
         for name, child in net.named_children():
             if isinstance(child, nn.Linear) and child.bias is not None:
-                base = (*prefix, "net", name)
+                base = (*prefix, name)
                 layers.append(((*base, "weight"), (*base, "bias")))
             elif not any(True for _ in child.parameters()) and isinstance(
                 child, nn.ReLU | nn.Tanh | nn.ELU | nn.LeakyReLU | nn.SiLU
@@ -83,6 +87,33 @@ class StackedMLP:
                 hidden = hidden.expand(weight.shape[0], *hidden.shape[1:])
             hidden = torch.baddbmm(bias.unsqueeze(1), hidden, weight.transpose(1, 2))
         return hidden.reshape(hidden.shape[0], *batch_shape, hidden.shape[-1])
+
+    def grouped(self, params: TensorDictBase, *inputs: torch.Tensor) -> torch.Tensor:
+        """K groups of G networks (parameters shaped (K, G, ...), or (K, ...) for G = 1) on
+        K inputs (K, *batch, in): each group's networks read that group's input. Shape
+        (K, G, *batch, out).
+
+        The seeds × twins of a seed-stacked critic are one ``baddbmm`` per layer.
+        """
+        hidden = torch.cat(inputs, -1)
+        groups, batch_shape = hidden.shape[0], hidden.shape[1:-1]
+        hidden = hidden.reshape(groups, 1, -1, hidden.shape[-1])
+        members = None
+        for layer in self.layers:
+            if isinstance(layer, nn.Module):
+                hidden = layer(hidden)
+                continue
+            weight, bias = params.get(layer[0]), params.get(layer[1])
+            if weight.dim() == 3:  # one network per group: (K, out, in)
+                weight, bias = weight.unsqueeze(1), bias.unsqueeze(1)
+            if members is None:
+                members = weight.shape[1]
+                hidden = hidden.expand(groups, members, *hidden.shape[2:]).reshape(
+                    groups * members, *hidden.shape[2:])
+            weight = weight.reshape(groups * members, *weight.shape[2:])
+            bias = bias.reshape(groups * members, 1, bias.shape[-1])
+            hidden = torch.baddbmm(bias, hidden, weight.transpose(1, 2))
+        return hidden.reshape(groups, -1, *batch_shape, hidden.shape[-1])
 
 
 class TanhGaussian:
@@ -120,10 +151,21 @@ class TanhGaussian:
         limit = 1.0 - torch.finfo(loc.dtype).resolution
         return self.shift + self.half_range * loc.tanh().clamp(-limit, limit)
 
-    def sample(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(action, log π(action | inputs)), differentiable in the actor's parameters."""
+    def sample(
+        self, inputs: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action, log π(action | inputs)), differentiable in the actor's parameters.
+
+        ``noise`` is the standard-normal draw ε (drawn here when not given)."""
         loc, scale = self.params_module(inputs)
-        noise = torch.empty_like(loc).normal_()
+        return self.squash(loc, scale, noise)
+
+    def squash(
+        self, loc: torch.Tensor, scale: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action low + (high - low)(tanh(loc + scale ε) + 1)/2 and its log-density."""
+        if noise is None:
+            noise = torch.empty_like(loc).normal_()
         pre_tanh = loc + scale * noise
         limit = 1.0 - torch.finfo(pre_tanh.dtype).resolution
         squashed = pre_tanh.tanh().clamp(-limit, limit)

@@ -2,6 +2,7 @@
 
 from torchrl_delay.training.config import ALGORITHMS, Algorithm, ConfigError, validate
 from torchrl_delay.training.loop import derived_seed, evaluate, train
+from torchrl_delay.training.many_seeds import train_seeds
 
 __all__ = ["ALGORITHMS", "Algorithm", "ConfigError", "derived_seed", "evaluate", "train",
-           "validate"]
+           "train_seeds", "validate"]

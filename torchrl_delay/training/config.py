@@ -102,7 +102,7 @@ DEVICES = ("cpu", "cuda", "auto")
 #: keys added to the train config after runs were saved without them, with the value that
 #: reproduces those runs (what the code did before the key existed)
 ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
-              "device": "cpu"}
+              "device": "cpu", "seeds": None}
 
 
 def complete(cfg: Mapping) -> dict:
@@ -233,6 +233,16 @@ def validate(cfg: Mapping) -> Algorithm:
         if cfg[key] not in allowed:
             _fail(key, cfg[key], ", ".join(allowed))
     resolve_device(cfg["device"])
+    seed = cfg["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        _fail("seed", seed, "an integer >= 0")
+    seeds = cfg.get("seeds")
+    if seeds is not None and (
+            not isinstance(seeds, list | tuple) or not seeds
+            or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
+            or len(set(seeds)) != len(seeds)):
+        _fail("seeds", seeds, "null (one run, seed=...) or a non-empty list of distinct "
+              "integers >= 0 (those seeds in one process)")
     hidden = list(cfg["hidden"])
     if not hidden or any(not isinstance(w, int) or w <= 0 for w in hidden):
         _fail("hidden", hidden, "a non-empty list of positive integers")

@@ -21,7 +21,8 @@ import hashlib
 import json
 import subprocess
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,8 @@ from torchrl_delay.training.config import ConfigError, max_delay_of, resolve_dev
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.transforms import SeededTransform
 
-__all__ = ["PROGRESS_NAME", "derived_seed", "evaluate", "train"]
+__all__ = ["PROGRESS_NAME", "derived_seed", "evaluate", "finish_run", "open_run", "save_checkpoint",
+           "train"]
 
 #: written beside each checkpoint: {"frames": ..., "total_frames": ...}
 PROGRESS_NAME = "progress.json"
@@ -145,6 +147,28 @@ class _Run:
         self.evaluations: list[dict[str, Any]] = []
         self.wall_clock = 0.0  # seconds spent in finished segments (collect + learn + eval)
         self.segment_start = time.perf_counter()
+        #: this run's torch RNG state while other runs of the process use the global one
+        #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
+        self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
+
+    def take_own_rng(self) -> None:
+        """From now on the run keeps its own RNG stream (see :meth:`own_rng`)."""
+        self.rng_state = (torch.get_rng_state(), torch.cuda.get_rng_state(self.device)
+                          if self.device.type == "cuda" else None)
+
+    @contextmanager
+    def own_rng(self) -> Iterator[None]:
+        """Draws inside use this run's RNG stream, as if the run had the process alone."""
+        cuda = self.device.type == "cuda"
+        if self.rng_state is not None:
+            torch.set_rng_state(self.rng_state[0])
+            if cuda:
+                torch.cuda.set_rng_state(self.rng_state[1], self.device)
+        try:
+            yield
+        finally:
+            self.rng_state = (torch.get_rng_state(),
+                              torch.cuda.get_rng_state(self.device) if cuda else None)
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -153,12 +177,17 @@ class _Run:
             "loss": None if self.learner is None else self.learner.state_dict(),
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda"
-            else None,
+            **self._rng_entries(),
             # the delay transforms' queues and counters (late, skipped, frozen, ...)
             "delay_transforms": [t.state_dict() for t in self._delay_transforms()],
         }
+
+    def _rng_entries(self) -> dict[str, torch.Tensor | None]:
+        if self.rng_state is not None:
+            return {"torch_rng": self.rng_state[0], "cuda_rng": self.rng_state[1]}
+        return {"torch_rng": torch.get_rng_state(),
+                "cuda_rng": torch.cuda.get_rng_state(self.device)
+                if self.device.type == "cuda" else None}
 
     def _delay_transforms(self) -> list[SeededTransform]:
         return [t for t in transforms_of(self.env) if isinstance(t, SeededTransform)]
@@ -175,6 +204,8 @@ class _Run:
         torch.set_rng_state(state["torch_rng"])
         if state.get("cuda_rng") is not None and self.device.type == "cuda":
             torch.cuda.set_rng_state(state["cuda_rng"], self.device)
+        if self.rng_state is not None:
+            self.rng_state = (state["torch_rng"], state.get("cuda_rng"))
         # a checkpoint from before the transforms' state was kept restarts their counters
         for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
                                     strict=False):
@@ -234,6 +265,26 @@ def train(cfg: Mapping) -> dict[str, Any]:
 
 
 def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
+    opened = open_run(cfg)
+    if not isinstance(opened, _Run):
+        return opened
+    run = opened
+    logger = _make_logger(cfg, run_dir)
+    progress = _progress(cfg, run.frames)
+    try:
+        while run.frames < cfg["total_frames"]:
+            _segment(run, cfg, logger, progress)
+            save_checkpoint(run)
+    finally:
+        if progress is not None:
+            progress.close()
+    return finish_run(run)
+
+
+def open_run(cfg: Mapping) -> _Run | dict[str, Any]:
+    """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
+    finished run (there is nothing to do). The caller holds the run folder's lock."""
+    run_dir = Path(cfg["run_dir"])
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
         summary = json.loads(summary_path.read_text())
@@ -253,22 +304,23 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
         _drop_csv_rows_after(run_dir / "logs", run.frames)
         atomic_write_json(run.evaluations, run_dir / "evaluations.json")
         print(f"{run_dir}: resumed at {run.frames} frames")
-    logger = _make_logger(cfg, run_dir)
-    progress = _progress(cfg, run.frames)
-    try:
-        while run.frames < cfg["total_frames"]:
-            _segment(run, cfg, logger, progress)
-            atomic_save(run.state_dict(), checkpoint_path)
-            atomic_write_json({"frames": run.frames, "total_frames": cfg["total_frames"]},
-                              run_dir / PROGRESS_NAME)
-    finally:
-        if progress is not None:
-            progress.close()
-    summary = _summary(run, cfg)
+    return run
+
+
+def save_checkpoint(run: _Run) -> None:
+    """The run's checkpoint, then ``progress.json`` (its frames, for a queue to read)."""
+    atomic_save(run.state_dict(), run.run_dir / "checkpoint.pt")
+    atomic_write_json({"frames": run.frames, "total_frames": run.cfg["total_frames"]},
+                      run.run_dir / PROGRESS_NAME)
+
+
+def finish_run(run: _Run, **extra: Any) -> dict[str, Any]:
+    """Writes ``policy.pt`` and ``summary.json`` (with ``extra``); returns the summary."""
+    summary = {**_summary(run, run.cfg), **extra}
     if run.learner is not None:
-        atomic_save({"policy": run.policy.state_dict(), "config": dict(cfg)},
-                    run_dir / "policy.pt")
-    atomic_write_json(summary, summary_path)
+        atomic_save({"policy": run.policy.state_dict(), "config": dict(run.cfg)},
+                    run.run_dir / "policy.pt")
+    atomic_write_json(summary, run.run_dir / "summary.json")
     return summary
 
 
@@ -294,31 +346,13 @@ def _progress(cfg: Mapping, initial: int):
 
 def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
     """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
-    index = run.frames // cfg["checkpoint_every"]
-    frames = min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
-    torch.manual_seed(derived_seed(run.seed, "segment", index))
-    seed_env(run.env, derived_seed(run.seed, "env", index))
-    random_frames = max(0, cfg["init_random_frames"] - run.frames)
-    collector = Collector(
-        run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=frames,
-        init_random_frames=random_frames, exploration_type=ExplorationType.RANDOM,
-        auto_register_policy_transforms=False,
-    )
+    collector = start_collector(run, cfg)
     start = run.segment_start = time.perf_counter()
     try:
         for batch in collector:
-            run.writer.extend(batch)
-            run.frames += batch.numel()
-            run.episodes += int(batch["next", "done"].sum())
-            metrics: dict[str, float] = {}
-            if (run.loss is not None and run.frames >= cfg["update_after"]
-                    and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"]):
-                metrics = run.update(cfg["utd_ratio"] * batch.numel())
-            if run.frames % cfg["eval_every"] == 0:
-                metrics.update(_evaluate(run, cfg))
-            if logger is not None and metrics:
-                for name, value in metrics.items():
-                    logger.log_scalar(name, value, step=run.frames)
+            metrics = run.update(cfg["utd_ratio"] * batch.numel()) \
+                if after_batch(run, cfg, batch) else {}
+            end_of_batch(run, cfg, logger, metrics)
             if progress is not None:
                 progress.update(batch.numel())
                 if run.evaluations:
@@ -327,6 +361,42 @@ def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
         collector.shutdown(close_env=False)
         run.wall_clock += time.perf_counter() - start
     run.writer.flush()
+
+
+def segment_frames(run: _Run, cfg: Mapping) -> int:
+    """The frames of the run's next segment (up to the next checkpoint)."""
+    return min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
+
+
+def start_collector(run: _Run, cfg: Mapping) -> Collector:
+    """The segment's collector, from the seeds derived from (seed, segment index)."""
+    index = run.frames // cfg["checkpoint_every"]
+    torch.manual_seed(derived_seed(run.seed, "segment", index))
+    seed_env(run.env, derived_seed(run.seed, "env", index))
+    random_frames = max(0, cfg["init_random_frames"] - run.frames)
+    return Collector(
+        run.env, run.policy, frames_per_batch=cfg["frames_per_batch"],
+        total_frames=segment_frames(run, cfg), init_random_frames=random_frames,
+        exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,
+    )
+
+
+def after_batch(run: _Run, cfg: Mapping, batch) -> bool:
+    """Stores a collected batch and counts it; whether the run updates now."""
+    run.writer.extend(batch)
+    run.frames += batch.numel()
+    run.episodes += int(batch["next", "done"].sum())
+    return bool(run.loss is not None and run.frames >= cfg["update_after"]
+                and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"])
+
+
+def end_of_batch(run: _Run, cfg: Mapping, logger, metrics: dict[str, float]) -> None:
+    """Evaluates when due and logs the batch's metrics."""
+    if run.frames % cfg["eval_every"] == 0:
+        metrics.update(_evaluate(run, cfg))
+    if logger is not None and metrics:
+        for name, value in metrics.items():
+            logger.log_scalar(name, value, step=run.frames)
 
 
 def _evaluate(run: _Run, cfg: Mapping) -> dict[str, float]:

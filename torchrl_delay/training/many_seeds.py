@@ -1,0 +1,215 @@
+"""K seeds of one experiment in one process: ``python recipes/train.py seeds=[0,1,2,3,4]``.
+
+Each seed is the run its single-seed command makes (``seed=k``): its own envs, delay
+streams, network initialisation, replay buffer, causal writer, torch RNG stream, run
+folder (the same files, lock and resume) and logger. What the seeds share is the update:
+their losses' parameters are stacked on a leading seed dimension
+(:class:`~torchrl_delay.objectives.seed_stack.SeedStack`), so every layer of every seed
+and twin is one batched matrix product and the per-op overhead is paid once.
+
+Lockstep: the seeds collect a batch each, in turn, then take one stacked update per
+collected frame. Each seed's draws (the collector's actions, its replay indices, the
+loss's noise) come from its own RNG stream, swapped in around each of its steps
+(:meth:`_Run.own_rng`), in the order its single-seed run draws them; so seed k of a
+K-seed run collects the same transitions, samples the same indices and draws the same
+noise as the single-seed run, and only the summation order inside the batched matrix
+products differs (``tests/test_many_seeds.py``).
+
+Resume: each seed checkpoints into its own folder, in the single-seed format (a seed can
+be resumed alone, or with others). Seeds found at different frame counts (a kill between
+two seeds' checkpoints) are brought level segment by segment, the furthest behind first.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
+from torchrl_delay.training.config import ConfigError, validate
+from torchrl_delay.training.loop import (
+    _make_logger,
+    _progress,
+    _Run,
+    after_batch,
+    end_of_batch,
+    finish_run,
+    open_run,
+    save_checkpoint,
+    segment_frames,
+    start_collector,
+)
+from torchrl_delay.training.run_lock import hold_run_lock
+
+__all__ = ["SEED_KEYS", "configs_for_seeds", "train_seeds"]
+
+#: the keys in which the configs of one K-seed run may differ
+SEED_KEYS = ("seed", "run_dir")
+#: losses that cannot be stacked: no learner, or a model beside the critic
+#: the update's metrics each seed logs (what a single-seed run logs)
+LOGGED = ("loss_actor", "loss_qvalue", "alpha", "entropy")
+REFUSED_LOSSES = {"none": "it has no learner", "delayed_sac": "its dynamics model is not stacked"}
+
+
+def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[dict]:
+    """One config per seed: ``cfg`` with ``seed`` and ``run_dir`` (``run_dir_of(seed)``)."""
+    return [{**cfg, "seed": seed, "seeds": None, "run_dir": str(run_dir_of(seed))}
+            for seed in seeds]
+
+
+def train_seeds(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
+    """Trains the runs of ``cfgs`` (one experiment, one config per seed) in one process;
+    returns their summaries, in order. Refuses configs that differ beyond the seed, and
+    agents whose losses cannot be stacked, before anything is built."""
+    _check(cfgs)
+    with ExitStack() as locks:
+        for cfg in cfgs:
+            locks.enter_context(hold_run_lock(Path(cfg["run_dir"])))
+        return _train_holding_locks(cfgs)
+
+
+def _check(cfgs: Sequence[Mapping]) -> None:
+    if not cfgs:
+        raise ConfigError("seeds: at least one seed expected, got none")
+    first = cfgs[0]
+    algo = validate(first)
+    for cfg in cfgs[1:]:
+        validate(cfg)
+        differing = sorted(key for key in set(first) | set(cfg)
+                           if key not in SEED_KEYS and first.get(key) != cfg.get(key))
+        if differing:
+            raise ConfigError(f"seeds: the configs differ in {differing}; one process trains "
+                              "the seeds of one experiment (they may differ in seed only)")
+    seeds = [cfg["seed"] for cfg in cfgs]
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds: got {seeds}; each seed at most once")
+    run_dirs = [str(Path(cfg["run_dir"]).resolve()) for cfg in cfgs]
+    if len(set(run_dirs)) != len(run_dirs):
+        raise ConfigError("run_dir: two seeds share a run folder; run_dir must depend on "
+                          "${seed} (train.yaml's does)")
+    if algo.loss in REFUSED_LOSSES:
+        raise ConfigError(
+            f"seeds: algo {first['algo']['name']!r} (loss {algo.loss!r}) runs one seed per "
+            f"process: {REFUSED_LOSSES[algo.loss]}; run its seeds separately "
+            "(recipes/train.py -m seed=0,1,2)")
+
+
+def _train_holding_locks(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
+    opened = [open_run(cfg) for cfg in cfgs]
+    runs = [run for run in opened if isinstance(run, _Run)]
+    for run in runs:
+        run.take_own_rng()
+        why = seed_stack_refusal(run.loss)
+        if why is not None:
+            raise ConfigError(f"seeds: algo {run.cfg['algo']['name']!r}'s loss cannot be "
+                              f"stacked ({why}); run its seeds separately")
+    loggers = {id(run): _make_logger(run.cfg, run.run_dir) for run in runs}
+    cfg = cfgs[0]
+    progress = _progress({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
+                                          f"x{len(runs)}"}},
+                         min((run.frames for run in runs), default=0))
+    try:
+        while True:
+            behind = [run for run in runs if run.frames < run.cfg["total_frames"]]
+            if not behind:
+                break
+            lowest = min(run.frames for run in behind)
+            group = [run for run in behind if run.frames == lowest]
+            _segment(group, loggers)
+            for run in group:
+                save_checkpoint(run)
+            if progress is not None:
+                progress.update(min(run.frames for run in runs) - progress.n)
+    finally:
+        if progress is not None:
+            progress.close()
+    seeds = [c["seed"] for c in cfgs]
+    finished = {id(run): finish_run(run, process_seeds=seeds) for run in runs}
+    return [finished.get(id(item), item) for item in opened]
+
+
+def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
+    """One segment of every run in ``runs`` (all at the same frame count), in lockstep."""
+    cfg = runs[0].cfg
+    collectors = []
+    for run in runs:
+        with run.own_rng():
+            collectors.append(start_collector(run, cfg))
+    stack = SeedStack([run.loss for run in runs], lr=cfg["lr"], tau=cfg["tau"],
+                      sequential=cfg["update_order"] == "sequential")
+    stack.load([run.loss for run in runs], [run.optimizer for run in runs])
+    start = time.perf_counter()
+    for run in runs:
+        run.segment_start = start
+    iterators = [iter(collector) for collector in collectors]
+    try:
+        for _ in range(segment_frames(runs[0], cfg) // cfg["frames_per_batch"]):
+            ready = []
+            count = 0
+            for run, iterator in zip(runs, iterators, strict=True):
+                with run.own_rng():
+                    batch = next(iterator)
+                ready.append(after_batch(run, cfg, batch))
+                count = cfg["utd_ratio"] * batch.numel()
+            metrics: list[dict[str, float]] = [{} for _ in runs]
+            if all(ready):
+                metrics = _update(stack, runs, count)
+            elif any(ready):
+                _refuse_split(runs, ready, cfg)
+            for run, run_metrics in zip(runs, metrics, strict=True):
+                with run.own_rng():
+                    end_of_batch(run, cfg, loggers[id(run)], run_metrics)
+    finally:
+        stack.store([run.loss for run in runs], [run.optimizer for run in runs])
+        elapsed = time.perf_counter() - start
+        for run, collector in zip(runs, collectors, strict=True):
+            collector.shutdown(close_env=False)
+            run.wall_clock += elapsed
+    for run in runs:
+        run.writer.flush()
+
+
+def _update(stack: SeedStack, runs: list[_Run], count: int) -> list[dict[str, float]]:
+    """``count`` stacked updates; each seed samples its batch and draws its noise from its
+    own stream, in its single-seed order (indices, then a', then ã)."""
+    device = runs[0].device
+    action_size = runs[0].env.full_action_spec[runs[0].env.action_key].shape[-1]
+    keys = list(dict.fromkeys([
+        stack.actor.in_key, stack.critic_key, stack.action_key,
+        ("next", stack.actor.in_key), ("next", stack.critic_key),
+        ("next", stack.reward_key), ("next", stack.terminated_key)]))
+    totals = {name: torch.zeros(len(runs), device=device) for name in METRICS}
+    for _ in range(count):
+        samples, noises = [], []
+        for run in runs:
+            with run.own_rng():
+                sample = run.buffer.sample()
+                shape = (sample.shape[0], action_size)
+                noises.append(torch.stack([torch.empty(shape, device=device).normal_(),
+                                           torch.empty(shape, device=device).normal_()]))
+            samples.append(sample)
+        batch = {key: torch.stack([sample.get(key) for sample in samples]) for key in keys}
+        terms = stack.update(batch, torch.stack(noises, 1))
+        for name in METRICS:
+            totals[name] += terms[name]
+    stack.sync_actors([run.loss for run in runs])
+    for run in runs:
+        run.updates += count
+    means = {name: (totals[name] / count).tolist() for name in LOGGED}
+    return [{name: means[name][k] for name in LOGGED} for k in range(len(runs))]
+
+
+def _refuse_split(runs: list[_Run], ready: list[bool], cfg: Mapping) -> None:
+    waiting = [f"seed {run.seed} ({len(run.buffer)} stored)"
+               for run, ok in zip(runs, ready, strict=True) if not ok]
+    going = [run.seed for run, ok in zip(runs, ready, strict=True) if ok]
+    raise ConfigError(
+        f"seeds: at {runs[0].frames} frames seeds {going} can start updating but "
+        f"{', '.join(waiting)} hold fewer than batch_size={cfg['batch_size']} transitions; "
+        "stacked seeds update in lockstep. Raise update_after, or run these seeds "
+        "separately (their checkpoints resume either way)")
