@@ -346,13 +346,13 @@ def _progress(cfg: Mapping, initial: int):
 
 def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
     """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
-    collector = start_collector(run, cfg)
+    collector = start_collector(run)
     start = run.segment_start = time.perf_counter()
     try:
         for batch in collector:
             metrics = run.update(cfg["utd_ratio"] * batch.numel()) \
-                if after_batch(run, cfg, batch) else {}
-            end_of_batch(run, cfg, logger, metrics)
+                if after_batch(run, batch) else {}
+            end_of_batch(run, logger, metrics)
             if progress is not None:
                 progress.update(batch.numel())
                 if run.evaluations:
@@ -363,26 +363,29 @@ def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
     run.writer.flush()
 
 
-def segment_frames(run: _Run, cfg: Mapping) -> int:
+def segment_frames(run: _Run) -> int:
     """The frames of the run's next segment (up to the next checkpoint)."""
+    cfg = run.cfg
     return min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
 
 
-def start_collector(run: _Run, cfg: Mapping) -> Collector:
+def start_collector(run: _Run) -> Collector:
     """The segment's collector, from the seeds derived from (seed, segment index)."""
+    cfg = run.cfg
     index = run.frames // cfg["checkpoint_every"]
     torch.manual_seed(derived_seed(run.seed, "segment", index))
     seed_env(run.env, derived_seed(run.seed, "env", index))
     random_frames = max(0, cfg["init_random_frames"] - run.frames)
     return Collector(
         run.env, run.policy, frames_per_batch=cfg["frames_per_batch"],
-        total_frames=segment_frames(run, cfg), init_random_frames=random_frames,
+        total_frames=segment_frames(run), init_random_frames=random_frames,
         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,
     )
 
 
-def after_batch(run: _Run, cfg: Mapping, batch) -> bool:
+def after_batch(run: _Run, batch) -> bool:
     """Stores a collected batch and counts it; whether the run updates now."""
+    cfg = run.cfg
     run.writer.extend(batch)
     run.frames += batch.numel()
     run.episodes += int(batch["next", "done"].sum())
@@ -390,10 +393,10 @@ def after_batch(run: _Run, cfg: Mapping, batch) -> bool:
                 and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"])
 
 
-def end_of_batch(run: _Run, cfg: Mapping, logger, metrics: dict[str, float]) -> None:
+def end_of_batch(run: _Run, logger, metrics: dict[str, float]) -> None:
     """Evaluates when due and logs the batch's metrics."""
-    if run.frames % cfg["eval_every"] == 0:
-        metrics.update(_evaluate(run, cfg))
+    if run.frames % run.cfg["eval_every"] == 0:
+        metrics.update(_evaluate(run, run.cfg))
     if logger is not None and metrics:
         for name, value in metrics.items():
             logger.log_scalar(name, value, step=run.frames)

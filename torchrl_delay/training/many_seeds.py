@@ -16,8 +16,11 @@ noise as the single-seed run, and only the summation order inside the batched ma
 products differs (``tests/test_many_seeds.py``).
 
 Resume: each seed checkpoints into its own folder, in the single-seed format (a seed can
-be resumed alone, or with others). Seeds found at different frame counts (a kill between
-two seeds' checkpoints) are brought level segment by segment, the furthest behind first.
+be resumed alone, or with others). A K-seed run killed and resumed equals the
+uninterrupted K-seed run bitwise. Seeds found at different frame counts (a kill between
+two seeds' checkpoints, or a seed started alone) are brought level segment by segment,
+the furthest behind first; a stack of another size sums in another order, so those seeds
+then equal the uninterrupted run to floating-point rounding, not bitwise.
 """
 
 from __future__ import annotations
@@ -139,7 +142,7 @@ def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
     collectors = []
     for run in runs:
         with run.own_rng():
-            collectors.append(start_collector(run, cfg))
+            collectors.append(start_collector(run))
     stack = SeedStack([run.loss for run in runs], lr=cfg["lr"], tau=cfg["tau"],
                       sequential=cfg["update_order"] == "sequential")
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
@@ -148,13 +151,13 @@ def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
         run.segment_start = start
     iterators = [iter(collector) for collector in collectors]
     try:
-        for _ in range(segment_frames(runs[0], cfg) // cfg["frames_per_batch"]):
+        for _ in range(segment_frames(runs[0]) // cfg["frames_per_batch"]):
             ready = []
             count = 0
             for run, iterator in zip(runs, iterators, strict=True):
                 with run.own_rng():
                     batch = next(iterator)
-                ready.append(after_batch(run, cfg, batch))
+                ready.append(after_batch(run, batch))
                 count = cfg["utd_ratio"] * batch.numel()
             metrics: list[dict[str, float]] = [{} for _ in runs]
             if all(ready):
@@ -163,7 +166,7 @@ def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
                 _refuse_split(runs, ready, cfg)
             for run, run_metrics in zip(runs, metrics, strict=True):
                 with run.own_rng():
-                    end_of_batch(run, cfg, loggers[id(run)], run_metrics)
+                    end_of_batch(run, loggers[id(run)], run_metrics)
     finally:
         stack.store([run.loss for run in runs], [run.optimizer for run in runs])
         elapsed = time.perf_counter() - start
