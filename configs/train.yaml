@@ -36,6 +36,8 @@ eval_episodes: 5
 checkpoint_every: 5000
 threads: 1
 device: cpu                 # cpu | cuda | auto: policy, replay, losses (the simulator: CPU)
+check_arrivals: false       # true: the conservative agent simulates and checks every arrival
+                            # even where no state can be late (Proposition 3.1 measured)
 logger: csv                 # csv | tensorboard | wandb | none
 wandb_project: torchrl_delay
 resume: true

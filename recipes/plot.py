@@ -2,7 +2,7 @@
 
 Finds every finished run (a ``summary.json``) under the given folders, groups them by
 (algorithm, environment, delay), and plots the evaluation return against environment
-steps, mean ± std over seeds, one panel per environment and delay.
+steps, mean ± sample std (ddof 1) over seeds, one panel per environment and delay.
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ def curves(runs: list[dict]) -> dict[tuple[str, str], dict[str, tuple]]:
                 continue
             table = np.array([[next(e["mean"] for e in ev if e["frames"] == f) for f in common]
                               for ev in evaluations])
-            out[panel][algo] = (np.array(common), table.mean(0), table.std(0), len(evaluations))
+            # the sample std (ddof 1), as BENCHMARKS.md's tables; 0 for a single seed
+            std = table.std(0, ddof=1) if len(evaluations) > 1 else np.zeros(len(common))
+            out[panel][algo] = (np.array(common), table.mean(0), std, len(evaluations))
     return out
 
 

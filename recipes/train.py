@@ -12,18 +12,41 @@ with one stacked update for all: ``python recipes/train.py seeds=[0,1,2,3,4]``.
 
 from __future__ import annotations
 
+import logging
+import shutil
+from pathlib import Path
+
 import hydra
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_delay.training import train, train_seeds, validate
+from torchrl_delay.training.config import ConfigError
+
+#: what Hydra writes into the run folder before the recipe sees the config
+HYDRA_FILES = {".hydra", "train.log"}
+
+
+def remove_hydra_only_folder(folder: Path) -> bool:
+    """Removes ``folder`` if it holds nothing but what Hydra wrote (a run that never
+    started); a folder with a run's own files in it is left as it is. True if removed."""
+    if not folder.is_dir() or not {p.name for p in folder.iterdir()} <= HYDRA_FILES:
+        return False
+    logging.shutdown()  # Hydra's file handler holds train.log open
+    shutil.rmtree(folder)
+    return True
 
 
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    try:
+        validate(OmegaConf.to_container(cfg, resolve=True))
+    except ConfigError:  # a rejected run leaves no folder behind
+        remove_hydra_only_folder(Path(HydraConfig.get().runtime.output_dir))
+        raise
     if cfg.get("seeds") is None:
         summaries = [train(OmegaConf.to_container(cfg, resolve=True))]
     else:  # each seed's config is its single-seed run's: seed=k, its own run_dir
-        validate(OmegaConf.to_container(cfg, resolve=True))  # seeds=... among the rest
         summaries = train_seeds([
             OmegaConf.to_container(OmegaConf.merge(cfg, {"seed": seed, "seeds": None}),
                                    resolve=True)

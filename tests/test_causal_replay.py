@@ -155,3 +155,8 @@ def test_with_the_collector_and_the_instrumented_env():
     assert writer.excluded > 0
     data = buffer[: len(buffer)]
     assert (data["true_observation"][:, 0] >= delta).all()
+    # the learner is told only actions that happened: each stored action is the one the env
+    # executed (warm-up rows, whose stored action is the policy's and not the executed no-op,
+    # never reach the buffer)
+    assert torch.equal(data["action"], data["next", "applied_action"])
+    assert (data["action"] != 0).all()  # the policy's, not the no-op

@@ -214,3 +214,12 @@ def test_trace_csv_errors_name_the_column_and_line(tmp_path):
         TraceDelay.from_csv(path, column="delay")
     with pytest.raises(ValueError, match="column 'lag' is not in the CSV header"):
         TraceDelay.from_csv(path, column="lag")
+
+
+def test_an_empirical_delay_from_counts_is_their_normalised_histogram():
+    process = EmpiricalDelay.from_counts([2, 0, 6, 2])
+    assert torch.allclose(process.pmf(), torch.tensor([0.2, 0.0, 0.6, 0.2], dtype=torch.float64))
+    assert process.max_delay == 3 and process.min_delay == 0
+    for counts in ([0, 0], [1, -1]):
+        with pytest.raises(ValueError, match="counts must be >= 0 with a positive total"):
+            EmpiricalDelay.from_counts(counts)

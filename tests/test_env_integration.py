@@ -196,6 +196,27 @@ def test_late_states_raise_by_default_and_name_the_remedy():
         env.rollout(50, step_policy)
 
 
+def test_a_late_state_inside_a_batched_env_names_the_labelled_worker():
+    def worker(index: int, delay: int):
+        return lambda: TransformedEnv(StepIndexEnv(), DelayedObservation(
+            ConstantDelay(delay), max_delay=2, check_arrivals=True, label=f"worker {index}"))
+
+    env = SerialEnv(2, [worker(0, 1), worker(1, 3)])  # only worker 1's delays exceed Δ = 2
+    with pytest.raises(RuntimeError, match=r"worker 1: state s_0 of environment 0 had not "
+                                           r"arrived at step 2 \(max_delay=2\)"):
+        env.rollout(5, step_policy)
+
+
+def test_check_arrivals_is_the_conservative_rules_and_cannot_be_turned_off_where_needed():
+    with pytest.raises(ValueError, match="check_arrivals=False: the delay process reaches 3"):
+        DelayedObservation(ConstantDelay(3), max_delay=2, check_arrivals=False)
+    with pytest.raises(ValueError, match="check_arrivals is the conservative rule's"):
+        DelayedObservation(ConstantDelay(3), "normal", check_arrivals=True)
+    skipped = DelayedObservation(ConstantDelay(2), max_delay=2)
+    checked = DelayedObservation(ConstantDelay(2), max_delay=2, check_arrivals=True)
+    assert not skipped.draws_delays and checked.draws_delays
+
+
 def test_late_states_are_reused_and_counted():
     process = LogNormalDelay(1.0, 0.8, 30)
     pseudo_max = process.quantile(0.9)

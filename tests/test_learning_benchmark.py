@@ -122,9 +122,12 @@ def test_jobs_queued_together_start_together_and_record_who_ran_beside_them(tmp_
     assert out[1:4] == [f"started {alone.name}", f"exported {_result(results, alone)}",
                         f"started {first.name}"]
     queue = {r["summary"]["seed"]: r["queue"] for r in store.load_results(results)}
-    assert queue[0] == {"job": alone.name, "started_at_frames": 0, "beside": []}
-    assert queue[1] == {"job": first.name, "started_at_frames": 0, "beside": [second.name]}
-    assert queue[2] == {"job": second.name, "started_at_frames": 0, "beside": [first.name]}
+    assert queue[0] == {"job": alone.name, "started_at_frames": 0, "beside": [],
+                        "process": [alone.name]}
+    assert queue[1] == {"job": first.name, "started_at_frames": 0, "beside": [second.name],
+                        "process": [first.name]}
+    assert queue[2] == {"job": second.name, "started_at_frames": 0, "beside": [first.name],
+                        "process": [second.name]}
     # a partner with frames behind it does not hold its group back
     resumed = _tiny_job(tmp_path, "random", 3)
     resumed.run_dir.mkdir(parents=True)
@@ -132,8 +135,8 @@ def test_jobs_queued_together_start_together_and_record_who_ran_beside_them(tmp_
     (resumed.run_dir / "checkpoint.pt").write_bytes(b"")
     fresh = _tiny_job(tmp_path, "random", 4)
     fresh.together, resumed.together = (resumed.name,), (fresh.name,)
-    assert sweep._next_group([fresh, resumed], results, None, 2) == [fresh]
-    assert sweep._next_group([fresh, second], results, None, 2) == [fresh]  # not a partner
+    assert sweep._next_group([[fresh], [resumed]], results, None, 2) == [[fresh]]
+    assert sweep._next_group([[fresh], [second]], results, None, 2) == [[fresh]]  # not one
 
 
 def test_nothing_starts_beside_a_group_until_its_last_member_ends(tmp_path, capsys):
@@ -207,13 +210,50 @@ def test_a_job_another_process_is_training_is_skipped_not_shared(tmp_path, capsy
 def test_a_resumable_job_is_estimated_by_the_frames_it_has_left(tmp_path):
     job = _tiny_job(tmp_path, "sac")
     job.frames = 30_000
-    rates = {(job.env_id, "learning"): 100.0}
+    rates = {(job.env_id, "learning", 1): 100.0}
     assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 300 + 30)
     job.run_dir.mkdir(parents=True)
     (job.run_dir / "progress.json").write_text(json.dumps({"frames": 20_000}))
     assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 300 + 30)  # no checkpoint
     (job.run_dir / "checkpoint.pt").write_bytes(b"")
     assert sweep.estimate_s(job, rates) == pytest.approx(1.1 * 100 + 30)
+
+
+def test_seeds_of_one_cell_run_as_one_process_each_in_its_own_run_folder(tmp_path, capsys):
+    jobs = [_tiny_job(tmp_path, "sac", seed) for seed in (0, 1, 2)] + [
+        _tiny_job(tmp_path, "random", 0), _tiny_job(tmp_path, "random", 1)]
+    units = sweep.stack(jobs, seeds_per_process=2)
+    assert [[(sweep._algo(j), j.seed) for j in unit] for unit in units] == [
+        [("sac", 0), ("sac", 1)], [("sac", 2)], [("random", 0)], [("random", 1)]]
+    assert sweep.stack(jobs, 1) == [[job] for job in jobs]
+    command = sweep._command(units[0])
+    assert command[-2:] == ["seed=0", "seeds=[0,1]"] and "seed=1" not in command
+    results = tmp_path / "results"
+    assert sweep.run(jobs[:3], results, parallel=1, minutes=None, seeds_per_process=2) == 0
+    assert "0 of 3 jobs done; 3 to run in 2 processes" in capsys.readouterr().out
+    records = {r["summary"]["seed"]: r for r in store.load_results(results)}
+    assert sorted(records) == [0, 1, 2]
+    for seed in (0, 1):
+        assert records[seed]["summary"]["process_seeds"] == [0, 1]
+        assert records[seed]["queue"]["process"] == [jobs[0].name, jobs[1].name]
+        assert records[seed]["config"]["seed"] == seed
+        assert (jobs[seed].run_dir / "policy.pt").exists()
+    assert "process_seeds" not in records[2]["summary"]
+    # a stacked process is estimated at its seeds' measured speed-up
+    rates = {(jobs[0].env_id, "learning", 1): 100.0}
+    speedups = tmp_path / "speedups.json"
+    speedups.write_text(json.dumps({"rows": [
+        {"variant": "vectorized", "threads": 1, "seeds": 2, "hidden": [8, 8],
+         "vs_separate": 1.6}]}))
+    assert sweep.stack_speedup(2, (8,), speedups) == 1.6
+    assert sweep.stack_speedup(2, (8,), tmp_path / "none.json") == 1.0
+    fresh = [_tiny_job(tmp_path / "fresh", "sac", seed) for seed in (0, 1)]
+    for job in fresh:
+        job.frames = 1600
+    single = sweep.estimate_s(fresh[0], rates)
+    stacked = sweep.unit_estimate_s(fresh, rates)
+    assert single == pytest.approx(1.1 * 16 + 30)
+    assert stacked == pytest.approx(1.1 * 1600 / (100 * sweep.stack_speedup(2, (8,)) / 2) + 30)
 
 
 def test_result_files_are_committable_and_run_folders_are_not():

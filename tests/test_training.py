@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -142,6 +143,12 @@ def test_resume_false_refuses_an_existing_checkpoint(tmp_path):
         ("delay.low=4", None),  # fine: uniform {4..5}
         ("delay.low=7", "delay.low"),
         ("gamma=1.5", "gamma"),
+        ("lr=abc", "lr"),
+        ("tau=fast", "tau"),
+        ("alpha_init=true", "alpha_init"),
+        ("threads=0", "threads"),
+        ("seed=-1", "seed"),
+        ("check_arrivals=sometimes", "check_arrivals"),
     ],
 )
 def test_bad_config_values_fail_at_start_naming_the_key(override, key, tmp_path):
@@ -170,14 +177,29 @@ def test_unknown_algorithm_or_env_config_fails_naming_the_group():
         _cfg("env=nope")
 
 
-def test_the_recipe_reports_a_bad_value_before_building_anything(tmp_path):
+def test_the_recipe_reports_a_bad_value_and_leaves_no_run_folder(tmp_path):
+    for override, key in (("delay.high=-2", "delay.high: got -2"), ("lr=abc", "lr: got 'abc'"),
+                          ("threads=0", "threads: got 0")):
+        out = subprocess.run(
+            [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'new'}",
+             override], capture_output=True, text=True, cwd=ROOT, timeout=120,
+        )
+        assert out.returncode != 0 and key in out.stderr + out.stdout
+        assert not (tmp_path / "new").exists()  # nor Hydra's .hydra/ and train.log
+    # a run folder with a run in it is left alone
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "config.json").write_text("{}")
     out = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path}",
-         "delay.high=-2"], capture_output=True, text=True, cwd=ROOT, timeout=120,
+        [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'old'}",
+         "lr=abc"], capture_output=True, text=True, cwd=ROOT, timeout=120,
     )
-    assert out.returncode != 0
-    assert "delay.high" in out.stderr + out.stdout
-    assert not (tmp_path / "checkpoint.pt").exists()
+    assert out.returncode != 0 and (tmp_path / "old" / "config.json").exists()
+
+
+def test_a_rejected_config_writes_nothing(tmp_path):
+    with pytest.raises(ConfigError, match="threads"):
+        train(_cfg(f"run_dir={tmp_path / 'run'}", "threads=0"))
+    assert not (tmp_path / "run").exists()
 
 
 def test_evaluate_and_plot_recipes_read_the_run_folders(tmp_path):
@@ -197,6 +219,12 @@ def test_evaluate_and_plot_recipes_read_the_run_folders(tmp_path):
     ((label, (steps, mean, std, seeds)),) = algos.items()
     assert seeds == 2 and list(steps) == [100, 200] and "conservative_bpql" in label
     assert mean.shape == std.shape == (2,) and (std >= 0).all()
+    import statistics
+
+    returns = [[e["mean"] for e in json.loads((tmp_path / f"seed{s}" / "evaluations.json")
+                                              .read_text())] for s in (0, 1)]
+    sample_std = [statistics.stdev(pair) for pair in zip(*returns, strict=True)]
+    assert std.tolist() == pytest.approx(sample_std)
 
 
 def test_evaluate_writes_an_mp4_when_rendering_works(tmp_path):
@@ -257,12 +285,17 @@ def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delt
 def test_conservative_bpql_under_random_delays_trains_exactly_as_bpql_under_constant_delay(
     tmp_path,
 ):
-    """Proposition 3.1 at the level of a whole training run: same seed, same parameters."""
+    """Proposition 3.1 at the level of a whole training run: same seed, same parameters.
+
+    The random-delay runs simulate every arrival and check that each due state has arrived
+    (``check_arrivals=true``; a late one would stop the run): the identity is measured, not
+    assumed from the transform skipping the draws. The untouched default skips them."""
     runs = {}
     cases = {
         "constant 5": ["algo=bpql"],
-        "uniform 0-5": ["algo=conservative_bpql"],
-        "uniform 3-5": ["algo=conservative_bpql", "delay.low=3"],
+        "uniform 0-5": ["algo=conservative_bpql", "check_arrivals=true"],
+        "uniform 3-5": ["algo=conservative_bpql", "delay.low=3", "check_arrivals=true"],
+        "uniform 0-5 unchecked": ["algo=conservative_bpql"],
         "uniform 0-4": ["algo=conservative_bpql", "delay.high=4"],  # Δmax = 4: a control
     }
     for name, overrides in cases.items():
@@ -270,10 +303,37 @@ def test_conservative_bpql_under_random_delays_trains_exactly_as_bpql_under_cons
         summary = train(_cfg(f"run_dir={folder}", *overrides, *TINY))
         runs[name] = ([e["returns"] for e in summary["evaluations"]], summary["replay"],
                       load(folder / "checkpoint.pt")["loss"]["loss"])
+        assert summary["arrivals_simulated"] == ("check_arrivals=true" in overrides)
+        assert summary["late_states"] == 0
 
     def same(a, b):
         return runs[a][:2] == runs[b][:2] and all(
             torch.equal(value, runs[b][2][key]) for key, value in runs[a][2].items())
 
     assert same("constant 5", "uniform 0-5") and same("constant 5", "uniform 3-5")
+    assert same("constant 5", "uniform 0-5 unchecked")
     assert not same("constant 5", "uniform 0-4")
+
+
+def test_progress_written_to_a_log_file_is_a_few_lines_not_one_a_batch(tmp_path):
+    """tqdm's advice for output that is not a terminal: a long ``mininterval``."""
+    overrides = [o for o in TINY if not o.startswith(("progress", "total_frames", "eval_every",
+                                                      "checkpoint_every"))]
+    with open(tmp_path / "stderr.log", "w") as log:
+        subprocess.run(
+            [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'run'}",
+             *overrides, "total_frames=1000", "eval_every=1000", "checkpoint_every=1000",
+             "algo=random", "progress=true"], stdout=subprocess.DEVNULL, stderr=log, cwd=ROOT,
+            timeout=300, check=True)
+    updates = [line for line in re.split(r"[\r\n]", (tmp_path / "stderr.log").read_text())
+               if "random:" in line and "/1000" in line]
+    assert 1 <= len(updates) <= 3, updates  # 20 batches of 50 frames: 21 lines at tqdm's default
+
+
+def test_the_algo_configs_comments_list_the_allowed_views_and_losses():
+    from torchrl_delay.training.config import LOSSES, VIEWS
+
+    for path in sorted((ROOT / "configs" / "algo").glob("*.yaml")):
+        lines = {line.split(":")[0]: line for line in path.read_text().splitlines()}
+        assert lines["view"].endswith("# " + " | ".join(VIEWS)), path.name
+        assert lines["loss"].endswith("# " + " | ".join(LOSSES)), path.name

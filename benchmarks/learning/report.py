@@ -225,24 +225,18 @@ def written_fraction(cell: Cell) -> float | None:
     return statistics.fmean(1 - s["replay"]["excluded"] / s["frames"] for s in runs)
 
 
-def noop_episode_lengths(env_id: str, episodes: int = 200, limit: int = 1000) -> list[int]:
-    """How long an episode lasts under the zero action, seeds 0..episodes-1: what the delay
-    warm-up's no-ops leave the agent."""
-    import gymnasium as gym
-    import numpy as np
+#: episode lengths under the zero action (benchmarks/noop_episodes.py, committed)
+NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
 
-    env = gym.make(env_id)
-    lengths = []
-    for seed in range(episodes):
-        env.reset(seed=seed)
-        zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
-        steps, ended = 0, False
-        while not ended and steps < limit:
-            _, _, terminated, truncated, _ = env.step(zero)
-            steps, ended = steps + 1, terminated or truncated
-        lengths.append(steps)
-    env.close()
-    return lengths
+
+def noop_episode_lengths(env_id: str, path: Path = NOOP_EPISODES) -> list[int]:
+    """How long an episode of ``env_id`` lasts under the zero action (what the delay warm-up's
+    no-ops leave the agent), from the committed measurement."""
+    measured = json.loads(Path(path).read_text())
+    if env_id not in measured:
+        raise KeyError(f"{path} has no {env_id}: run python benchmarks/noop_episodes.py "
+                       f"{env_id}")
+    return measured[env_id]
 
 
 def warmup_verdict(conservative: Cell, block: Block) -> list[str]:
@@ -267,9 +261,12 @@ def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
     """Conservative-BPQL (random delays) against BPQL (constant Δmax), seed by seed; a pair
     that is not identical is named, with whether its two runs shared a machine."""
     shared, same = identical_curves(conservative, constant)
+    simulated = simulated_seeds(conservative)
     text = (f"- **Proposition 3.1 in practice** (conservative-BPQL under random delays ≈ BPQL "
             f"under constant Δmax): the evaluation returns are identical, episode for episode, "
-            f"in {same} of {shared} shared seeds. Same seed, same networks, same draws: the "
+            f"in {same} of {shared} shared seeds (arrivals simulated and checked in "
+            f"{describe_seeds(simulated)}; elsewhere the transform skipped the delay draws, "
+            "which no output can depend on). Same seed, same networks, same draws: the "
             "conservative agent's inputs do not depend on the delays, so the two runs are the "
             "same computation")
     if same == shared:
@@ -285,6 +282,17 @@ def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
     return (text + " only where every floating-point operation rounds the same way, which two "
             "CPUs need not do, and training amplifies the first difference; not identical: "
             + ", ".join(differ) + ".")
+
+
+def simulated_seeds(cell: Cell) -> list[int]:
+    """The seeds whose runs simulated and checked every arrival (``check_arrivals``)."""
+    return sorted(r["summary"]["seed"] for r in cell.runs
+                  if r["summary"].get("arrivals_simulated"))
+
+
+def describe_seeds(seeds: list[int]) -> str:
+    return "none of its runs" if not seeds else "seed" + "s" * (len(seeds) > 1) + " " + \
+        ", ".join(map(str, seeds))
 
 
 def against_paper(row: dict) -> str | None:

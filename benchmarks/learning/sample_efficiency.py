@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from aggregate import _mean_std as _stats  # the seed statistic the report uses
-from aggregate import area_under_curve
+from aggregate import area_under_curve, evaluation_returns
 from store import REPO
 
 __all__ = ["AUTHORS_CODE", "EARLY_FRAMES", "TARGET", "VARIANTS", "early_return",
@@ -248,6 +248,8 @@ def _cell(records: Iterable[dict[str, Any]], algo: str, delay: str) -> list[dict
 def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     curves = [r["summary"]["evaluations"] for r in runs]
     return {"seeds": [r["summary"]["seed"] for r in runs],
+            "arrivals_simulated": [r["summary"]["seed"] for r in runs
+                                   if r["summary"].get("arrivals_simulated")],
             "final": _stats([r["summary"]["final_eval_return"] for r in runs]),
             "auc": _stats([area_under_curve(c) for c in curves]),
             "early": _stats([early_return(c) for c in curves])}
@@ -310,4 +312,35 @@ def rerun_section(new: list[dict[str, Any]], old: list[dict[str, Any]]
                if not any(r["algo"] == algo for r in rows)]
     if missing:
         lines += ["", f"Not re-run yet: {', '.join(missing)}."]
+    simulated = [f"{row['algo']} seed{'s' * (len(row['new']['arrivals_simulated']) > 1)} "
+                 f"{', '.join(map(str, row['new']['arrivals_simulated']))}"
+                 for row in rows if row["new"]["arrivals_simulated"]]
+    lines += ["", "Arrivals simulated and checked (`check_arrivals=true`): "
+              f"{'; '.join(simulated) if simulated else 'none'}; the other conservative runs "
+              "skipped the delay draws, which no output can depend on."]
+    identity = rerun_identity(new)
+    if identity is not None:
+        shared, same, checked = identity
+        lines.append(
+            f"BPQL under constant Δmax against conservative-BPQL on these defaults: identical "
+            f"evaluation returns, episode for episode, in {same} of {len(shared)} shared seeds "
+            f"({', '.join(map(str, shared))}; arrivals simulated in "
+            f"{', '.join(map(str, checked)) or 'none'} of them).")
     return [*lines, ""], rows
+
+
+def rerun_identity(new: Iterable[dict[str, Any]]) -> tuple[list[int], int, list[int]] | None:
+    """Proposition 3.1 on the re-run: the seeds BPQL (constant Δmax) and conservative-BPQL
+    share, in how many their evaluation returns are identical, and at which shared seeds the
+    conservative run simulated its arrivals; None before they share one."""
+    new = list(new)
+    conservative = {r["summary"]["seed"]: r for r in _cell(new, "conservative_bpql",
+                                                           "uniform1-5")}
+    constant = {r["summary"]["seed"]: r for r in _cell(new, "bpql", "uniform1-5")}
+    shared = sorted(set(conservative) & set(constant))
+    if not shared:
+        return None
+    same = sum(evaluation_returns(conservative[s]) == evaluation_returns(constant[s])
+               for s in shared)
+    checked = [s for s in shared if conservative[s]["summary"].get("arrivals_simulated")]
+    return shared, same, checked

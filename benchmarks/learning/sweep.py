@@ -20,6 +20,16 @@ training (its run folder's lock is held) is skipped, so two queues never share a
 ``--minutes``, a job is started only if its estimated duration (the frames it has left, at
 the finished runs' measured speed) fits in what is left, so a session's last minutes go to
 short jobs rather than to lost work.
+
+With ``--seeds-per-process K`` (K > 1), the pending jobs of one experiment that differ only
+in their seed run K at a time as one ``recipes/train.py seeds=[...]`` process (one stacked
+update for all, :mod:`torchrl_delay.training.many_seeds`), each seed in its own run folder
+exactly as its single-seed job. Each result file records the seeds its process held (the
+summary's ``process_seeds``, the queue entry's ``process``). A stacked process is estimated at
+its members' single-seed time, times K, over the speed-up measured for K seeds in
+``benchmarks/results/train_throughput_seeds.json`` (1 where none is measured), until runs
+stacked K at a time have finished here. Random-policy jobs and jobs of a ``together`` group
+(timed side by side) always run alone.
 """
 
 from __future__ import annotations
@@ -46,6 +56,8 @@ CONFIGS = REPO / "configs"
 #: steps/s assumed before any run of the kind has finished (measured: 42 steps/s for
 #: 256x256 SAC updates at one thread, benchmarks/results/train_throughput.md)
 DEFAULT_RATE = {"learning": 35.0, "random": 1500.0}
+#: aggregate steps/s of K seeds in one process against K processes on the same core
+STACK_SPEEDUPS = REPO / "benchmarks" / "results" / "train_throughput_seeds.json"
 
 
 @dataclass
@@ -60,6 +72,10 @@ class Job:
     seed: int
     #: names of the jobs this one starts together with, one per core (the suite's ``together``)
     together: tuple[str, ...] = ()
+    #: the networks' widths (for the stacked-process speed-up)
+    hidden: tuple[int, ...] = ()
+    #: the suite block that queued it: only a block's own seeds share a process
+    block: int = 0
 
     @property
     def name(self) -> str:
@@ -93,6 +109,7 @@ def make_job(experiment: str, overrides: list[str]) -> Job:
         experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
         runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames), env_id=cfg.env.id,
         kind="random" if cfg.algo.loss == "none" else "learning", seed=int(cfg.seed),
+        hidden=tuple(int(h) for h in cfg.hidden),
     )
 
 
@@ -154,7 +171,9 @@ def load_suite(path: Path) -> list[Job]:
         block_jobs = []
         for entry in block:
             name, combos = _entry_overrides(entry, f"{path.name}, block {index}")
-            block_jobs.extend(make_job(name, overrides) for overrides in combos)
+            for overrides in combos:
+                block_jobs.append(make_job(name, overrides))
+                block_jobs[-1].block = index
         jobs.extend(sorted(block_jobs, key=lambda job: job.seed))  # stable: file order kept
     unique = {job.run_dir: job for job in reversed(jobs)}  # first occurrence wins
     jobs = [job for job in jobs if unique[job.run_dir] is job]
@@ -200,16 +219,34 @@ def _pair(jobs: list[Job], algos: set[str]) -> list[Job]:
     return ordered
 
 
-def measured_rates(results_root: Path) -> dict[tuple[str, str], float]:
-    """Median steps/s of the finished runs, per (env id, kind)."""
-    rates: dict[tuple[str, str], list[float]] = {}
+def measured_rates(results_root: Path) -> dict[tuple[str, str, int], float]:
+    """Median steps/s of each seed of the finished runs, per (env id, kind, seeds in its
+    process): a seed stacked K at a time counts its process's wall clock."""
+    rates: dict[tuple[str, str, int], list[float]] = {}
     for record in load_results(results_root):
         summary = record["summary"]
         kind = "random" if record["config"]["algo"]["loss"] == "none" else "learning"
+        stacked = len(summary.get("process_seeds") or [0])
         if summary["wall_clock_s"] > 0:
-            rates.setdefault((summary["env"], kind), []).append(
+            rates.setdefault((summary["env"], kind, stacked), []).append(
                 summary["frames"] / summary["wall_clock_s"])
     return {key: statistics.median(values) for key, values in rates.items()}
+
+
+def stack_speedup(seeds: int, hidden: tuple[int, ...], path: Path = STACK_SPEEDUPS) -> float:
+    """Measured aggregate speed-up of ``seeds`` seeds in one process on one thread over as
+    many processes on that core (the nearest measured width and the largest measured seed
+    count up to ``seeds``); 1 where nothing is measured."""
+    if seeds == 1 or not path.exists():
+        return 1.0
+    rows = [row for row in json.loads(path.read_text())["rows"]
+            if row["variant"] == "vectorized" and row["threads"] == 1
+            and row["seeds"] <= seeds and "vs_separate" in row]
+    if not rows:
+        return 1.0
+    width = hidden[0] if hidden else 256
+    nearest = min(rows, key=lambda row: (abs(row["hidden"][0] - width), -row["seeds"]))
+    return max(float(nearest["vs_separate"]), 1.0)
 
 
 def frames_done(job: Job) -> int:
@@ -220,11 +257,41 @@ def frames_done(job: Job) -> int:
     return int(json.loads(path.read_text())["frames"])
 
 
-def estimate_s(job: Job, rates: dict[tuple[str, str], float]) -> float:
-    """Seconds the job's frames still to run take at the measured rate, with margin."""
-    rate = rates.get((job.env_id, job.kind), DEFAULT_RATE[job.kind])
+def estimate_s(job: Job, rates: dict[tuple[str, str, int], float], stacked: int = 1) -> float:
+    """Seconds the job's frames still to run take at the measured rate, with margin, when it
+    runs ``stacked`` seeds to a process (the measured per-seed rate of such processes, else
+    the single-seed rate over :func:`stack_speedup`)."""
+    rate = rates.get((job.env_id, job.kind, stacked))
+    if rate is None:
+        single = rates.get((job.env_id, job.kind, 1), DEFAULT_RATE[job.kind])
+        rate = single * stack_speedup(stacked, job.hidden) / stacked
     left = max(job.frames - frames_done(job), 0)
     return 1.1 * left / rate + 30.0  # 10 % and half a minute of margin
+
+
+def unit_estimate_s(unit: list[Job], rates: dict[tuple[str, str, int], float]) -> float:
+    """Seconds one process of ``unit``'s jobs takes: its slowest seed's."""
+    return max(estimate_s(job, rates, len(unit)) for job in unit)
+
+
+def stack(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
+    """The jobs as processes: those of one suite block that differ only in their seed, up
+    to ``seeds_per_process`` in one, at the place of the first; random-policy jobs and
+    members of ``together`` groups alone."""
+    units: list[list[Job]] = []
+    open_units: dict[tuple, list[Job]] = {}
+    for job in jobs:
+        if seeds_per_process == 1 or job.kind != "learning" or job.together:
+            units.append([job])
+            continue
+        key = (job.block, job.experiment,
+               tuple(o for o in job.overrides if not o.startswith("seed=")))
+        unit = open_units.get(key)
+        if unit is None or len(unit) >= seeds_per_process:
+            unit = open_units[key] = []
+            units.append(unit)
+        unit.append(job)
+    return units
 
 
 def _status(job: Job, results_root: Path) -> str:
@@ -245,17 +312,35 @@ def _export(job: Job, results_root: Path, queue: dict | None = None) -> None:
     print(f"exported {destination}", flush=True)
 
 
-def _launch(job: Job) -> subprocess.Popen:
-    job.run_dir.mkdir(parents=True, exist_ok=True)
-    log = open(job.run_dir / "train.log", "a")  # noqa: SIM115 (closed with the process)
-    command = [sys.executable, str(REPO / "recipes" / "train.py"), *job.overrides]
-    process = subprocess.Popen(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+def _command(unit: list[Job]) -> list[str]:
+    """``recipes/train.py`` with the unit's overrides; several seeds as ``seeds=[...]``."""
+    overrides = unit[0].overrides
+    if len(unit) > 1:
+        seeds = ",".join(str(job.seed) for job in unit)
+        overrides = [*(o for o in overrides if not o.startswith("seed=")),
+                     f"seed={unit[0].seed}", f"seeds=[{seeds}]"]
+    return [sys.executable, str(REPO / "recipes" / "train.py"), *overrides]
+
+
+def _launch(unit: list[Job]) -> subprocess.Popen:
+    """One process for the unit's jobs; its output goes to the first job's ``train.log``."""
+    for job in unit:
+        job.run_dir.mkdir(parents=True, exist_ok=True)
+    log = open(unit[0].run_dir / "train.log", "a")  # noqa: SIM115 (closed with the process)
+    process = subprocess.Popen(_command(unit), cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
     process.log = log  # type: ignore[attr-defined]
     return process
 
 
-def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | None) -> int:
-    """Runs the jobs not done yet, ``parallel`` at a time; returns 1 if any failed.
+def _unit_name(unit: list[Job]) -> str:
+    if len(unit) == 1:
+        return unit[0].name
+    return f"{unit[0].name} (seeds {', '.join(str(job.seed) for job in unit)} in one process)"
+
+
+def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | None,
+        seeds_per_process: int = 1) -> int:
+    """Runs the jobs not done yet, ``parallel`` processes at a time; returns 1 if any failed.
 
     SIGTERM (kill, a scheduler's stop) ends the queue like Ctrl-C: its running jobs are
     stopped with it rather than left running unattended beside the next queue's, and they
@@ -265,13 +350,13 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
     with them, and nothing new starts until the last of them ends, so each runs beside the
     others only, from first step to last (Figure 5's "same machine, same run"); meanwhile a
     free core idles rather than take a job that would run beside them. Each result file
-    records the frames its run had when this queue launched it and the jobs that ran beside
-    it (``queue``).
+    records the frames its run had when this queue launched it, the jobs that ran beside
+    it in other processes (``beside``) and those in its own (``process``).
     """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     deadline = None if minutes is None else time.monotonic() + 60.0 * minutes
-    pending: list[Job] = []
+    waiting: list[Job] = []
     elsewhere: list[Job] = []
     for job in jobs:
         status = _status(job, results_root)
@@ -281,71 +366,81 @@ def run(jobs: list[Job], results_root: Path, parallel: int, minutes: float | Non
             elsewhere.append(job)
             print(f"skipped (another process is training it): {job.name}", flush=True)
         elif status != "done":
-            pending.append(job)
-    done = len(jobs) - len(pending) - len(elsewhere)
-    print(f"{done} of {len(jobs)} jobs done; {len(pending)} to run", flush=True)
-    running: dict[subprocess.Popen, Job] = {}
+            waiting.append(job)
+    pending = stack(waiting, seeds_per_process)
+    done = len(jobs) - len(waiting) - len(elsewhere)
+    print(f"{done} of {len(jobs)} jobs done; {len(waiting)} to run in {len(pending)} "
+          "processes", flush=True)
+    running: dict[subprocess.Popen, list[Job]] = {}
     beside: dict[str, set[str]] = {}
     started_at: dict[str, int] = {}
     alone: set[str] = set()  # running jobs launched as a group: nothing starts beside them
     failures = 0
+
+    def running_jobs() -> list[Job]:
+        return [job for unit in running.values() for job in unit]
+
     try:
         while pending or running:
             while pending and len(running) < parallel:
-                if alone & {job.name for job in running.values()}:
+                if alone & {job.name for job in running_jobs()}:
                     break  # a group runs alone until its last member ends
                 group = _next_group(pending, results_root, deadline, parallel)
                 if group is None or (len(group) > 1 and running) or (
                         len(running) + len(group) > parallel):
                     break  # nothing fits, or a group waits until nothing else runs
                 if len(group) > 1:
-                    alone.update(job.name for job in group)
-                for job in group:
-                    pending.remove(job)
-                    started_at[job.name] = frames_done(job)
-                    beside[job.name] = {other.name for other in running.values()}
-                    for other in running.values():
-                        beside[other.name].add(job.name)
-                    running[_launch(job)] = job
-                    print(f"started {job.name}", flush=True)
+                    alone.update(unit[0].name for unit in group)
+                for unit in group:
+                    pending.remove(unit)
+                    for job in unit:
+                        started_at[job.name] = frames_done(job)
+                        beside[job.name] = {other.name for other in running_jobs()}
+                        for other in running_jobs():
+                            beside[other.name].add(job.name)
+                    running[_launch(unit)] = unit
+                    print(f"started {_unit_name(unit)}", flush=True)
             if not running:
-                print(f"{len(pending)} jobs left: none fits in the time left", flush=True)
+                print(f"{len(pending)} processes left: none fits in the time left", flush=True)
                 break
             time.sleep(2.0)
             for process in [p for p in running if p.poll() is not None]:
-                job = running.pop(process)
+                unit = running.pop(process)
                 process.log.close()
-                if process.returncode == 0 and finished_summary(job.run_dir) is not None:
-                    _export(job, results_root, {"job": job.name,
-                                                "started_at_frames": started_at[job.name],
-                                                "beside": sorted(beside[job.name])})
-                else:
-                    failures += 1
-                    print(f"FAILED ({process.returncode}) {job.name}; log: "
-                          f"{job.run_dir / 'train.log'}", flush=True)
+                for job in unit:
+                    if process.returncode == 0 and finished_summary(job.run_dir) is not None:
+                        _export(job, results_root, {
+                            "job": job.name, "started_at_frames": started_at[job.name],
+                            "beside": sorted(beside[job.name]),
+                            "process": [other.name for other in unit]})
+                    else:
+                        failures += 1
+                        print(f"FAILED ({process.returncode}) {job.name}; log: "
+                              f"{unit[0].run_dir / 'train.log'}", flush=True)
     finally:
         for process in running:  # they resume from their checkpoints next time
             process.terminate()
     return 1 if failures else 0
 
 
-def _next_group(pending: list[Job], results_root: Path, deadline: float | None,
-                parallel: int) -> list[Job] | None:
-    """The next job that fits in the time left, with its pending partners when there are
-    cores enough for all, all fit and none has started (a resumed run cannot be timed side
-    by side from its first step, so its group does not wait for it); None if nothing fits."""
+def _next_group(pending: list[list[Job]], results_root: Path, deadline: float | None,
+                parallel: int) -> list[list[Job]] | None:
+    """The next process (a unit of jobs) that fits in the time left, with its pending
+    partners when there are cores enough for all, all fit and none has started (a resumed run
+    cannot be timed side by side from its first step, so its group does not wait for it);
+    None if nothing fits. Partners (``Job.together``) are always units of one job."""
     rates = measured_rates(results_root) if deadline is not None else {}
     left = None if deadline is None else deadline - time.monotonic()
 
-    def fits(job: Job) -> bool:
-        return left is None or estimate_s(job, rates) <= left
+    def fits(unit: list[Job]) -> bool:
+        return left is None or unit_estimate_s(unit, rates) <= left
 
-    job = next((job for job in pending if fits(job)), None)
-    if job is None:
+    unit = next((unit for unit in pending if fits(unit)), None)
+    if unit is None:
         return None
-    group = [job, *[other for other in pending if other.name in job.together]]
-    fresh = all(frames_done(member) == 0 for member in group)
-    return group if len(group) <= parallel and fresh and all(map(fits, group)) else [job]
+    group = [unit, *[other for other in pending if other[0].name in unit[0].together]]
+    fresh = all(frames_done(member[0]) == 0 for member in group)
+    return group if len(group) <= parallel and fresh and all(map(fits, group)) else [unit]
 
 
 def main() -> int:
@@ -358,10 +453,16 @@ def main() -> int:
                         help="where result files go (default benchmarks/results/learning/"
                         "<suite>); e.g. the main checkout's, when the sweep runs from a "
                         "git worktree pinned to one commit")
+    parser.add_argument("--seeds-per-process", type=int, default=1,
+                        help="run up to this many seeds of one cell as one process "
+                        "(recipes/train.py seeds=[...]); 1: each seed alone")
     parser.add_argument("--list", action="store_true", help="list the jobs and their status")
     args = parser.parse_args()
     if args.jobs < 1:
         parser.error(f"--jobs: got {args.jobs}; allowed: an integer >= 1")
+    if args.seeds_per_process < 1:
+        parser.error(f"--seeds-per-process: got {args.seeds_per_process}; allowed: an "
+                     "integer >= 1")
     if args.minutes is not None and args.minutes <= 0:
         parser.error(f"--minutes: got {args.minutes}; allowed: a number > 0")
     suites = sorted(p.stem for p in (CONFIGS / "benchmark").glob("*.yaml"))
@@ -375,11 +476,14 @@ def main() -> int:
         parser.error(str(error))
     if args.list:
         rates = measured_rates(results_root)
+        waiting = [job for job in jobs if _status(job, results_root) in ("new", "resumable")]
+        for unit in stack(waiting, args.seeds_per_process):
+            print(f"process ~{unit_estimate_s(unit, rates) / 60:5.1f} min  {_unit_name(unit)}")
         for job in jobs:
             print(f"{_status(job, results_root):9s} ~{estimate_s(job, rates) / 60:5.1f} min  "
                   f"{job.name}")
         return 0
-    return run(jobs, results_root, args.jobs, args.minutes)
+    return run(jobs, results_root, args.jobs, args.minutes, args.seeds_per_process)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 # BPQL under the constant delay Δ = Δmax of the delay config (the paper's baseline).
 name: bpql
-view: constant        # none | normal | conservative | constant
-loss: bpql        # sac | bpql | none
+view: constant        # none | normal | latest | freeze | conservative | constant
+loss: bpql        # sac | bpql | delayed_sac | none
 actor_key: augmented_state
 critic_key: true_observation

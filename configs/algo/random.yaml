@@ -1,6 +1,6 @@
 # Uniform random actions, no learning.
 name: random
-view: none        # none | normal | conservative | constant
-loss: none        # sac | bpql | none
+view: none        # none | normal | latest | freeze | conservative | constant
+loss: none        # sac | bpql | delayed_sac | none
 actor_key: observation
 critic_key: observation

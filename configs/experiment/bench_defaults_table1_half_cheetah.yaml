@@ -14,6 +14,10 @@ delay:
 total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/defaults_rerun
+# issue 17: the conservative agents simulate and check every arrival, so that BPQL's identity
+# with conservative-BPQL is measured (runs before this line was added did not: seeds 0-1 of
+# conservative_bpql; result files record it as check_arrivals)
+check_arrivals: true
 
 hydra:
   sweeper:

@@ -83,7 +83,7 @@ def make_env(
         device=device, **kwargs
     )
     env = TransformedEnv(base, DoubleToFloat())
-    transform = delay_transform(cfg["delay"], algo)
+    transform = delay_transform(cfg["delay"], algo, check_arrivals=cfg.get("check_arrivals", False))
     if transform is not None:
         env.append_transform(transform)
     if algo.actor_key == AGED_STATE_KEY:
@@ -96,8 +96,13 @@ def make_env(
     return env
 
 
-def delay_transform(delay: Mapping, algo: Algorithm) -> DelayedObservation | None:
-    """The agent's view of the delays: the transform its ``algo.view`` names."""
+def delay_transform(delay: Mapping, algo: Algorithm,
+                    check_arrivals: bool = False) -> DelayedObservation | None:
+    """The agent's view of the delays: the transform its ``algo.view`` names.
+
+    ``check_arrivals``: the conservative view simulates every arrival and checks each due
+    state's (:class:`DelayedObservation`'s ``check_arrivals=True``; it does anyway where a
+    state can be late)."""
     if algo.view == "none":
         return None
     if algo.view == "constant":
@@ -112,7 +117,7 @@ def delay_transform(delay: Mapping, algo: Algorithm) -> DelayedObservation | Non
     if algo.max_delay_quantile is not None:  # Appendix A.2's pseudo-maximum
         return conservative_agent(process, max_delay=process.quantile(algo.max_delay_quantile),
                                   late="reuse")
-    return conservative_agent(process)
+    return conservative_agent(process, check_arrivals=True if check_arrivals else None)
 
 
 def seed_env(env: EnvBase, seed: int) -> None:

@@ -47,7 +47,7 @@ def buffer_state(buffer: ReplayBuffer) -> dict[str, Any]:
     return {
         "data": None if data is None else data.to_dict(),
         "size": size,
-        "cursor": getattr(buffer._writer, "_cursor", size),
+        "writer": buffer.writer.state_dict(),
     }
 
 
@@ -55,4 +55,8 @@ def restore_buffer(buffer: ReplayBuffer, state: dict[str, Any]) -> None:
     """Puts back what :func:`buffer_state` saved, at the same storage indices."""
     if state["size"]:
         buffer.extend(TensorDict(state["data"], batch_size=[state["size"]]))
-        buffer._writer._cursor = state["cursor"]
+        if "writer" in state:
+            buffer.writer.load_state_dict(state["writer"])
+        else:  # checkpoints written before the writer's own state was kept
+            buffer.writer.load_state_dict({**buffer.writer.state_dict(),
+                                           "_cursor": state["cursor"]})

@@ -102,7 +102,7 @@ DEVICES = ("cpu", "cuda", "auto")
 #: keys added to the train config after runs were saved without them, with the value that
 #: reproduces those runs (what the code did before the key existed)
 ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
-              "device": "cpu", "seeds": None}
+              "device": "cpu", "seeds": None, "check_arrivals": False}
 
 
 def complete(cfg: Mapping) -> dict:
@@ -131,6 +131,13 @@ def _positive_int(cfg: Mapping, key: str, zero_ok: bool = False) -> int:
     low = 0 if zero_ok else 1
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         _fail(key, value, f"an integer >= {low}")
+    return value
+
+
+def _number(cfg: Mapping, key: str, allowed: str) -> float:
+    value = cfg[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(key, value, allowed)
     return value
 
 
@@ -220,14 +227,16 @@ def validate(cfg: Mapping) -> Algorithm:
     for key in ("total_frames", "eval_every", "checkpoint_every"):
         if cfg[key] % batch:
             _fail(key, cfg[key], f"a multiple of frames_per_batch ({batch})")
-    if not 0 < cfg["gamma"] <= 1:
+    if not 0 < _number(cfg, "gamma", "a number in (0, 1]") <= 1:
         _fail("gamma", cfg["gamma"], "a number in (0, 1]")
-    if not 0 < cfg["tau"] <= 1:
+    if not 0 < _number(cfg, "tau", "a number in (0, 1]") <= 1:
         _fail("tau", cfg["tau"], "a number in (0, 1] (the soft update 1 - polyak)")
-    if cfg["lr"] <= 0:
-        _fail("lr", cfg["lr"], "a number > 0")
-    if cfg["alpha_init"] <= 0:
-        _fail("alpha_init", cfg["alpha_init"], "a number > 0")
+    for key in ("lr", "alpha_init"):
+        if _number(cfg, key, "a number > 0") <= 0:
+            _fail(key, cfg[key], "a number > 0")
+    for key, default in (("resume", True), ("progress", True), ("check_arrivals", False)):
+        if not isinstance(cfg.get(key, default), bool):
+            _fail(key, cfg[key], "true or false")
     for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
                          ("update_order", UPDATE_ORDERS)):
         if cfg[key] not in allowed:

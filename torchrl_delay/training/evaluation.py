@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from torchrl_delay._torchrl import render
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.config import complete, validate
 from torchrl_delay.training.loop import evaluate
@@ -56,7 +57,7 @@ def evaluate_saved_policy(
 
     def record(episode: int, env) -> None:
         if episode == 0:
-            frames.append(env.base_env._env.render())
+            frames.append(render(env))
 
     returns = evaluate(env, policy, episodes, seed,
                        cfg["env"].get("max_episode_steps") or 1000,

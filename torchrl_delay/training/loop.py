@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -259,6 +260,7 @@ def train(cfg: Mapping) -> dict[str, Any]:
     After each checkpoint, ``progress.json`` says how many frames the run has, so a queue
     can tell how much of a resumable run is left without loading its checkpoint.
     """
+    validate(cfg)  # a rejected config writes nothing, not even the lock file
     run_dir = Path(cfg["run_dir"])
     with hold_run_lock(run_dir):
         return _train_holding_lock(cfg, run_dir)
@@ -284,6 +286,7 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
 def open_run(cfg: Mapping) -> _Run | dict[str, Any]:
     """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
     finished run (there is nothing to do). The caller holds the run folder's lock."""
+    validate(cfg)  # before anything is set or written
     run_dir = Path(cfg["run_dir"])
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
@@ -336,12 +339,20 @@ def _drop_csv_rows_after(log_dir: Path, frames: int) -> None:
         path.write_text("".join(f"{line}\n" for line in kept))
 
 
+#: seconds between progress lines when stderr is not a terminal (a log file): tqdm's advice
+#: for non-TTY output is a long ``mininterval``; a 1M-step run then writes a few hundred lines
+PROGRESS_LOG_INTERVAL_S = 60.0
+
+
 def _progress(cfg: Mapping, initial: int):
     if not cfg.get("progress", True):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=cfg["total_frames"], initial=initial, desc=cfg["algo"]["name"])
+    terminal = sys.stderr.isatty()
+    return tqdm(total=cfg["total_frames"], initial=initial, desc=cfg["algo"]["name"],
+                mininterval=0.1 if terminal else PROGRESS_LOG_INTERVAL_S,
+                maxinterval=10.0 if terminal else 10 * PROGRESS_LOG_INTERVAL_S)
 
 
 def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
@@ -421,6 +432,10 @@ def _summary(run: _Run, cfg: Mapping) -> dict[str, Any]:
         name: int(getattr(t, name)) for t in transforms_of(run.env)
         for name in ("late_states", "skipped_states", "frozen_steps") if hasattr(t, name)
     }
+    simulated = [bool(t.draws_delays) for t in transforms_of(run.env)
+                 if hasattr(t, "draws_delays")]
+    if simulated:  # False: the conservative agent skipped drawing delays (Proposition 3.1)
+        delay_counts["arrivals_simulated"] = all(simulated)
     return {
         "finished": True,
         "algo": cfg["algo"]["name"], "env": cfg["env"]["id"], "delay": dict(cfg["delay"]),

@@ -57,6 +57,7 @@ from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms.rules import (
     ConservativeRule,
     FreezeRule,
+    LateStateError,
     RuleStep,
     UsageRule,
     make_rule,
@@ -75,10 +76,6 @@ def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
     if isinstance(key, str):
         return prefix + key
     return (*key[:-1], prefix + key[-1])
-
-
-def _trailing_ones(tensor: torch.Tensor, dims: int) -> torch.Tensor:
-    return tensor.reshape(*tensor.shape, *([1] * dims))
 
 
 class DelayedObservation(SeededTransform):
@@ -108,6 +105,11 @@ class DelayedObservation(SeededTransform):
             Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
             be late. Each entry costs time on every step; the feedback entries (``used_delay``,
             ``reward``, ``done``, ``drawn``) also a ring.
+        check_arrivals: the conservative rule only. ``None`` (default): simulate arrivals and
+            check that each due state has arrived only where one can be late (the process
+            can exceed Δ). ``True``: always, so that a test or a benchmark measures
+            Proposition 3.1 instead of assuming it (a due state found missing is late, as
+            ``late`` says). ``False`` is refused where a state can be late.
         variable_length: emit ``state_age`` and ``action_history_mask`` (the normal and
             latest rules' variable-length augmented state). Defaults to ``True`` for those
             rules and ``False`` for the conservative one, whose x_t has a fixed length.
@@ -115,6 +117,11 @@ class DelayedObservation(SeededTransform):
         seed: seeds the transform's own generator (delays and random warm-up actions);
             defaults to a draw from torch's global generator at the first reset. Inside a
             ``ParallelEnv`` give each worker its own seed, or put the transform outside.
+        label: names this transform's environments in its errors, e.g. ``"worker 3"`` where
+            each worker of a ``SerialEnv`` or ``ParallelEnv`` has its own transform (a
+            transform sees only its own batch, so its "environment 0" is local). Inside a
+            ``ParallelEnv`` the error stops the worker and TorchRL reports only that the
+            worker died; the worker's traceback with this message goes to stderr.
 
     Attributes (running totals since the first reset, int64 tensors of shape (B,)):
         late_states: due states that had not arrived (conservative rule).
@@ -146,12 +153,14 @@ class DelayedObservation(SeededTransform):
         true_prefix: str = "true_",
         info_prefix: str = "delay_",
         info: Sequence[str] | str | None = None,
+        check_arrivals: bool | None = None,
         variable_length: bool | None = None,
         history_key: NestedKey = "action_history",
         history_mask_key: NestedKey = "action_history_mask",
         age_key: NestedKey = "state_age",
         augmented_key: NestedKey = "augmented_state",
         seed: int | None = None,
+        label: str | None = None,
     ):
         if not isinstance(delay, DelayProcess):
             raise ValueError(
@@ -172,10 +181,22 @@ class DelayedObservation(SeededTransform):
         self.rule = make_rule(rule, max_delay, late=late)
         if isinstance(self.rule, FreezeRule):
             self.rule.bind(delay.min_delay)
+        if check_arrivals not in (None, True, False):
+            raise ValueError(f"check_arrivals must be None, True or False; got {check_arrivals!r}")
         if isinstance(self.rule, ConservativeRule):
-            # A process that never exceeds Δ cannot produce a late state: skip the check.
-            self.rule.check_arrivals = delay.max_delay > self.rule.max_delay
+            # A process that never exceeds Δ cannot produce a late state: skip the check,
+            # unless asked for it.
+            can_be_late = delay.max_delay > self.rule.max_delay
+            if check_arrivals is False and can_be_late:
+                raise ValueError(
+                    f"check_arrivals=False: the delay process reaches {delay.max_delay} > "
+                    f"max_delay {self.rule.max_delay}, so states can be late; allowed: None "
+                    "or True")
+            self.rule.check_arrivals = can_be_late if check_arrivals is None else check_arrivals
             max_delay = self.rule.max_delay
+        elif check_arrivals is not None:
+            raise ValueError(f"check_arrivals is the conservative rule's; got {check_arrivals!r} "
+                             f"with rule {rule!r} (allowed there: None)")
         self.max_delay = max_delay
         self.history_length = self.rule.history_length(delay.max_delay)
         self.window = self.rule.window(delay.max_delay)
@@ -206,6 +227,7 @@ class DelayedObservation(SeededTransform):
         )
         self.augmented_key = augmented_key
         self._seed = seed
+        self.label = label
         self._generator: torch.Generator | None = None
         self._ready = False
 
@@ -467,7 +489,7 @@ class DelayedObservation(SeededTransform):
         delays = queue.draw_delays(reset)[rows] if self.draws_delays else None
         states = [self._flat(tensordict_reset.get(k)) for k in self.in_keys]
         queue.record(states, delays, 0, False, rows=rows)
-        return self._emit(tensordict_reset, queue.decide(self.rule, reset))
+        return self._emit(tensordict_reset, self._decide(queue, reset))
 
     def _reset_on_native_autoreset(self, tensordict, tensordict_reset):
         # An env that resets itself inside step: the same per-environment reset (the reset
@@ -509,6 +531,15 @@ class DelayedObservation(SeededTransform):
         # of their input per worker, so dropping them saves that work.
         return tensordict.exclude(*self._added_keys)
 
+    def _decide(self, queue, reset: torch.Tensor | None = None) -> RuleStep:
+        """The rule's decision at this tick; a late-state error names ``label``'s worker."""
+        try:
+            return queue.decide(self.rule, reset)
+        except LateStateError as error:
+            if self.label is None:
+                raise
+            raise LateStateError(f"{self.label}: {error}") from None
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         if next_tensordict.batch_size != self._batch_shape:
             raise ValueError(
@@ -530,7 +561,7 @@ class DelayedObservation(SeededTransform):
         states = [self._flat(next_tensordict.get(k)) for k in self.in_keys]
         delays = queue.draw_delays() if self.draws_delays else None
         queue.record(states, delays, reward, done)
-        return self._emit(next_tensordict, queue.decide(self.rule))
+        return self._emit(next_tensordict, self._decide(queue))
 
     def __repr__(self) -> str:
         return (

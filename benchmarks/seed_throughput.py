@@ -1,0 +1,358 @@
+"""Aggregate steps/s of K seeds in one process (``seeds=[...]``) against K processes at once.
+
+Conservative-BPQL on HalfCheetah-v5 under uniform delays {0..5} (Δmax = 5), batch 256, one
+update per collected step, the train recipe's own loop. For each network size, thread
+count T and seed count K, in one run of this script:
+
+- ``vectorized``: one process training K seeds with stacked parameters
+  (:mod:`torchrl_delay.training.many_seeds`), T torch threads, pinned to T cores;
+- ``vectorized_per_core`` (T > 1 only): T such processes of one thread each, one per core,
+  the K seeds dealt among them (5 on 2 cores: 3 and 2);
+- ``separate``: K single-seed processes (one thread each) at the same time, pinned to the
+  same T cores; their timed segments start together (a barrier after each one's warm-up).
+
+``steps_per_s`` is the aggregate over the K seeds: K x timed steps / wall time. Each
+worker warms up (random actions until the buffer holds a batch), then times a segment.
+The update alone is also timed in the vectorized process (``updates_per_s``: stacked
+updates, each updating K seeds), and set against a roofline: its FLOPs, counted from the
+layer sizes (below), over a float32 matrix-product peak measured on the same T threads in
+the same run.
+
+FLOPs of one seed's update, with P_a and P_c the weight counts (Σ in x out over layers) of
+the actor and of one critic and B the batch: 2B (4 P_a + 12 P_c). The target's actor
+forward (1 P_a) and two target critics (2 P_c); the two critics' forward and backward (6
+P_c); the actor's forward and backward (3 P_a) and the critics it reads, forward and
+input-gradient (4 P_c). Biases, activations and the optimiser are left out.
+
+    python benchmarks/seed_throughput.py                 # the grid below, 1 repeat
+    python benchmarks/seed_throughput.py --quick         # a smoke run
+    python benchmarks/seed_throughput.py --seeds 5 --hidden 256 --repeats 3
+
+Writes benchmarks/results/train_throughput_seeds.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).parent / "results"
+STATE, ACTION, MAX_DELAY, BATCH = 17, 6, 5, 256  # HalfCheetah-v5, Δmax 5
+
+
+def config(seed: int, hidden: int, threads: int, steps: int, warmup: int) -> dict:
+    overrides = [
+        "algo=conservative_bpql", "env=half_cheetah", "delay=uniform", "delay.high=5",
+        "experiment=paper", f"hidden=[{hidden},{hidden}]", f"seed={seed}",
+        f"total_frames={warmup + steps}", f"init_random_frames={warmup}",
+        f"update_after={warmup}", f"checkpoint_every={warmup}", "eval_every=1000000000",
+        "logger=none", "progress=false", f"threads={threads}",
+        f"run_dir=/tmp/unused/{seed}", "buffer_size=100000", "update_order=sequential",
+    ]
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
+
+
+def update_flops(hidden: int) -> float:
+    """FLOPs of one seed's update (see the module docstring)."""
+    def weights(sizes):
+        return sum(a * b for a, b in itertools.pairwise(sizes))
+
+    actor = weights([STATE + MAX_DELAY * ACTION, hidden, hidden, 2 * ACTION])
+    critic = weights([STATE + ACTION, hidden, hidden, 1])
+    return 2 * BATCH * (4 * actor + 12 * critic)
+
+
+def matmul_peak(threads: int, size: int = 1024, repeats: int = 20) -> float:
+    """Float32 GFLOP/s of a size x size matrix product on ``threads`` threads (median)."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    for _ in range(3):
+        a @ b
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - start)
+    return 2 * size**3 / statistics.median(times) / 1e9
+
+
+# --- workers (one process each) -----------------------------------------------------------
+def _wait_for(go: Path) -> None:
+    while not go.exists():
+        time.sleep(0.001)
+
+
+def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup: int,
+                      ready: Path, go: Path, first_seed: int = 0) -> dict:
+    from torchrl_delay.objectives.seed_stack import SeedStack
+    from torchrl_delay.training import many_seeds
+    from torchrl_delay.training.loop import _Run
+
+    torch.set_num_threads(threads)
+    runs = [_Run(config(k, hidden, threads, steps, warmup))
+            for k in range(first_seed, first_seed + seeds)]
+    for run in runs:
+        run.take_own_rng()
+    loggers = {id(run): None for run in runs}
+    many_seeds._segment(runs, loggers)  # warm-up: random actions until the buffer fills
+    for run in runs:
+        run.cfg["checkpoint_every"] = steps
+    ready.touch()
+    _wait_for(go)
+    start = time.time()
+    many_seeds._segment(runs, loggers)
+    end = time.time()
+    stack = SeedStack([run.loss for run in runs], lr=runs[0].cfg["lr"], tau=runs[0].cfg["tau"],
+                      sequential=True)
+    stack.load([run.loss for run in runs], [run.optimizer for run in runs])
+    updates = max(20, steps // 2)
+    many_seeds._update(stack, runs, 3)
+    update_start = time.perf_counter()
+    many_seeds._update(stack, runs, updates)
+    update_time = time.perf_counter() - update_start
+    return {"start": start, "end": end, "updates_per_s": updates / update_time}
+
+
+def worker_single(seed: int, hidden: int, steps: int, warmup: int, ready: Path,
+                  go: Path) -> dict:
+    from torchrl_delay.training.loop import _Run, _segment
+
+    torch.set_num_threads(1)
+    cfg = config(seed, hidden, 1, steps, warmup)
+    run = _Run(cfg)
+    _segment(run, cfg, None, None)
+    cfg["checkpoint_every"] = steps
+    ready.touch()
+    _wait_for(go)
+    start = time.time()
+    _segment(run, cfg, None, None)
+    return {"start": start, "end": time.time()}
+
+
+# --- the parent ---------------------------------------------------------------------------
+def _cores(threads: int, only: int | None = None) -> str:
+    """The first ``threads`` cores this process may use, or the ``only``-th of them."""
+    available = sorted(os.sched_getaffinity(0))
+    if threads > len(available):
+        raise SystemExit(f"--threads: {threads} asked for, {len(available)} cores here")
+    if only is not None:
+        return str(available[only])
+    return ",".join(str(c) for c in available[:threads])
+
+
+def _launch(args: list[str], cores: str) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"} if "--single" in args else dict(os.environ)
+    return subprocess.Popen(["taskset", "-c", cores, sys.executable, __file__, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=env)
+
+
+def measure(variant: str, seeds: int, hidden: int, threads: int, steps: int,
+            warmup: int) -> dict:
+    """One timed measurement: the aggregate steps/s of ``seeds`` seeds."""
+    with tempfile.TemporaryDirectory() as tmp:
+        go = Path(tmp) / "go"
+        common = [f"--hidden={hidden}", f"--steps={steps}", f"--warmup={warmup}",
+                  f"--go={go}"]
+        if variant == "vectorized":
+            procs = [_launch(["--vectorized", f"--seeds={seeds}", f"--threads={threads}",
+                              f"--ready={Path(tmp) / 'ready0'}", *common], _cores(threads))]
+        elif variant == "vectorized_per_core":
+            shares = [seeds // threads + (core < seeds % threads) for core in range(threads)]
+            firsts = list(itertools.accumulate([0, *shares[:-1]]))
+            procs = [_launch(["--vectorized", f"--seeds={share}", "--threads=1",
+                              f"--first-seed={first}", f"--ready={Path(tmp) / f'ready{core}'}",
+                              *common], _cores(threads, only=core))
+                     for core, (share, first) in enumerate(zip(shares, firsts, strict=True))
+                     if share]
+        else:
+            procs = [_launch(["--single", f"--seed={k}", f"--ready={Path(tmp) / f'ready{k}'}",
+                              *common], _cores(threads)) for k in range(seeds)]
+        readies = [Path(tmp) / f"ready{k}" for k in range(len(procs))]
+        while not all(r.exists() for r in readies):
+            failed = [p for p in procs if p.poll() not in (None, 0)]
+            if failed:
+                raise RuntimeError(failed[0].stderr.read()[-3000:])
+            time.sleep(0.01)
+        go_time = time.time()
+        go.touch()
+        outs = []
+        for proc in procs:
+            stdout, stderr = proc.communicate()
+            if proc.returncode:
+                raise RuntimeError(stderr[-3000:])
+            outs.append(json.loads(stdout.strip().splitlines()[-1]))
+    wall = max(o["end"] for o in outs) - go_time
+    row = {"variant": variant, "seeds": seeds, "threads": threads, "hidden": [hidden, hidden],
+           "device": "cpu", "steps_per_s": seeds * steps / wall}
+    if variant == "vectorized":
+        row["updates_per_s"] = outs[0]["updates_per_s"]
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 5, 10])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--hidden", type=int, nargs="+", default=[256, 64])
+    parser.add_argument("--steps", type=int, default=0,
+                        help="timed steps per seed, a multiple of 50 (default: 100 at "
+                        "256 wide, 300 at 64)")
+    parser.add_argument("--warmup", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--rows", type=Path, nargs="+", default=[],
+                        help="earlier runs' printed measurements (their stdout, one JSON "
+                        "object a line) to summarise with this run's; --grid none: only them")
+    parser.add_argument("--grid", choices=["run", "none"], default="run")
+    parser.add_argument("--name", default="train_throughput_seeds")
+    # worker modes
+    parser.add_argument("--vectorized", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--first-seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--ready", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--go", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    for name in ("seeds", "threads", "hidden"):
+        if any(v < 1 for v in getattr(args, name)):
+            parser.error(f"--{name}: values >= 1 expected, got {getattr(args, name)}")
+    if args.repeats < 1 or args.warmup < BATCH + 4 * MAX_DELAY or args.steps < 0 \
+            or args.steps % 50 or args.warmup % 50:
+        parser.error(f"--repeats >= 1, --warmup >= {BATCH + 4 * MAX_DELAY} (a batch stored) "
+                     "and --steps >= 0, both multiples of 50 (frames_per_batch), expected")
+    if args.vectorized or args.single:
+        hidden, steps = args.hidden[0], args.steps
+        out = (worker_vectorized(args.seeds[0], hidden, args.threads[0], steps, args.warmup,
+                                 args.ready, args.go, args.first_seed) if args.vectorized else
+               worker_single(args.seed, hidden, steps, args.warmup, args.ready, args.go))
+        print(json.dumps(out))
+        return
+    if args.quick:
+        args.seeds, args.threads, args.hidden, args.warmup = [1, 2], [1], [64], 300
+    rows, peaks = earlier(args.rows)
+    for repeat in range(args.repeats if args.grid == "run" else 0):
+        for hidden in args.hidden:
+            steps = args.steps or (50 if args.quick else 100 if hidden > 128 else 300)
+            for threads in args.threads:
+                peaks.setdefault(threads, []).append(matmul_peak(threads))
+                print(json.dumps({"matmul_peak": {"threads": threads,
+                                                  "gflops": peaks[threads][-1]}}), flush=True)
+                for seeds in args.seeds:
+                    variants = ["vectorized", "separate"]
+                    if threads > 1 and seeds > 1:
+                        variants.insert(1, "vectorized_per_core")
+                    for variant in variants:
+                        row = measure(variant, seeds, hidden, threads, steps, args.warmup)
+                        rows.append({**row, "repeat": repeat, "steps": steps})
+                        print(json.dumps(rows[-1]), flush=True)
+    for threads in {row["threads"] for row in rows} - set(peaks):
+        peaks[threads] = [matmul_peak(threads)]  # rows from a log without its peaks
+    result = summarise(rows, peaks, args)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.name}.json").write_text(json.dumps(result, indent=2) + "\n")
+    (RESULTS / f"{args.name}.md").write_text(markdown(result))
+    print(markdown(result))
+
+
+def earlier(paths: list[Path]) -> tuple[list[dict], dict[int, list[float]]]:
+    """The measurements and matrix-product peaks printed by earlier runs."""
+    rows, peaks = [], {}
+    for path in paths:
+        for line in path.read_text().splitlines():
+            if not line.startswith("{"):
+                continue
+            record = json.loads(line)
+            if "matmul_peak" in record:
+                peak = record["matmul_peak"]
+                peaks.setdefault(peak["threads"], []).append(peak["gflops"])
+            elif "variant" in record:
+                rows.append(record)
+    return rows, peaks
+
+
+def summarise(rows: list[dict], peaks: dict[int, list[float]], args) -> dict:
+    """Medians over repeats, the vectorized / separate ratios and the roofline fractions."""
+    cells: dict[tuple, list[dict]] = {}
+    for row in rows:
+        cells.setdefault((row["variant"], row["seeds"], row["threads"], row["hidden"][0]),
+                         []).append(row)
+    peak = {t: statistics.median(v) for t, v in peaks.items()}
+    table = []
+    for (variant, seeds, threads, hidden), group in cells.items():
+        entry = {"variant": variant, "seeds": seeds, "threads": threads,
+                 "hidden": [hidden, hidden], "device": "cpu",
+                 "steps_per_s": statistics.median(r["steps_per_s"] for r in group),
+                 "repeats": [r["steps_per_s"] for r in group]}
+        if variant == "vectorized":
+            updates = statistics.median(r["updates_per_s"] for r in group)
+            flops = seeds * update_flops(hidden)
+            entry.update({"updates_per_s": updates, "update_gflops": updates * flops / 1e9,
+                          "roofline_fraction": updates * flops / (peak[threads] * 1e9)})
+        if variant != "separate":
+            separate = cells.get(("separate", seeds, threads, hidden))
+            if separate:
+                entry["vs_separate"] = entry["steps_per_s"] / statistics.median(
+                    r["steps_per_s"] for r in separate)
+        table.append(entry)
+    return {"benchmark": "train_throughput_seeds", "env": "HalfCheetah-v5",
+            "agent": "conservative_bpql", "max_delay": MAX_DELAY, "batch_size": BATCH,
+            "updates_per_step": 1, "warmup": args.warmup,
+            "repeats": max(len(group) for group in cells.values()),
+            "matmul_peak_gflops": peak, "torch": torch.__version__,
+            "machine": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+            "rows": table}
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        "# Many seeds in one process: aggregate steps/s (conservative-BPQL, HalfCheetah-v5, "
+        "Δmax 5, batch 256, 1 update/step, CPU)", "",
+        f"Median of {result['repeats']} repeat(s) (`python benchmarks/seed_throughput.py`). "
+        "`vectorized`: one process, K seeds, stacked update; `separate`: K single-seed "
+        "processes at once on the same cores. Matrix-product peak (float32, 1024²): " +
+        ", ".join(f"{t} thread(s) {g:.0f} GFLOP/s"
+                  for t, g in result["matmul_peak_gflops"].items()) + ".", "",
+        "`vectorized, 1 process a core`: the seeds dealt among one single-thread process per "
+        "core. Steps/s are aggregates over all seeds.", "",
+        "| hidden | threads | seeds | separate steps/s | vectorized steps/s | ratio | "
+        "vectorized, 1 process a core | ratio | stacked updates/s | update GFLOP/s | "
+        "of roofline |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    by = {(r["variant"], r["seeds"], r["threads"], r["hidden"][0]): r for r in result["rows"]}
+    for (variant, seeds, threads, hidden), row in sorted(
+            by.items(), key=lambda item: (-item[0][3], item[0][2], item[0][1])):
+        if variant != "vectorized":
+            continue
+        separate = by.get(("separate", seeds, threads, hidden))
+        separate_rate = f"{separate['steps_per_s']:.1f}" if separate else ""
+        ratio = f"{row['vs_separate']:.2f}x" if "vs_separate" in row else ""
+        per_core = by.get(("vectorized_per_core", seeds, threads, hidden))
+        per_core_cells = (f"{per_core['steps_per_s']:.1f} | {per_core['vs_separate']:.2f}x"
+                          if per_core and "vs_separate" in per_core else " | ")
+        lines.append(
+            f"| {hidden}x{hidden} | {threads} | {seeds} | {separate_rate} | "
+            f"{row['steps_per_s']:.1f} | {ratio} | {per_core_cells} | "
+            f"{row['updates_per_s']:.1f} | "
+            f"{row['update_gflops']:.1f} | {100 * row['roofline_fraction']:.0f} % |")
+    return "\n".join([*lines, ""])
+
+
+if __name__ == "__main__":
+    main()

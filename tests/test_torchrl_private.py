@@ -1,0 +1,48 @@
+"""Each private TorchRL attribute torchrl_delay reads (``torchrl_delay._torchrl``) against
+TorchRL's public behaviour: a TorchRL upgrade that moves one fails here, by name."""
+
+from __future__ import annotations
+
+import gymnasium
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
+
+from torchrl_delay._torchrl import (
+    draws_like_random_sampler,
+    random_indices,
+    render,
+    storage_leaves,
+)
+
+
+def _buffer(size: int = 40) -> TensorDictReplayBuffer:
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
+    buffer.extend(TensorDict({"x": torch.arange(size, dtype=torch.float32).unsqueeze(-1),
+                              ("next", "y"): -torch.arange(size)}, batch_size=[size]))
+    return buffer
+
+
+def test_random_indices_are_the_draw_buffer_sample_makes():
+    buffer = _buffer()
+    assert draws_like_random_sampler(buffer)
+    torch.manual_seed(3)
+    sampled = buffer.sample()["index"]
+    torch.manual_seed(3)
+    assert torch.equal(random_indices(buffer, 8), sampled)
+    assert torch.equal(random_indices(buffer, 8), buffer.sample()["index"])  # same stream after
+
+
+def test_storage_leaves_are_the_stored_rows():
+    buffer = _buffer()
+    x, y = storage_leaves(buffer, ["x", ("next", "y")])
+    index = torch.tensor([0, 7, 39])
+    stored = buffer.storage[index]
+    assert torch.equal(x[index], stored["x"]) and torch.equal(y[index], stored["next", "y"])
+
+
+def test_render_reaches_the_gymnasium_env_under_the_torchrl_wrappers():
+    env = TransformedEnv(GymEnv("InvertedPendulum-v5"), DoubleToFloat())
+    assert isinstance(env.base_env._env, gymnasium.Env)
+    assert render(env) is None  # no render_mode: gymnasium renders nothing, and says so
