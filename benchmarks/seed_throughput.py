@@ -101,46 +101,46 @@ def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup:
                       ready: Path, go: Path, first_seed: int = 0) -> dict:
     from torchrl_delay.objectives.seed_stack import SeedStack
     from torchrl_delay.training import many_seeds
-    from torchrl_delay.training.loop import _Run
+    from torchrl_delay.training.loop import Run
 
     torch.set_num_threads(threads)
-    runs = [_Run(config(k, hidden, threads, steps, warmup))
+    runs = [Run(config(k, hidden, threads, steps, warmup))
             for k in range(first_seed, first_seed + seeds)]
     for run in runs:
         run.take_own_rng()
     loggers = {id(run): None for run in runs}
-    many_seeds._segment(runs, loggers)  # warm-up: random actions until the buffer fills
+    many_seeds.run_segment(runs, loggers)  # warm-up: random actions until the buffer fills
     for run in runs:
         run.cfg["checkpoint_every"] = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    many_seeds._segment(runs, loggers)
+    many_seeds.run_segment(runs, loggers)
     end = time.time()
     stack = SeedStack([run.loss for run in runs], lr=runs[0].cfg["lr"], tau=runs[0].cfg["tau"],
                       sequential=True)
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
     updates = max(20, steps // 2)
-    many_seeds._update(stack, runs, 3)
+    many_seeds.stacked_updates(stack, runs, 3)
     update_start = time.perf_counter()
-    many_seeds._update(stack, runs, updates)
+    many_seeds.stacked_updates(stack, runs, updates)
     update_time = time.perf_counter() - update_start
     return {"start": start, "end": end, "updates_per_s": updates / update_time}
 
 
 def worker_single(seed: int, hidden: int, steps: int, warmup: int, ready: Path,
                   go: Path) -> dict:
-    from torchrl_delay.training.loop import _Run, _segment
+    from torchrl_delay.training.loop import Run, run_segment
 
     torch.set_num_threads(1)
     cfg = config(seed, hidden, 1, steps, warmup)
-    run = _Run(cfg)
-    _segment(run, cfg, None, None)
+    run = Run(cfg)
+    run_segment(run, cfg, None, None)
     cfg["checkpoint_every"] = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    _segment(run, cfg, None, None)
+    run_segment(run, cfg, None, None)
     return {"start": start, "end": time.time()}
 
 

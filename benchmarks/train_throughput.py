@@ -45,7 +45,7 @@ from omegaconf import OmegaConf
 sys.path.insert(0, str(Path(__file__).parent))
 from plain_bpql import plain_update_rate, run_plain
 
-from torchrl_delay.training.loop import _Run, _segment
+from torchrl_delay.training.loop import Run, run_segment
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
@@ -71,12 +71,12 @@ def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True,
     """(steps/s of the recipe's loop after warm-up, updates/s of its update alone)."""
     cfg = recipe_config(steps, warmup, threads, update_order)
     torch.set_num_threads(threads)
-    run = _Run(cfg)
+    run = Run(cfg)
     run.loss.fast = fast
-    _segment(run, cfg, None, None)  # warm-up: random actions, no update
+    run_segment(run, cfg, None, None)  # warm-up: random actions, no update
     cfg["checkpoint_every"] = steps  # the timed segment: exactly `steps` frames
     start = time.perf_counter()
-    _segment(run, cfg, None, None)
+    run_segment(run, cfg, None, None)
     loop_rate = steps / (time.perf_counter() - start)
     start = time.perf_counter()
     run.update(steps)
@@ -93,8 +93,8 @@ def trainer_rate(steps: int, warmup: int, threads: int) -> float:
 
     cfg = recipe_config(steps, warmup, threads)
     torch.set_num_threads(threads)
-    run = _Run(cfg)
-    _segment(run, cfg, None, None)  # the same warm-up as the recipe's
+    run = Run(cfg)
+    run_segment(run, cfg, None, None)  # the same warm-up as the recipe's
     collector = Collector(
         run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=steps,
         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,

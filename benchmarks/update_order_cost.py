@@ -4,7 +4,7 @@ sequential, interleaved.
 ``python benchmarks/update_order_cost.py [--repeats 12] [--updates 50]``
 
 BPQL on HalfCheetah-v5 under a constant delay of 5, the paper's sizes (256x256, batch 256),
-one thread. Two ``_Run`` objects, identical but for ``update_order``, each with 1500 random
+one thread. Two ``Run`` objects, identical but for ``update_order``, each with 1500 random
 transitions in its buffer; repeat by repeat each runs ``--updates`` updates, alternating, so
 that drift on a noisy machine hits both alike. Writes
 ``benchmarks/results/update_order_cost.json`` and ``.md`` (medians, ms per update).
@@ -24,20 +24,20 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_delay.training.loop import _Run
+from torchrl_delay.training.loop import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
 ORDERS = ("joint", "sequential")
 
 
-def _run(order: str) -> _Run:
+def _run(order: str) -> Run:
     overrides = ["experiment=paper", "algo=bpql", "env=half_cheetah", "delay=constant",
                  f"update_order={order}", f"run_dir=/tmp/update_order_cost/{order}",
                  "logger=none", "buffer_size=10000"]
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
-    run = _Run(cfg)
+    run = Run(cfg)
     with torch.no_grad():
         run.writer.extend(run.env.rollout(1500, RandomPolicy(run.env.full_action_spec),
                                           break_when_any_done=False))

@@ -16,7 +16,7 @@ from torchrl_delay.models import make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss, SACFamilyLoss, initialise_
 from torchrl_delay.training import ConfigError, validate
 from torchrl_delay.training.builders import make_env, make_learner
-from torchrl_delay.training.loop import _Run
+from torchrl_delay.training.loop import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -162,8 +162,8 @@ def test_a_bad_choice_fails_at_start_naming_the_key_and_the_allowed_values(key, 
                            make_qvalue(["observation"], 5), temperature_loss="exp")
 
 
-def _filled_run(tmp_path: Path, order: str, algo: str = "bpql") -> tuple[_Run, TensorDict]:
-    run = _Run(_cfg(f"algo={algo}", f"update_order={order}", f"run_dir={tmp_path / order}"))
+def _filled_run(tmp_path: Path, order: str, algo: str = "bpql") -> tuple[Run, TensorDict]:
+    run = Run(_cfg(f"algo={algo}", f"update_order={order}", f"run_dir={tmp_path / order}"))
     run.writer.extend(run.env.rollout(60, RandomPolicy(run.env.full_action_spec),
                                       break_when_any_done=False))
     run.writer.flush()

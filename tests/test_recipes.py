@@ -43,3 +43,29 @@ def test_readme_examples_run():
     rollout = namespace["rollout"]
     assert rollout["augmented_state"].shape == (100, 17 + 5 * 6)
     assert (rollout["observation"][:5] == 0).all() and (rollout["observation"][5:] != 0).any()
+
+
+def test_the_slurm_path_composes_and_a_submitit_multirun_runs_up_to_the_scheduler(tmp_path):
+    """What a cluster user meets, short of the scheduler: the ``slurm`` launcher config
+    composes (submitit's SLURM launcher with the README's partition override), and the same
+    multirun through submitit's local executor, which pickles each job and runs it in its own
+    process as a SLURM node would, fills both run folders."""
+    import json
+
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        cfg = compose("train", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=cpu"],
+                      return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher") and launcher.partition == "cpu"
+    assert launcher.cpus_per_task >= 1 and launcher.timeout_min > 0
+    run("recipes/train.py", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
+        f"runs_root={tmp_path}", "seed=0,1", "algo=sac", "delay=none", "total_frames=100",
+        "frames_per_batch=50", "init_random_frames=50", "update_after=50", "batch_size=16",
+        "hidden=[8]", "eval_every=100", "eval_episodes=1", "checkpoint_every=100",
+        "env.max_episode_steps=40", "logger=none", "progress=false")
+    for seed in (0, 1):
+        summary = json.loads((tmp_path / "sac" / "inverted_pendulum" / "none" / f"seed{seed}"
+                              / "summary.json").read_text())
+        assert summary["finished"] and summary["seed"] == seed and summary["frames"] == 100

@@ -4,6 +4,7 @@ TorchRL's public behaviour: a TorchRL upgrade that moves one fails here, by name
 from __future__ import annotations
 
 import gymnasium
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -28,10 +29,11 @@ def test_random_indices_are_the_draw_buffer_sample_makes():
     buffer = _buffer()
     assert draws_like_random_sampler(buffer)
     torch.manual_seed(3)
-    sampled = buffer.sample()["index"]
+    sampled = [buffer.sample()["index"] for _ in range(3)]
     torch.manual_seed(3)
-    assert torch.equal(random_indices(buffer, 8), sampled)
-    assert torch.equal(random_indices(buffer, 8), buffer.sample()["index"])  # same stream after
+    drawn = [random_indices(buffer, 8) for _ in range(3)]  # and the stream goes on alike
+    assert all(torch.equal(a, b) for a, b in zip(drawn, sampled, strict=True))
+    assert not torch.equal(drawn[0], drawn[1])
 
 
 def test_storage_leaves_are_the_stored_rows():
@@ -45,4 +47,6 @@ def test_storage_leaves_are_the_stored_rows():
 def test_render_reaches_the_gymnasium_env_under_the_torchrl_wrappers():
     env = TransformedEnv(GymEnv("InvertedPendulum-v5"), DoubleToFloat())
     assert isinstance(env.base_env._env, gymnasium.Env)
-    assert render(env) is None  # no render_mode: gymnasium renders nothing, and says so
+    env.reset()
+    with pytest.raises(AttributeError, match="Unexpected mode: None"):  # MuJoCo's own answer
+        render(env)  # to an env made without a render_mode: the call reached it

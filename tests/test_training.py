@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from torchrl_delay.training import ALGORITHMS, ConfigError, train, validate
 from torchrl_delay.training.checkpoint import load
 from torchrl_delay.training.evaluation import read_runs
-from torchrl_delay.training.loop import _Run
+from torchrl_delay.training.loop import Run
 from torchrl_delay.training.run_lock import run_lock_holder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,7 +67,7 @@ def test_every_agent_trains_and_fills_its_run_folder(algo, tmp_path):
 
 
 def test_bpql_trains_on_the_true_state_and_acts_on_the_augmented_one(tmp_path):
-    run = _Run(_cfg("algo=conservative_bpql", f"run_dir={tmp_path}", *TINY))
+    run = Run(_cfg("algo=conservative_bpql", f"run_dir={tmp_path}", *TINY))
     assert run.loss.actor_network.in_keys == ["augmented_state"]
     assert run.loss.qvalue_network.in_keys == ["true_observation", "action"]
     assert run.writer.delay == 5
@@ -97,7 +97,7 @@ def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp
     saved = load(killed / "checkpoint.pt")
     assert saved["frames"] in (200, 400)
     # the resumed run starts with the buffer it had at the checkpoint
-    run = _Run(_cfg(f"run_dir={killed}", *args))
+    run = Run(_cfg(f"run_dir={killed}", *args))
     run.load_state_dict(saved)
     assert len(run.buffer) == saved["buffer"]["size"] > 0
     stored = run.buffer.storage[: len(run.buffer)]

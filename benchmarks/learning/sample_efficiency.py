@@ -331,13 +331,19 @@ def rerun_section(new: list[dict[str, Any]], old: list[dict[str, Any]]
 
 def rerun_identity(new: Iterable[dict[str, Any]]) -> tuple[list[int], int, list[int]] | None:
     """Proposition 3.1 on the re-run: the seeds BPQL (constant Δmax) and conservative-BPQL
-    share, in how many their evaluation returns are identical, and at which shared seeds the
-    conservative run simulated its arrivals; None before they share one."""
+    share, each trained with as many seeds to its process (another stack size is another
+    summation order), in how many their evaluation returns are identical, and at which
+    shared seeds the conservative run simulated its arrivals; None before they share one."""
     new = list(new)
     conservative = {r["summary"]["seed"]: r for r in _cell(new, "conservative_bpql",
                                                            "uniform1-5")}
     constant = {r["summary"]["seed"]: r for r in _cell(new, "bpql", "uniform1-5")}
-    shared = sorted(set(conservative) & set(constant))
+
+    def layout(run):  # seeds stacked in one process sum in another order: not comparable
+        return len(run["summary"].get("process_seeds") or [0])
+
+    shared = sorted(s for s in set(conservative) & set(constant)
+                    if layout(conservative[s]) == layout(constant[s]))
     if not shared:
         return None
     same = sum(evaluation_returns(conservative[s]) == evaluation_returns(constant[s])

@@ -48,8 +48,8 @@ from torchrl_delay.training.config import ConfigError, max_delay_of, resolve_dev
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.transforms import SeededTransform
 
-__all__ = ["PROGRESS_NAME", "derived_seed", "evaluate", "finish_run", "open_run", "save_checkpoint",
-           "train"]
+__all__ = ["PROGRESS_NAME", "Run", "derived_seed", "evaluate", "finish_run", "make_logger",
+           "open_run", "progress_bar", "run_segment", "save_checkpoint", "train"]
 
 #: written beside each checkpoint: {"frames": ..., "total_frames": ...}
 PROGRESS_NAME = "progress.json"
@@ -94,7 +94,8 @@ def _git_commit() -> str:
     return f"{head}-dirty" if changed.stdout.strip() else head
 
 
-def _make_logger(cfg: Mapping, run_dir: Path):
+def make_logger(cfg: Mapping, run_dir: Path):
+    """The TorchRL logger ``cfg["logger"]`` names, writing under ``run_dir / "logs"``."""
     kind = cfg["logger"]
     if kind == "none":
         return None
@@ -115,7 +116,7 @@ def _adam(groups: list[dict], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(groups, lr=lr)
 
 
-class _Run:
+class Run:
     """One training run's objects and counters; :meth:`state_dict` is its checkpoint."""
 
     def __init__(self, cfg: Mapping) -> None:
@@ -268,14 +269,14 @@ def train(cfg: Mapping) -> dict[str, Any]:
 
 def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
     opened = open_run(cfg)
-    if not isinstance(opened, _Run):
+    if not isinstance(opened, Run):
         return opened
     run = opened
-    logger = _make_logger(cfg, run_dir)
-    progress = _progress(cfg, run.frames)
+    logger = make_logger(cfg, run_dir)
+    progress = progress_bar(cfg, run.frames)
     try:
         while run.frames < cfg["total_frames"]:
-            _segment(run, cfg, logger, progress)
+            run_segment(run, cfg, logger, progress)
             save_checkpoint(run)
     finally:
         if progress is not None:
@@ -283,7 +284,7 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
     return finish_run(run)
 
 
-def open_run(cfg: Mapping) -> _Run | dict[str, Any]:
+def open_run(cfg: Mapping) -> Run | dict[str, Any]:
     """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
     finished run (there is nothing to do). The caller holds the run folder's lock."""
     validate(cfg)  # before anything is set or written
@@ -300,7 +301,7 @@ def open_run(cfg: Mapping) -> _Run | dict[str, Any]:
             "or choose another run_dir"
         )
     torch.set_num_threads(int(cfg["threads"]))
-    run = _Run(cfg)
+    run = Run(cfg)
     atomic_write_json({**cfg, "git_commit": _git_commit()}, run_dir / "config.json")
     if checkpoint_path.exists():
         run.load_state_dict(load(checkpoint_path))
@@ -310,14 +311,14 @@ def open_run(cfg: Mapping) -> _Run | dict[str, Any]:
     return run
 
 
-def save_checkpoint(run: _Run) -> None:
+def save_checkpoint(run: Run) -> None:
     """The run's checkpoint, then ``progress.json`` (its frames, for a queue to read)."""
     atomic_save(run.state_dict(), run.run_dir / "checkpoint.pt")
     atomic_write_json({"frames": run.frames, "total_frames": run.cfg["total_frames"]},
                       run.run_dir / PROGRESS_NAME)
 
 
-def finish_run(run: _Run, **extra: Any) -> dict[str, Any]:
+def finish_run(run: Run, **extra: Any) -> dict[str, Any]:
     """Writes ``policy.pt`` and ``summary.json`` (with ``extra``); returns the summary."""
     summary = {**_summary(run, run.cfg), **extra}
     if run.learner is not None:
@@ -344,7 +345,8 @@ def _drop_csv_rows_after(log_dir: Path, frames: int) -> None:
 PROGRESS_LOG_INTERVAL_S = 60.0
 
 
-def _progress(cfg: Mapping, initial: int):
+def progress_bar(cfg: Mapping, initial: int):
+    """tqdm over the run's frames, or None with ``progress: false``."""
     if not cfg.get("progress", True):
         return None
     from tqdm import tqdm
@@ -355,7 +357,7 @@ def _progress(cfg: Mapping, initial: int):
                 maxinterval=10.0 if terminal else 10 * PROGRESS_LOG_INTERVAL_S)
 
 
-def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
+def run_segment(run: Run, cfg: Mapping, logger, progress) -> None:
     """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
     collector = start_collector(run)
     start = run.segment_start = time.perf_counter()
@@ -374,13 +376,13 @@ def _segment(run: _Run, cfg: Mapping, logger, progress) -> None:
     run.writer.flush()
 
 
-def segment_frames(run: _Run) -> int:
+def segment_frames(run: Run) -> int:
     """The frames of the run's next segment (up to the next checkpoint)."""
     cfg = run.cfg
     return min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
 
 
-def start_collector(run: _Run) -> Collector:
+def start_collector(run: Run) -> Collector:
     """The segment's collector, from the seeds derived from (seed, segment index)."""
     cfg = run.cfg
     index = run.frames // cfg["checkpoint_every"]
@@ -394,7 +396,7 @@ def start_collector(run: _Run) -> Collector:
     )
 
 
-def after_batch(run: _Run, batch) -> bool:
+def after_batch(run: Run, batch) -> bool:
     """Stores a collected batch and counts it; whether the run updates now."""
     cfg = run.cfg
     run.writer.extend(batch)
@@ -404,7 +406,7 @@ def after_batch(run: _Run, batch) -> bool:
                 and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"])
 
 
-def end_of_batch(run: _Run, logger, metrics: dict[str, float]) -> None:
+def end_of_batch(run: Run, logger, metrics: dict[str, float]) -> None:
     """Evaluates when due and logs the batch's metrics."""
     if run.frames % run.cfg["eval_every"] == 0:
         metrics.update(_evaluate(run, run.cfg))
@@ -413,7 +415,7 @@ def end_of_batch(run: _Run, logger, metrics: dict[str, float]) -> None:
             logger.log_scalar(name, value, step=run.frames)
 
 
-def _evaluate(run: _Run, cfg: Mapping) -> dict[str, float]:
+def _evaluate(run: Run, cfg: Mapping) -> dict[str, float]:
     max_steps = cfg["env"].get("max_episode_steps") or 1000
     returns = evaluate(run.eval_env, run.policy, cfg["eval_episodes"],
                        derived_seed(run.seed, "eval", run.frames), max_steps)
@@ -426,7 +428,7 @@ def _evaluate(run: _Run, cfg: Mapping) -> dict[str, float]:
     return {"eval/return": mean, "eval/return_std": std}
 
 
-def _summary(run: _Run, cfg: Mapping) -> dict[str, Any]:
+def _summary(run: Run, cfg: Mapping) -> dict[str, Any]:
     last = run.evaluations[-1] if run.evaluations else None
     delay_counts = {
         name: int(getattr(t, name)) for t in transforms_of(run.env)

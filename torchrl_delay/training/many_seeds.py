@@ -10,7 +10,7 @@ and twin is one batched matrix product and the per-op overhead is paid once.
 Lockstep: the seeds collect a batch each, in turn, then take one stacked update per
 collected frame. Each seed's draws (the collector's actions, its replay indices, the
 loss's noise) come from its own RNG stream, swapped in around each of its steps
-(:meth:`_Run.own_rng`), in the order its single-seed run draws them; so seed k of a
+(:meth:`Run.own_rng`), in the order its single-seed run draws them; so seed k of a
 K-seed run collects the same transitions, samples the same indices and draws the same
 noise as the single-seed run, and only the summation order inside the batched matrix
 products differs (``tests/test_many_seeds.py``).
@@ -37,20 +37,20 @@ from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, st
 from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
 from torchrl_delay.training.config import ConfigError, validate
 from torchrl_delay.training.loop import (
-    _make_logger,
-    _progress,
-    _Run,
+    Run,
     after_batch,
     end_of_batch,
     finish_run,
+    make_logger,
     open_run,
+    progress_bar,
     save_checkpoint,
     segment_frames,
     start_collector,
 )
 from torchrl_delay.training.run_lock import hold_run_lock
 
-__all__ = ["SEED_KEYS", "configs_for_seeds", "train_seeds"]
+__all__ = ["SEED_KEYS", "configs_for_seeds", "run_segment", "stacked_updates", "train_seeds"]
 
 #: the keys in which the configs of one K-seed run may differ
 SEED_KEYS = ("seed", "run_dir")
@@ -105,16 +105,16 @@ def _check(cfgs: Sequence[Mapping]) -> None:
 
 def _train_holding_locks(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
     opened = [open_run(cfg) for cfg in cfgs]
-    runs = [run for run in opened if isinstance(run, _Run)]
+    runs = [run for run in opened if isinstance(run, Run)]
     for run in runs:
         run.take_own_rng()
         why = seed_stack_refusal(run.loss)
         if why is not None:
             raise ConfigError(f"seeds: algo {run.cfg['algo']['name']!r}'s loss cannot be "
                               f"stacked ({why}); run its seeds separately")
-    loggers = {id(run): _make_logger(run.cfg, run.run_dir) for run in runs}
+    loggers = {id(run): make_logger(run.cfg, run.run_dir) for run in runs}
     cfg = cfgs[0]
-    progress = _progress({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
+    progress = progress_bar({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
                                           f"x{len(runs)}"}},
                          min((run.frames for run in runs), default=0))
     try:
@@ -124,7 +124,7 @@ def _train_holding_locks(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
                 break
             lowest = min(run.frames for run in behind)
             group = [run for run in behind if run.frames == lowest]
-            _segment(group, loggers)
+            run_segment(group, loggers)
             for run in group:
                 save_checkpoint(run)
             if progress is not None:
@@ -137,7 +137,7 @@ def _train_holding_locks(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
     return [finished.get(id(item), item) for item in opened]
 
 
-def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
+def run_segment(runs: list[Run], loggers: Mapping[int, Any]) -> None:
     """One segment of every run in ``runs`` (all at the same frame count), in lockstep."""
     cfg = runs[0].cfg
     collectors = []
@@ -162,7 +162,7 @@ def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
                 count = cfg["utd_ratio"] * batch.numel()
             metrics: list[dict[str, float]] = [{} for _ in runs]
             if all(ready):
-                metrics = _update(stack, runs, count)
+                metrics = stacked_updates(stack, runs, count)
             elif any(ready):
                 _refuse_split(runs, ready, cfg)
             for run, run_metrics in zip(runs, metrics, strict=True):
@@ -178,7 +178,7 @@ def _segment(runs: list[_Run], loggers: Mapping[int, Any]) -> None:
         run.writer.flush()
 
 
-def _update(stack: SeedStack, runs: list[_Run], count: int) -> list[dict[str, float]]:
+def stacked_updates(stack: SeedStack, runs: list[Run], count: int) -> list[dict[str, float]]:
     """``count`` stacked updates; each seed samples its batch and draws its noise from its
     own stream, in its single-seed order (indices, then a', then ã).
 
@@ -223,7 +223,7 @@ def _update(stack: SeedStack, runs: list[_Run], count: int) -> list[dict[str, fl
     return [{name: means[name][k] for name in LOGGED} for k in range(len(runs))]
 
 
-def _refuse_split(runs: list[_Run], ready: list[bool], cfg: Mapping) -> None:
+def _refuse_split(runs: list[Run], ready: list[bool], cfg: Mapping) -> None:
     waiting = [f"seed {run.seed} ({len(run.buffer)} stored)"
                for run, ok in zip(runs, ready, strict=True) if not ok]
     going = [run.seed for run, ok in zip(runs, ready, strict=True) if ok]
