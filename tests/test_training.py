@@ -337,3 +337,12 @@ def test_the_algo_configs_comments_list_the_allowed_views_and_losses():
         lines = {line.split(":")[0]: line for line in path.read_text().splitlines()}
         assert lines["view"].endswith("# " + " | ".join(VIEWS)), path.name
         assert lines["loss"].endswith("# " + " | ".join(LOSSES)), path.name
+
+
+def test_a_delay_process_argument_it_refuses_fails_at_start_naming_the_delay(tmp_path):
+    with pytest.raises(ConfigError, match=r"delay \(truncated_poisson\): .*rate"):
+        validate(_cfg(f"run_dir={tmp_path}", "delay=truncated_poisson", "delay.rate=-1"))
+    from torchrl_delay.training.config import max_delay_of
+
+    assert max_delay_of(_cfg("delay=truncated_poisson", "delay.max_delay=7")["delay"]) == 7
+    assert max_delay_of(_cfg("delay=none")["delay"]) == 0

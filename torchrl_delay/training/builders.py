@@ -26,17 +26,10 @@ from torchrl_delay.agents import (
     latest_agent,
     normal_agent,
 )
-from torchrl_delay.delays import (
-    ConstantDelay,
-    DelayProcess,
-    LogNormalDelay,
-    TruncatedPoissonDelay,
-    UniformDelay,
-)
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACFamilyLoss, initialise_
-from torchrl_delay.training.config import Algorithm, max_delay_of
+from torchrl_delay.training.config import Algorithm, delay_process, max_delay_of
 from torchrl_delay.transforms import DelayedObservation
 
 __all__ = [
@@ -52,20 +45,6 @@ __all__ = [
 
 #: x_t with its age t - u appended, for policies on a variable-length view.
 AGED_STATE_KEY = "augmented_state_with_age"
-
-
-def delay_process(delay: Mapping) -> DelayProcess | None:
-    """The :class:`~torchrl_delay.delays.DelayProcess` of a delay config (None: no delay)."""
-    kind = delay["kind"]
-    if kind == "none":
-        return None
-    if kind == "constant":
-        return ConstantDelay(delay["value"])
-    if kind == "uniform":
-        return UniformDelay(delay["low"], delay["high"])
-    if kind == "truncated_poisson":
-        return TruncatedPoissonDelay(delay["rate"], delay["max_delay"])
-    return LogNormalDelay(delay["mu"], delay["sigma"], delay["cap"])
 
 
 def make_env(

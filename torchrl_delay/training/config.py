@@ -14,11 +14,19 @@ from typing import Any
 
 import torch
 
+from torchrl_delay.delays import (
+    ConstantDelay,
+    DelayProcess,
+    LogNormalDelay,
+    TruncatedPoissonDelay,
+    UniformDelay,
+)
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
-__all__ = ["ADDED_KEYS", "ALGORITHMS", "DELAY_KINDS", "Algorithm", "ConfigError", "complete",
-           "max_delay_of", "resolve_device", "validate"]
+__all__ = ["ADDED_KEYS", "ALGORITHMS", "DELAY_KINDS", "DELAY_PROCESSES", "Algorithm",
+           "ConfigError", "complete", "delay_process", "max_delay_of", "resolve_device",
+           "validate"]
 
 
 class ConfigError(ValueError):
@@ -84,7 +92,15 @@ VIEW_KEYS = {
     "conservative": ("observation", "augmented_state", "true_observation"),
     "constant": ("observation", "augmented_state", "true_observation"),
 }
-DELAY_KINDS = ("none", "constant", "uniform", "truncated_poisson", "lognormal")
+#: each delay kind's process and the config fields it takes, in its constructor's order: the
+#: one place a delay kind is dispatched (the process then knows its own Δmax)
+DELAY_PROCESSES: dict[str, tuple[type[DelayProcess], tuple[str, ...]]] = {
+    "constant": (ConstantDelay, ("value",)),
+    "uniform": (UniformDelay, ("low", "high")),
+    "truncated_poisson": (TruncatedPoissonDelay, ("rate", "max_delay")),
+    "lognormal": (LogNormalDelay, ("mu", "sigma", "cap")),
+}
+DELAY_KINDS = ("none", *DELAY_PROCESSES)
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
 UPDATE_ORDERS = ("joint", "sequential")
 ENV_IDS = (
@@ -141,27 +157,26 @@ def _number(cfg: Mapping, key: str, allowed: str) -> float:
     return value
 
 
+def delay_process(delay: Mapping) -> DelayProcess | None:
+    """The :class:`~torchrl_delay.delays.DelayProcess` of a delay config (None: no delay)."""
+    if delay["kind"] == "none":
+        return None
+    process, fields = DELAY_PROCESSES[delay["kind"]]
+    return process(*(delay[field] for field in fields))
+
+
 def max_delay_of(delay: Mapping) -> int:
-    """Δmax of a delay config (the conservative agent's Δ, and the causal replay delay)."""
-    kind = delay["kind"]
-    if kind == "none":
-        return 0
-    if kind == "constant":
-        return int(delay["value"])
-    if kind == "uniform":
-        return int(delay["high"])
-    if kind == "truncated_poisson":
-        return int(delay["max_delay"])
-    return int(delay["cap"])  # lognormal
+    """Δmax of a delay config (the conservative agent's Δ, and the causal replay delay): the
+    process's own maximum."""
+    process = delay_process(delay)
+    return 0 if process is None else int(process.max_delay)
 
 
 def _validate_delay(delay: Mapping) -> None:
     kind = delay.get("kind")
     if kind not in DELAY_KINDS:
         _fail("delay.kind", kind, ", ".join(DELAY_KINDS))
-    needed = {"constant": ["value"], "uniform": ["low", "high"],
-              "truncated_poisson": ["rate", "max_delay"], "lognormal": ["mu", "sigma", "cap"]}
-    for field in needed.get(kind, []):
+    for field in DELAY_PROCESSES.get(kind, (None, ()))[1]:
         if field not in delay:
             raise ConfigError(f"delay.{field}: missing for delay.kind={kind!r}")
     for field in ("value", "low", "high", "max_delay", "cap"):
@@ -169,6 +184,10 @@ def _validate_delay(delay: Mapping) -> None:
             _fail(f"delay.{field}", delay[field], "an integer >= 0 (Δmax < 0 is not a delay)")
     if kind == "uniform" and delay["low"] > delay["high"]:
         _fail("delay.low", delay["low"], f"an integer <= delay.high ({delay['high']})")
+    try:
+        delay_process(delay)  # the process checks the rest of its own arguments
+    except (ValueError, TypeError) as error:
+        raise ConfigError(f"delay ({kind}): {error}") from None
 
 
 def _algorithm(algo: Mapping) -> Algorithm:
