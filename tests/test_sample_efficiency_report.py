@@ -119,6 +119,23 @@ def test_rerun_rows_set_each_new_cell_beside_the_old_one_at_the_shared_seeds():
     assert any(line.startswith("Not re-run yet: sac (none), bpql") for line in lines)
 
 
+def test_the_rerun_identity_compares_seeds_of_one_process_layout_and_names_simulated_ones():
+    conservative = [_finished("conservative_bpql", "uniform1-5", s, 2.0) for s in range(3)]
+    constant = [_finished("bpql", "uniform1-5", s, 2.0) for s in range(3)]
+    for record in conservative + constant:
+        for evaluation in record["summary"]["evaluations"]:
+            evaluation["returns"] = [evaluation["mean"]]
+    conservative[2]["summary"]["arrivals_simulated"] = True
+    constant[1]["summary"]["evaluations"][-1]["returns"] = [0.0]  # seed 1 differs
+    constant[0]["summary"]["process_seeds"] = [0, 1]  # stacked: another summation order
+    assert se.rerun_identity(conservative + constant) == ([1, 2], 1, [2])
+    assert se.rerun_identity(conservative) is None
+    lines, rows = se.rerun_section(conservative + constant, [])
+    assert rows[0]["new"]["arrivals_simulated"] == [2]
+    assert "identical evaluation returns, episode for episode, in 1 of 2 shared seeds (1, 2; " \
+        "arrivals simulated in 2 of them)" in "\n".join(lines)
+
+
 def test_the_rerun_suite_runs_the_table1_cells_on_train_yamls_learner_defaults():
     jobs = sweep.suite_jobs("defaults_rerun")
     assert len(jobs) == 15 and [job.seed for job in jobs[:6]] == [0, 0, 1, 1, 2, 2]

@@ -264,9 +264,8 @@ def proposition_3_1_verdict(conservative: Cell, constant: Cell) -> str:
     simulated = simulated_seeds(conservative)
     text = (f"- **Proposition 3.1 in practice** (conservative-BPQL under random delays ≈ BPQL "
             f"under constant Δmax): the evaluation returns are identical, episode for episode, "
-            f"in {same} of {shared} shared seeds (arrivals simulated and checked in "
-            f"{describe_seeds(simulated)}; elsewhere the transform skipped the delay draws, "
-            "which no output can depend on). Same seed, same networks, same draws: the "
+            f"in {same} of {shared} shared seeds ({arrivals_note(simulated)}). Same seed, "
+            "same networks, same draws: the "
             "conservative agent's inputs do not depend on the delays, so the two runs are the "
             "same computation")
     if same == shared:
@@ -290,9 +289,14 @@ def simulated_seeds(cell: Cell) -> list[int]:
                   if r["summary"].get("arrivals_simulated"))
 
 
-def describe_seeds(seeds: list[int]) -> str:
-    return "none of its runs" if not seeds else "seed" + "s" * (len(seeds) > 1) + " " + \
-        ", ".join(map(str, seeds))
+def arrivals_note(simulated: list[int]) -> str:
+    """Which of a conservative cell's seeds simulated and checked their arrivals."""
+    if not simulated:
+        return ("no run here simulated its arrivals: the transform skipped the delay draws, "
+                "which no output can depend on")
+    seeds = "seed" + "s" * (len(simulated) > 1) + " " + ", ".join(map(str, simulated))
+    return (f"arrivals simulated and checked in {seeds}; the other runs skipped the delay "
+            "draws, which no output can depend on")
 
 
 def against_paper(row: dict) -> str | None:
