@@ -322,12 +322,14 @@ def test_progress_written_to_a_log_file_is_a_few_lines_not_one_a_batch(tmp_path)
     with open(tmp_path / "stderr.log", "w") as log:
         subprocess.run(
             [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'run'}",
-             *overrides, "total_frames=1000", "eval_every=1000", "checkpoint_every=1000",
+             *overrides, "total_frames=1000", "eval_every=250", "checkpoint_every=1000",
              "algo=random", "progress=true"], stdout=subprocess.DEVNULL, stderr=log, cwd=ROOT,
             timeout=300, check=True)
     updates = [line for line in re.split(r"[\r\n]", (tmp_path / "stderr.log").read_text())
                if "random:" in line and "/1000" in line]
-    assert 1 <= len(updates) <= 3, updates  # 20 batches of 50 frames: 21 lines at tqdm's default
+    # 20 batches of 50 frames, evaluations from 250 on: 21 lines at tqdm's default, and a
+    # refreshing postfix would print every batch after the first evaluation
+    assert 1 <= len(updates) <= 3, updates
 
 
 def test_the_algo_configs_comments_list_the_allowed_views_and_losses():

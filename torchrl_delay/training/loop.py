@@ -369,7 +369,8 @@ def run_segment(run: Run, cfg: Mapping, logger, progress) -> None:
             if progress is not None:
                 progress.update(batch.numel())
                 if run.evaluations:
-                    progress.set_postfix(eval_return=f"{run.evaluations[-1]['mean']:.1f}")
+                    progress.set_postfix(eval_return=f"{run.evaluations[-1]['mean']:.1f}",
+                                         refresh=False)  # printed at the next update
     finally:
         collector.shutdown(close_env=False)
         run.wall_clock += time.perf_counter() - start
