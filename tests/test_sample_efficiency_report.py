@@ -133,7 +133,7 @@ def test_the_rerun_identity_compares_seeds_of_one_process_layout_and_names_simul
     lines, rows = se.rerun_section(conservative + constant, [])
     assert rows[0]["new"]["arrivals_simulated"] == [2]
     assert "identical evaluation returns, episode for episode, in 1 of 2 shared seeds (1, 2; " \
-        "arrivals simulated in 2 of them)" in "\n".join(lines)
+        "conservative-BPQL simulated and checked its arrivals at 2 of them)" in "\n".join(lines)
 
 
 def test_the_rerun_suite_runs_the_table1_cells_on_train_yamls_learner_defaults():

@@ -324,8 +324,8 @@ def rerun_section(new: list[dict[str, Any]], old: list[dict[str, Any]]
         lines.append(
             f"BPQL under constant Δmax against conservative-BPQL on these defaults: identical "
             f"evaluation returns, episode for episode, in {same} of {len(shared)} shared seeds "
-            f"({', '.join(map(str, shared))}; arrivals simulated in "
-            f"{', '.join(map(str, checked)) or 'none'} of them).")
+            f"({', '.join(map(str, shared))}; conservative-BPQL simulated and checked its "
+            f"arrivals at {', '.join(map(str, checked)) or 'none'} of them).")
     return [*lines, ""], rows
 
 
