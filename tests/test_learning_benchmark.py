@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 
@@ -12,6 +13,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "learning"))
 
 import aggregate
+import findings
+import render
 import report
 import store
 import sweep
@@ -303,6 +306,37 @@ def test_area_under_curve_is_the_trapezoid_time_average():
         aggregate.area_under_curve([])
 
 
+SPEC = findings.report_spec("cpu_scale")
+TABLES = findings.tables_of(SPEC)
+R = findings.Relation
+
+
+def _table(cells, table=TABLES[0]):
+    return findings.table_findings(table, cells, SPEC["seeds"])
+
+
+def test_the_report_reads_its_experiments_from_the_suite_file():
+    assert [t.slug for t in TABLES] == ["table1_half_cheetah", "table1_inverted_pendulum_d5",
+                                        "table1_inverted_pendulum_d10",
+                                        "table1_inverted_pendulum_d20"]
+    assert (TABLES[3].env, TABLES[3].max_delay, TABLES[3].delay) == (
+        "InvertedPendulum-v5", 20, "uniform1-20")
+    # every experiment a table names is one the suite runs, so no table waits on nothing
+    run = {job.experiment for job in sweep.suite_jobs("cpu_scale")}
+    named = {c.split("experiment=")[1].split()[0] for t in TABLES for c in t.commands}
+    assert named <= run and {SPEC["fig3"]["experiment"], *SPEC["quantile"]["experiments"]} <= run
+
+
+def test_the_seed_rule_is_twice_the_summed_std_and_needs_two_seeds():
+    assert findings.compare((10.0, 1.0), 2, (5.0, 1.0), 2)["relation"] is R.ABOVE  # 5 > 4
+    assert findings.compare((9.0, 1.0), 2, (5.0, 1.0), 2)["relation"] is R.INDISTINGUISHABLE
+    assert findings.compare((0.0, 1.0), 3, (5.0, 1.0), 3) == {
+        "relation": R.BELOW, "gap": -5.0, "spread": 4.0}
+    assert findings.compare((10.0, 0.0), 1, (5.0, 0.0), 2)["relation"] is R.TOO_FEW_SEEDS
+    assert findings.against_value((100.0, 10.0), 79.0) is R.ABOVE
+    assert findings.against_value((100.0, 10.0), 81.0) is R.INDISTINGUISHABLE
+
+
 def test_table_rows_normalized_score_and_identity_check():
     records = [
         _record("random", 0, [-300.0], "none"), _record("random", 1, [-280.0], "none"),
@@ -312,7 +346,8 @@ def test_table_rows_normalized_score_and_identity_check():
         _record("conservative_bpql", 1, [5.0, 6.0]), _record("bpql", 1, [5.0, 7.0]),
     ]
     cells = aggregate.cells_of(records)
-    rows = {row["algo"]: row for row in report.block_rows(report.BLOCKS[0], cells)}
+    found = _table(cells)
+    rows = {row["algo"]: row for row in found["rows"]}
     # J_random = -290, J_delay-free = 2000, J = (710 + 6) / 2 = 358
     assert rows["conservative_bpql"]["normalized"] == pytest.approx((358 + 290) / 2290)
     # AUCs (time averages): random -290, delay-free (2000 + 1000) / 2, J (405 + 5.5) / 2
@@ -320,19 +355,18 @@ def test_table_rows_normalized_score_and_identity_check():
         (205.25 + 290) / (1500 + 290))
     assert rows["sac"]["final"] == pytest.approx((2000.0, 2 ** 0.5 * 1000))
     assert rows["normal_sac"]["seeds"] == [] and rows["normal_sac"]["final"] is None
-    conservative = cells[("HalfCheetah-v5", "conservative_bpql", "uniform1-5", 100_000)]
-    constant = cells[("HalfCheetah-v5", "bpql", "uniform1-5", 100_000)]
-    assert aggregate.identical_curves(conservative, constant) == (2, 1)
-    text = "\n".join(report.verdicts(report.BLOCKS[0], list(rows.values()), cells))
-    assert "identical, episode for episode, in 1 of 2 shared seeds" in text
-    assert "not identical: seed 1 (machines not recorded; final 6.0 against 7.0)" in text
-    assert "*identical* here" not in text
-    assert "normal SAC" in text  # listed as missing
-    assert "conservative-BPQL 0.28 on final returns and 0.28 on AUCs" in text
-    assert "the paper's 0.68 at 1M steps: a 100k-step score" in text
-    assert "learned sooner" not in text  # normalized AUC 0.28
-    _lines, numbers = report.wall_clock_section(cells)
-    assert [p["ratio"] for p in numbers["pairs"]] == [pytest.approx(1.01), 1.0]
+    identity = found["proposition_3_1"]
+    assert (identity["shared"], identity["identical"], identity["simulated_seeds"]) == (2, 1, [])
+    assert identity["differ"] == [{"seed": 1, "same_machine": None, "commits": None,
+                                   "finals": [6.0, 7.0]}]
+    assert "normal_sac" in found["missing"] and "conservative_vs_normal" not in found
+    assert found["normalized"]["final"] == pytest.approx(0.283, abs=1e-3)
+    assert found["normalized"]["paper"] == 0.68 and not found["normalized"]["learned_sooner"]
+    wall = findings.wall_clock_findings(cells, TABLES)
+    assert [p["ratio"] for p in wall["pairs"]] == [pytest.approx(1.01), 1.0]
+    # the template renders what the data holds
+    text = "\n".join(render.table_verdicts(TABLES[0], found, SPEC["seeds"]))
+    assert "in 1 of 2 shared seeds" in text and "final 6.0 against 7.0" in text
 
 
 def test_conservative_against_normal_is_judged_on_final_return_and_on_auc():
@@ -341,36 +375,31 @@ def test_conservative_against_normal_is_judged_on_final_return_and_on_auc():
                _record("conservative_bpql", 1, [900.0, 1000.0, 200.0]),
                _record("normal_sac", 0, [10.0, 20.0, 20.0]),
                _record("normal_sac", 1, [10.0, 20.0, 20.0])]
-    cells = aggregate.cells_of(records)
-    rows = report.block_rows(report.BLOCKS[0], cells)
-    line = next(v for v in report.verdicts(report.BLOCKS[0], rows, cells)
-                if "Conservative ≫ normal" in v)
-    final, auc = line.split("on AUC")
-    assert "the claim is not shown at this budget (gap 580.0" in final
-    assert "the claim holds" in auc
-    one_seed = aggregate.cells_of(records[::2])
-    line = next(v for v in report.verdicts(report.BLOCKS[0], report.block_rows(
-        report.BLOCKS[0], one_seed), one_seed) if "Conservative ≫ normal" in v)
-    assert line.count("needs two seeds of each before a verdict") == 2
+    claim = _table(aggregate.cells_of(records))["conservative_vs_normal"]
+    assert claim["final"]["relation"] is R.INDISTINGUISHABLE
+    assert claim["final"]["gap"] == pytest.approx(580.0)
+    assert claim["final"]["spread"] == pytest.approx(2 * 565.685, abs=1e-2)
+    assert claim["auc"]["relation"] is R.ABOVE
+    one_seed = _table(aggregate.cells_of(records[::2]))["conservative_vs_normal"]
+    assert {c["relation"] for c in one_seed.values()} == {R.TOO_FEW_SEEDS}
 
 
 def test_a_table_whose_steps_mostly_fell_in_the_delay_warm_up_says_so():
-    block = report.BLOCKS[3]  # InvertedPendulum-v5 at Δmax 20
-    records = [_record("conservative_bpql", seed, [35.0], block.delay, block.env, 30_000)
+    table = TABLES[3]  # InvertedPendulum-v5 at Δmax 20
+    records = [_record("conservative_bpql", seed, [35.0], table.delay, table.env, 30_000)
                for seed in (0, 1)]
     for record, excluded in zip(records, (20_000, 19_000), strict=True):
         record["summary"]["frames"] = 30_000
         record["summary"]["replay"] = {"excluded": excluded}
-    cells = aggregate.cells_of(records)
-    text = "\n".join(report.verdicts(block, report.block_rows(block, cells), cells))
-    assert "only 35% of conservative-BPQL's steps reached replay" in text
-    # measured on the environment itself: a no-op InvertedPendulum lasts about 24 steps
-    assert "under no-ops lasts a median of 24 steps" in text
+    warmup = _table(aggregate.cells_of(records), table)["warmup"]
+    assert warmup["written_fraction"] == pytest.approx(1 - 39_000 / 60_000)
+    # measured on the environment itself (the committed no-op episode lengths)
+    lengths = findings.noop_episode_lengths(table.env)
+    assert warmup["noop_median"] == statistics.median(lengths) and len(lengths) > 1
+    assert warmup["noop_within_delta"] == sum(n <= 20 for n in lengths) / len(lengths)
     for record in records:
         record["summary"]["replay"]["excluded"] = 1_000
-    cells = aggregate.cells_of(records)
-    assert "warm-up ate" not in "\n".join(
-        report.verdicts(block, report.block_rows(block, cells), cells))
+    assert _table(aggregate.cells_of(records), table)["warmup"] is None
 
 
 def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
@@ -389,25 +418,23 @@ def test_figure_5_medians_only_pairs_that_ran_on_one_machine():
         on(_record("conservative_bpql", 3, [1.0], wall=200.0), None),
         on(_record("bpql", 3, [1.0], wall=100.0), "a"),
     ]
-    lines, numbers = report.wall_clock_section(aggregate.cells_of(records))
-    assert [p["same_machine"] for p in numbers["pairs"]] == [True, False, None, False]
-    assert numbers["median_ratio"] == {"same_machine": pytest.approx(0.9),
-                                       "not_recorded": pytest.approx(1.2)}
-    text = "\n".join(lines)
-    assert "2 pairs ran on different machines and are left out of the medians" in text
-    assert "| 0.500 | no | not recorded |" in text
-    assert "ran together" not in text  # no pair has the sweep's queue entries
+    found = findings.wall_clock_findings(aggregate.cells_of(records), TABLES)
+    assert [p["same_machine"] for p in found["pairs"]] == [True, False, None, False]
+    assert {k: m["median"] for k, m in found["medians"].items()} == {
+        "same_machine": pytest.approx(0.9), "not_recorded": pytest.approx(1.2)}
+    assert found["other_machines"] == 2
+    assert [p["together"] for p in found["pairs"]] == [None] * 4  # no queue entries
 
     def queued(record: dict, job: str, beside: list[str], started: int = 0) -> dict:
         return {**record, "queue": {"job": job, "beside": beside, "started_at_frames": started}}
 
     records[0], records[1] = queued(records[0], "c0", ["b0"]), queued(records[1], "b0", ["c0"])
-    _, numbers = report.wall_clock_section(aggregate.cells_of(records))
-    assert numbers["pairs"][0]["together"] is True
-    assert numbers["median_ratio"]["together"] == pytest.approx(0.9)
+    found = findings.wall_clock_findings(aggregate.cells_of(records), TABLES)
+    assert found["pairs"][0]["together"] is True
+    assert found["medians"]["together"]["median"] == pytest.approx(0.9)
     for changed in (queued(records[0], "c0", ["b0", "x"]), queued(records[0], "c0", ["b0"], 5)):
-        _, numbers = report.wall_clock_section(aggregate.cells_of([changed, *records[1:]]))
-        assert numbers["pairs"][0]["together"] is False  # a third run beside, or resumed
+        found = findings.wall_clock_findings(aggregate.cells_of([changed, *records[1:]]), TABLES)
+        assert found["pairs"][0]["together"] is False  # a third run beside, or resumed
 
 
 def test_result_files_record_the_machine_boot(tmp_path):
@@ -422,11 +449,11 @@ def test_result_files_record_the_machine_boot(tmp_path):
 
 
 def test_other_agents_are_read_against_the_paper_and_freeze_counts_its_frozen_steps():
-    env, block = "InvertedPendulum-v5", report.BLOCKS[1]
-    assert (block.env, block.max_delay) == (env, 5)
+    table = TABLES[1]
+    assert (table.env, table.max_delay) == ("InvertedPendulum-v5", 5)
 
     def run(algo: str, seed: int, final: float, frozen: int = 0) -> dict:
-        record = _record(algo, seed, [final], env=env, frames=block.frames)
+        record = _record(algo, seed, [final], env=table.env, frames=table.frames)
         record["summary"]["frozen_steps"] = frozen
         return record
 
@@ -434,49 +461,56 @@ def test_other_agents_are_read_against_the_paper_and_freeze_counts_its_frozen_st
                run("delayed_sac_normal", 0, 950.0), run("delayed_sac_normal", 1, 990.0),
                run("freeze_bpql", 0, 100.0, frozen=3000), run("freeze_bpql", 1, 200.0,
                                                               frozen=6000)]
-    cells = aggregate.cells_of(records)
-    rows = report.block_rows(block, cells)
-    by_algo = {row["algo"]: row for row in rows}
+    found = _table(aggregate.cells_of(records), table)
     # the paper's delayed-SAC figure is quoted against both views
-    assert by_algo["delayed_sac_conservative"]["paper_final"] == 964.2
-    text = "\n".join(report.verdicts(block, rows, cells))
-    assert "delayed-SAC (normal view)**: final return 970.0 ± 28.3" in text
-    assert "within two seed stds of the paper's 964.2" in text
-    assert "above the paper's 283.1" in text and "disagrees with the paper" in text
-    assert f"frozen (no-op) for {(0.1 + 0.2) / 2:.0%} of its steps" in text
-    assert "Conservative-BPQL against the other agents" not in text  # no BPQL row yet
+    rows = {row["algo"]: row for row in found["rows"]}
+    assert rows["delayed_sac_conservative"]["paper_final"] == 964.2
+    agents = found["others"]["agents"]
+    assert agents["delayed_sac_normal"]["final"] == pytest.approx((970.0, 28.284), abs=1e-3)
+    assert agents["delayed_sac_normal"]["against_paper"] is R.INDISTINGUISHABLE
+    assert agents["delayed_sac_normal"]["paper_view_unknown"]
+    assert agents["state_augmentation_mlp"]["against_paper"] is R.ABOVE  # the paper's 283.1
+    assert agents["freeze_bpql"]["frozen_fraction"] == pytest.approx((0.1 + 0.2) / 2)
+    assert found["others"]["against_conservative_bpql"] == {}  # no BPQL row yet
     records += [run("conservative_bpql", 0, 1000.0), run("conservative_bpql", 1, 1000.0)]
-    cells = aggregate.cells_of(records)
-    text = "\n".join(report.verdicts(block, report.block_rows(block, cells), cells))
-    assert ("1000.0 ± 0.0, above freeze (BPQL learner)'s 150.0; not distinguishable from "
-            "delayed-SAC (normal view)'s 970.0; not distinguishable from state augmentation-MLP's "
-            "995.0.") in text
+    against = _table(aggregate.cells_of(records), table)["others"]["against_conservative_bpql"]
+    assert {a: c["relation"] for a, c in against.items()} == {
+        "freeze_bpql": R.ABOVE, "delayed_sac_normal": R.INDISTINGUISHABLE,
+        "state_augmentation_mlp": R.INDISTINGUISHABLE}
+    assert against["state_augmentation_mlp"]["auc"][0] == pytest.approx(995.0)
 
 
 def test_a_delayed_agent_whose_curve_lies_above_the_delay_free_one_is_called_out():
     records = [_record("random", 0, [0.0], "none"), _record("sac", 0, [0.0, 1000.0], "none"),
                _record("conservative_bpql", 0, [900.0, 1000.0])]
-    cells = aggregate.cells_of(records)
-    rows = report.block_rows(report.BLOCKS[0], cells)
-    by_algo = {row["algo"]: row for row in rows}
-    assert by_algo["conservative_bpql"]["normalized_auc"] == pytest.approx(950 / 500)
-    text = "\n".join(report.verdicts(report.BLOCKS[0], rows, cells))
-    assert "1.90 on AUCs" in text and "at this budget it learned sooner" in text
+    normalized = _table(aggregate.cells_of(records))["normalized"]
+    assert normalized["auc"] == pytest.approx(950 / 500) and normalized["learned_sooner"]
+    assert not normalized["enough_seeds"]
 
 
-def test_figure_3_normalizes_each_agent_to_its_own_first_rate(tmp_path):
+FIG3 = SPEC["fig3"]
+
+
+def test_figure_3_normalizes_each_agent_to_its_own_first_rate():
     records = []
     for rate, cons, normal in [(1.0, 900.0, 800.0), (5.0, 890.0, 400.0)]:
         for algo, value in (("conservative_bpql", cons), ("normal_bpql", normal)):
             records.append(_record(algo, 0, [value], f"poisson{rate}-max10",
                                    "InvertedPendulum-v5", 30_000))
-    _lines, numbers = report.fig3_section(aggregate.cells_of(records), tmp_path)
-    assert numbers["5.0"]["conservative_bpql"]["normalized"] == pytest.approx(890 / 900)
-    assert numbers["5.0"]["normal_bpql"]["normalized"] == pytest.approx(0.5)
-    assert numbers["3.0"]["normal_bpql"]["normalized"] is None  # not run
-    assert numbers["1.0"]["truncated_mean"] == pytest.approx(1.0, abs=1e-6)
-    assert numbers["9.0"]["truncated_mean"] < 9.0  # truncation at 10 lowers the mean
-    assert (tmp_path / "fig3.png").exists()
+    rows = findings.fig3_findings(aggregate.cells_of(records), FIG3)["rows"]
+    assert rows["5.0"]["conservative_bpql"]["normalized"] == pytest.approx(890 / 900)
+    assert rows["5.0"]["normal_bpql"]["normalized"] == pytest.approx(0.5)
+    assert rows["3.0"]["normal_bpql"]["normalized"] is None  # not run
+    assert rows["1.0"]["truncated_mean"] == pytest.approx(1.0, abs=1e-6)
+    assert rows["9.0"]["truncated_mean"] < 9.0  # truncation at 10 lowers the mean
+
+
+def test_the_figure_3_plot_is_drawn(tmp_path):
+    records = [_record(a, 0, [900.0], "poisson1.0-max10", "InvertedPendulum-v5", 30_000)
+               for a in ("conservative_bpql", "normal_bpql")]
+    found = findings.fig3_findings(aggregate.cells_of(records), FIG3)
+    report.plot_fig3(found, FIG3, tmp_path / "fig3.png")
+    assert (tmp_path / "fig3.png").stat().st_size > 0
 
 
 def _fig3_records(normal: dict[float, list[float]], conservative: float = 900.0) -> list:
@@ -493,8 +527,8 @@ def _fig3_records(normal: dict[float, list[float]], conservative: float = 900.0)
     return records
 
 
-def test_figure_3_checks_conservative_runs_are_one_computation_across_rates(tmp_path):
-    records = _fig3_records({r: [800.0, 800.0] for r in report.FIG3_RATES})
+def test_figure_3_checks_conservative_runs_are_one_computation_across_rates():
+    records = _fig3_records({r: [800.0, 800.0] for r in FIG3["rates"]})
     table1 = [_record("conservative_bpql", seed, [900.0], "uniform1-10", "InvertedPendulum-v5",
                       30_000) for seed in (0, 1)]
     table1[1]["summary"]["evaluations"][0]["returns"] = [900.0, 899.0]
@@ -503,58 +537,60 @@ def test_figure_3_checks_conservative_runs_are_one_computation_across_rates(tmp_
                  and r["summary"]["seed"] == 1
                  and r["config"]["algo"]["name"] == "conservative_bpql")
     first["machine"], first["config"]["git_commit"] = {"boot_id": "this"}, "a" * 40
-    text = "\n".join(report.fig3_section(aggregate.cells_of(records + table1), tmp_path)[0])
+    found = findings.fig3_findings(aggregate.cells_of(records + table1), FIG3)
     # 2 seeds x (4 other rates + Table 1) compared with the same seed at μ = 1
-    assert "9 of 10 runs have the same evaluation returns" in text
-    assert ("not identical: seed 1, Table 1's uniform {1..10} (on two machines, code versions "
-            "aaaaaaa and bbbbbbb)") in text
-    assert "normalized return spans 0.00" in text
-    assert "Ours does not show it at this budget" in text
+    assert found["identity"] == {"compared": 10, "differ": [
+        {"seed": 1, "against": "table1", "same_machine": False,
+         "commits": ["aaaaaaa", "bbbbbbb"]}]}
+    assert found["conservative_span"] == 0.0
+    assert found["normal_deteriorates"] is findings.Verdict.NOT_SHOWN
 
 
 @pytest.mark.parametrize(("normal", "verdict"), [
     ({1.0: [800, 820], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
-     "Ours supports it"),
+     findings.Verdict.HOLDS),
     ({1.0: [100, 120], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
-     "Ours contradicts it"),
+     findings.Verdict.CONTRADICTED),
     ({1.0: [500, 520], 3.0: [700, 720], 5.0: [500, 520], 7.0: [300, 320], 9.0: [100, 120]},
-     "Ours is mixed"),
+     findings.Verdict.MIXED),
 ])
-def test_figure_3_reads_the_normal_agent_against_its_own_first_rate(tmp_path, normal, verdict):
-    text = "\n".join(report.fig3_section(aggregate.cells_of(_fig3_records(normal)),
-                                         tmp_path)[0])
-    assert verdict in text
+def test_figure_3_reads_the_normal_agent_against_its_own_first_rate(normal, verdict):
+    found = findings.fig3_findings(aggregate.cells_of(_fig3_records(normal)), FIG3)
+    assert found["normal_deteriorates"] is verdict
     # conservative-BPQL stays at 900: normal-BPQL's 110 at μ = 9 lies below it
-    assert "μ = 9 below it." in text
+    assert found["normal_against_conservative"]["9.0"] is R.BELOW
 
 
-def test_figure_3_gives_no_verdict_on_partial_rates(tmp_path):
-    text = "\n".join(report.fig3_section(
-        aggregate.cells_of(_fig3_records({1.0: [800.0], 5.0: [700.0]})), tmp_path)[0])
-    assert "1 of 1 runs have the same evaluation returns" in text
-    assert "Not all μ are done yet" in text and "deteriorates" not in text
+def test_figure_3_gives_no_verdict_on_partial_rates():
+    found = findings.fig3_findings(
+        aggregate.cells_of(_fig3_records({1.0: [800.0], 5.0: [700.0]})), FIG3)
+    assert found["identity"] == {"compared": 1, "differ": []}
+    assert not found["complete"] and "normal_deteriorates" not in found
     # every μ done, but μ = 1 has a seed more: its mean is over other seeds
-    uneven = {rate: [800.0, 800.0] for rate in report.FIG3_RATES}
+    uneven = {rate: [800.0, 800.0] for rate in FIG3["rates"]}
     records = [r for r in _fig3_records(uneven) if r["summary"]["seed"] == 0
                or r["config"]["delay"]["name"] == "poisson1.0-max10"]
-    text = "\n".join(report.fig3_section(aggregate.cells_of(records), tmp_path)[0])
-    assert "Not all μ are done yet with the same seeds" in text and "spans" not in text
+    found = findings.fig3_findings(aggregate.cells_of(records), FIG3)
+    assert not found["complete"] and "conservative_span" not in found
+
+
+QUANTILE = SPEC["quantile"]
 
 
 def test_quantile_table_reports_the_fraction_of_reused_states():
-    record = _record("conservative_bpql_q0.9", 0, [500.0], report.LOGNORMAL,
+    record = _record("conservative_bpql_q0.9", 0, [500.0], QUANTILE["delay"],
                      "InvertedPendulum-v5", 30_000)
     record["summary"].update(late_states=270, replay={"excluded": 3000})
-    _, numbers = report.quantile_section(aggregate.cells_of([record]))
-    assert numbers["conservative_bpql_q0.9"]["late_fraction"] == pytest.approx(270 / 27_000)
-    assert numbers["conservative_bpql_q0.9"]["written_fraction"] == pytest.approx(0.9)
-    assert numbers["conservative_bpql_q0.9"]["delta"] == 7
-    assert numbers["conservative_bpql"]["final"] is None
+    rows = findings.quantile_findings(aggregate.cells_of([record]), QUANTILE)["rows"]
+    assert rows["conservative_bpql_q0.9"]["late_fraction"] == pytest.approx(270 / 27_000)
+    assert rows["conservative_bpql_q0.9"]["written_fraction"] == pytest.approx(0.9)
+    assert rows["conservative_bpql_q0.9"]["delta"] == 7
+    assert rows["conservative_bpql"]["final"] is None
 
 
 def test_quantile_verdicts_compare_each_pseudo_maximum_with_the_cap():
     def run(algo: str, seed: int, curve: list[float]) -> dict:
-        record = _record(algo, seed, curve, report.LOGNORMAL, "InvertedPendulum-v5", 30_000)
+        record = _record(algo, seed, curve, QUANTILE["delay"], "InvertedPendulum-v5", 30_000)
         record["summary"].update(late_states=0, replay={"excluded": 0})
         return record
 
@@ -564,14 +600,24 @@ def test_quantile_verdicts_compare_each_pseudo_maximum_with_the_cap():
                run("conservative_bpql_q0.95", 0, [104.0]), run("conservative_bpql_q0.95", 1,
                                                                [106.0]),
                run("conservative_bpql_q0.99", 0, [5.0])]  # one seed: no verdict yet
-    lines, _ = report.quantile_section(aggregate.cells_of(records))
-    text = "\n".join(lines)
-    assert "0.9 quantile (Δ = 7)**: AUC 510.0 ± 14.1 against the cap's 105.0 ± 7.1, above" in text
-    assert "0.95 quantile (Δ = 9)**: AUC 105.0 ± 1.4 against the cap's 105.0 ± 7.1, not " \
-           "distinguishable" in text
-    assert "0.99 quantile (Δ" not in text
-    lines, _ = report.quantile_section(aggregate.cells_of(records[2:]))  # no cap yet
-    assert "against the cap's" not in "\n".join(lines)
+    found = findings.quantile_findings(aggregate.cells_of(records), QUANTILE)
+    assert {a: c["relation"] for a, c in found["against_cap"].items()} == {
+        "conservative_bpql_q0.9": R.ABOVE, "conservative_bpql_q0.95": R.INDISTINGUISHABLE}
+    assert found["against_cap"]["conservative_bpql_q0.9"]["gap"] == pytest.approx(405.0)
+    assert found["rows"]["conservative_bpql_q0.95"]["delta"] == 9
+    no_cap = findings.quantile_findings(aggregate.cells_of(records[2:]), QUANTILE)
+    assert no_cap["against_cap"] == {}
+
+
+def test_the_report_writes_its_findings_as_json_that_the_template_renders():
+    found, _cells, records = report.compute("cpu_scale")
+    data = json.loads(json.dumps(found))  # JSON-ready: no tuples as keys, enums as strings
+    assert data["runs"] == len(records) > 0
+    identity = data["tables"]["table1_half_cheetah"]["proposition_3_1"]
+    assert identity["identical"] <= identity["shared"] == 3
+    assert set(data["tables"]) == {t.slug for t in TABLES}
+    for table in TABLES:  # every table renders from its findings
+        assert render.table(table, found["tables"][table.slug], SPEC["seeds"])[0].startswith("###")
 
 
 def _alive_with(text: str) -> list[str]:
@@ -630,10 +676,9 @@ def test_the_runs_left_are_costed_per_experiment_from_the_committed_speeds(tmp_p
     jobs = [job("e1", "learning", int(learning * 3600), 0),
             job("e1", "learning", int(learning * 1800), 1),
             job("e2", "random", int(random * 3600), 0)]
-    lines, numbers = report.remaining_section(jobs, tmp_path / "no_results_yet")
-    assert numbers["core_hours"] == pytest.approx(2.5)
-    assert numbers["experiments"]["e1"] == {"runs": 2, "core_hours": pytest.approx(1.5)}
-    text = "\n".join(lines)
-    assert "3 runs, about **2.5 core-hours**" in text and "| `e2` | 1 | 1.0 |" in text
-    assert "- `e1/seed1`" in text
-    assert report.remaining_section([], tmp_path)[1]["core_hours"] == 0.0
+    found = findings.remaining_findings(jobs, tmp_path / "no_results_yet")
+    assert found["core_hours"] == pytest.approx(2.5)
+    assert found["experiments"]["e1"] == {"runs": 2, "core_hours": pytest.approx(1.5)}
+    assert found["runs"] == ["e1/seed0", "e1/seed1", "e2/seed0"]
+    assert "| `e2` | 1 | 1.0 |" in render.remaining(found, "cpu_scale")
+    assert findings.remaining_findings([], tmp_path)["core_hours"] == 0.0

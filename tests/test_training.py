@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,11 +14,12 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
-from torchrl_delay.training import ALGORITHMS, ConfigError, train, validate
+from torchrl_delay.training import AlgoConfig, ConfigError, train, validate
 from torchrl_delay.training.checkpoint import load
 from torchrl_delay.training.evaluation import read_runs
 from torchrl_delay.training.loop import Run
@@ -149,14 +151,27 @@ def test_resume_false_refuses_an_existing_checkpoint(tmp_path):
         ("threads=0", "threads"),
         ("seed=-1", "seed"),
         ("check_arrivals=sometimes", "check_arrivals"),
+        ("hidden=[64, 0]", "hidden"),
+        ("nosuchkey=1", "nosuchkey"),
+        ("algo.nosuchkey=1", "algo.nosuchkey"),
+        ("delay.kind=sideways", "delay.kind"),
+        ("delay.low=one", "delay.low"),
     ],
 )
 def test_bad_config_values_fail_at_start_naming_the_key(override, key, tmp_path):
-    cfg = _cfg(f"run_dir={tmp_path}", override)
+    """``validate`` on a plain dict (a saved config, or a composed one edited in code); the
+    values of the wrong type are also refused earlier, by Hydra (the test above)."""
+    cfg = _cfg(f"run_dir={tmp_path}")
+    dotted, value = override.split("=", 1)
+    *parents, last = dotted.split(".")
+    node = cfg
+    for part in parents:
+        node = node[part]
+    node[last] = yaml.safe_load(value)
     if key is None:
         validate(cfg)
         return
-    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
         validate(cfg)
 
 
@@ -178,7 +193,7 @@ def test_unknown_algorithm_or_env_config_fails_naming_the_group():
 
 
 def test_the_recipe_reports_a_bad_value_and_leaves_no_run_folder(tmp_path):
-    for override, key in (("delay.high=-2", "delay.high: got -2"), ("lr=abc", "lr: got 'abc'"),
+    for override, key in (("delay.high=-2", "delay.high: got -2"), ("lr=abc", "full_key: lr"),
                           ("threads=0", "threads: got 0")):
         out = subprocess.run(
             [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'new'}",
@@ -260,11 +275,45 @@ def test_a_multirun_sweep_with_the_joblib_launcher_skips_finished_runs_on_a_reru
     assert [p.stat().st_mtime_ns for p in summaries] == stamps
 
 
-@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
-def test_each_algo_config_file_is_the_agent_the_registry_names(algo):
-    cfg = _cfg(f"algo={algo}")
-    assert validate(cfg) == ALGORITHMS[algo]
-    assert {p.stem for p in (ROOT / "configs" / "algo").glob("*.yaml")} == set(ALGORITHMS)
+GROUPS = ("algo", "env", "delay")
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_every_group_file_is_an_instance_of_its_schema(group, tmp_path):
+    for path in sorted((ROOT / "configs" / group).glob("*.yaml")):
+        agent = ["algo=sac"] if (group, path.stem) == ("delay", "none") else []
+        cfg = _cfg(f"{group}={path.stem}", f"run_dir={tmp_path}", *agent)
+        algo = validate(cfg)
+        assert isinstance(algo, AlgoConfig) and algo.name == cfg["algo"]["name"]
+    # a key the schema does not have is refused where the file is composed, naming the key
+    configs = tmp_path / "configs"
+    shutil.copytree(ROOT / "configs", configs)
+    first = sorted((configs / group).glob("*.yaml"))[0]
+    first.write_text(first.read_text() + "typo_key: 1\n")
+    with initialize_config_dir(str(configs), version_base="1.3"), \
+            pytest.raises(HydraException) as error:
+        compose("train", overrides=[f"{group}={first.stem}"])
+    assert "typo_key" in _chain(error.value)
+
+
+def _chain(error: BaseException) -> str:
+    """The messages of ``error`` and its causes (Hydra wraps OmegaConf's)."""
+    parts = []
+    while error is not None:
+        parts.append(str(error))
+        error = error.__cause__
+    return "\n".join(parts)
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("lr=abc", "lr"), ("tau=fast", "tau"), ("alpha_init=true", "alpha_init"),
+    ("check_arrivals=sometimes", "check_arrivals"), ("hidden=[64,wide]", "hidden"),
+    ("delay.high=1.5", "delay.high"), ("nosuchkey=1", "nosuchkey"),
+])
+def test_a_value_of_the_wrong_type_is_refused_at_composition_naming_the_key(override, key):
+    with pytest.raises(HydraException) as error:
+        _cfg(override)
+    assert key in _chain(error.value)
 
 
 def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delta_max_5():

@@ -21,6 +21,8 @@ from typing import Any
 
 from aggregate import _mean_std as _stats  # the seed statistic the report uses
 from aggregate import area_under_curve, evaluation_returns
+from findings import Relation, compare
+from render import RELATION, SPREAD_WORDS
 from store import REPO
 
 __all__ = ["AUTHORS_CODE", "EARLY_FRAMES", "TARGET", "VARIANTS", "early_return",
@@ -135,12 +137,12 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
     by_name = {row["variant"]: row for row in rows}
     if "authors" in by_name and "orthogonal_temperature" in by_name:
         first, joint = by_name["authors"], by_name["orthogonal_temperature"]
-        parts = []
+        parts, relations = [], set()
         for name, label in (("early", "early return"), ("auc", "AUC"), ("at_60k", "return at 60k")):
-            gap, spread = first[name][0] - joint[name][0], first[name][1] + joint[name][1]
-            parts.append(f"{label} {gap:+.1f} (summed seed std {spread:.1f})")
-        within = all(abs(first[n][0] - joint[n][0]) <= first[n][1] + joint[n][1]
-                     for n in ("early", "auc", "at_60k"))
+            c = compare(first[name], len(first["seeds"]), joint[name], len(joint["seeds"]))
+            relations.add(c["relation"])
+            parts.append(f"{label} {c['gap']:+.1f} ({SPREAD_WORDS} {c['spread']:.1f})")
+        within = relations == {Relation.INDISTINGUISHABLE}
         out.append("- The update order alone (critic step first against one summed step, both "
                    "with orthogonal init and BPQL's code's temperature): " + "; ".join(parts)
                    + (": within seed noise on each." if within else "."))
@@ -153,12 +155,11 @@ def verdicts(rows: list[dict[str, Any]]) -> list[str]:
             mine = dict(zip(row["seeds"], row["early_by_seed"], strict=True))
             theirs = dict(zip(today["seeds"], today["early_by_seed"], strict=True))
             above = sum(mine[s] > theirs[s] for s in shared)
-            gap = row["early"][0] - today["early"][0]
-            spread = row["early"][1] + today["early"][1]
-            out.append(f"- {VARIANTS[row['variant']]}: early return {gap:+.1f} against "
+            c = compare(row["early"], len(row["seeds"]), today["early"], len(today["seeds"]))
+            out.append(f"- {VARIANTS[row['variant']]}: early return {c['gap']:+.1f} against "
                        f"Table 4's choices; above them at {above} of {len(shared)} shared "
-                       f"seeds; the gap is {'larger' if abs(gap) > spread else 'not larger'} "
-                       f"than the summed seed std ({spread:.1f}).")
+                       f"seeds; {RELATION[c['relation']]} them at {SPREAD_WORDS} "
+                       f"({c['spread']:.1f}).")
     return out
 
 

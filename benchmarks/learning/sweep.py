@@ -162,10 +162,10 @@ def load_suite(path: Path) -> list[Job]:
     side, at the place of the group's last job, and started together (:func:`run`).
     """
     suite = OmegaConf.load(path)
-    unknown = sorted(set(suite) - {"blocks", "together"})
+    unknown = sorted(set(suite) - {"blocks", "together", "report"})
     if unknown:
         raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
-                         "blocks, together")
+                         "blocks, together, report (what report.py reads)")
     jobs: list[Job] = []
     for index, block in enumerate(suite.blocks):
         block_jobs = []

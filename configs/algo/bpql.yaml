@@ -1,4 +1,7 @@
 # BPQL under the constant delay Δ = Δmax of the delay config (the paper's baseline).
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: bpql
 view: constant        # none | normal | latest | freeze | conservative | constant
 loss: bpql        # sac | bpql | delayed_sac | none

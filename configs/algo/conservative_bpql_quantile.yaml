@@ -1,6 +1,9 @@
 # Conservative-BPQL with the quantile cut-off (Appendix A.2): Δ is the delay process's
 # max_delay_quantile quantile (a pseudo-maximum); a state not arrived by then is late and
 # the last used state is reused (counted in late_states).
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: conservative_bpql_q${.max_delay_quantile}
 view: conservative        # none | normal | latest | freeze | conservative | constant
 loss: bpql        # sac | bpql | delayed_sac | none

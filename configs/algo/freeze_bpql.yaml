@@ -1,6 +1,9 @@
 # The freeze agent (Appendix A.1): the newest arrived state while the augmented state holds
 # at most freeze_length actions; no-ops from then until a timely state (one at most the
 # delay's minimum old) arrives. BPQL's learner: actor on x_t and its age, critic on s_t.
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: freeze_bpql
 view: freeze        # none | normal | latest | freeze | conservative | constant
 loss: bpql        # sac | bpql | delayed_sac | none

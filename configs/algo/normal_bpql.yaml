@@ -1,6 +1,9 @@
 # The normal agent (Definition 1: states in generation order, one new state a step) with
 # BPQL's learner: actor on its variable-length x_t (padded to Δmax) and age, critic on s_t.
 # Figure 3's normal agent: only the usage rule differs from conservative-BPQL.
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: normal_bpql
 view: normal        # none | normal | latest | freeze | conservative | constant
 loss: bpql        # sac | bpql | delayed_sac | none

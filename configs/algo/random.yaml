@@ -1,4 +1,7 @@
 # Uniform random actions, no learning.
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: random
 view: none        # none | normal | latest | freeze | conservative | constant
 loss: none        # sac | bpql | delayed_sac | none

@@ -5,6 +5,9 @@
 # entries before s_u are masked to zero and the age t - u is appended, so the actor knows
 # which actions follow s_u; their auxiliary prediction losses are left out (the paper's
 # "MLP" variant).
+defaults:
+  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - _self_
 name: state_augmentation_mlp
 view: latest        # none | normal | latest | freeze | conservative | constant
 loss: bpql        # sac | bpql | delayed_sac | none

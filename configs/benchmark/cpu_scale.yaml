@@ -28,3 +28,59 @@ blocks:
 # runs beside the other alone: Figure 5 compares BPQL's wall-clock with conservative-BPQL's
 # (issue 4: "same machine, same run"). Each pair is queued where its last job (BPQL) was.
 together: [[conservative_bpql, bpql]]
+# What benchmarks/learning/report.py reads from the finished runs: which cells make each table
+# (by env, step budget and delay config name), Figure 3's rates and the quantile experiment.
+report:
+  seeds: 3                  # per cell (the paper's protocol has 5)
+  tables:
+    - title: "Table 1 at CPU scale: HalfCheetah-v5, uniform delays {1..5}, 100k steps"
+      slug: table1_half_cheetah
+      env: HalfCheetah-v5
+      frames: 100000
+      max_delay: 5
+      delay: uniform1-5
+      agents: &table1_with_others [conservative_bpql, bpql, conservative_sac, normal_sac,
+                                   freeze_bpql, delayed_sac_normal, delayed_sac_conservative,
+                                   state_augmentation_mlp]
+      experiments: [bench_table1_half_cheetah, bench_reference_half_cheetah,
+                    bench_other_agents_half_cheetah]
+    - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..5}, 30k steps"
+      slug: table1_inverted_pendulum_d5
+      env: InvertedPendulum-v5
+      frames: 30000
+      max_delay: 5
+      delay: uniform1-5
+      agents: *table1_with_others
+      experiments: [bench_table1_inverted_pendulum delay.high=5, bench_reference_inverted_pendulum,
+                    bench_other_agents_inverted_pendulum]
+    - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..10}, 30k steps"
+      slug: table1_inverted_pendulum_d10
+      env: InvertedPendulum-v5
+      frames: 30000
+      max_delay: 10
+      delay: uniform1-10
+      agents: &table1 [conservative_bpql, bpql, conservative_sac, normal_sac]
+      experiments: [bench_table1_inverted_pendulum delay.high=10, bench_reference_inverted_pendulum]
+    - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..20}, 30k steps"
+      slug: table1_inverted_pendulum_d20
+      env: InvertedPendulum-v5
+      frames: 30000
+      max_delay: 20
+      delay: uniform1-20
+      agents: *table1
+      experiments: [bench_table1_inverted_pendulum delay.high=20, bench_reference_inverted_pendulum]
+  fig3:
+    env: InvertedPendulum-v5
+    frames: 30000
+    max_delay: 10
+    rates: [1.0, 3.0, 5.0, 7.0, 9.0]
+    agents: [conservative_bpql, normal_bpql]   # the conservative agent first
+    table1_delay: uniform1-10                  # Table 1's cell at the same Δmax
+    experiment: bench_fig3_inverted_pendulum
+  quantile:
+    env: InvertedPendulum-v5
+    frames: 30000
+    delay: lognormal1.0-0.75-cap30
+    process: {mu: 1.0, sigma: 0.75, cap: 30}
+    quantiles: [0.9, 0.95, 0.99]
+    experiments: [bench_quantile_cap_inverted_pendulum, bench_quantile_inverted_pendulum]

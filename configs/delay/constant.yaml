@@ -1,3 +1,6 @@
+defaults:
+  - schema_constant    # ConstantDelayConfig (torchrl_delay/training/config.py)
+  - _self_
 name: constant${.value}
 kind: constant
 value: 5

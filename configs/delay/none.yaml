@@ -1,2 +1,5 @@
+defaults:
+  - schema_none    # NoDelayConfig (torchrl_delay/training/config.py)
+  - _self_
 name: none
 kind: none

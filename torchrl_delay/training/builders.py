@@ -29,7 +29,7 @@ from torchrl_delay.agents import (
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACFamilyLoss, initialise_
-from torchrl_delay.training.config import Algorithm, delay_process, max_delay_of
+from torchrl_delay.training.config import AlgoConfig, delay_process, max_delay_of
 from torchrl_delay.transforms import DelayedObservation
 
 __all__ = [
@@ -48,7 +48,7 @@ AGED_STATE_KEY = "augmented_state_with_age"
 
 
 def make_env(
-    cfg: Mapping, algo: Algorithm, seed: int, render_mode: str | None = None,
+    cfg: Mapping, algo: AlgoConfig, seed: int, render_mode: str | None = None,
     device: torch.device | str = "cpu",
 ) -> TransformedEnv:
     """The gymnasium task, in float32, with the agent's view of the delays on top.
@@ -75,7 +75,7 @@ def make_env(
     return env
 
 
-def delay_transform(delay: Mapping, algo: Algorithm,
+def delay_transform(delay: Mapping, algo: AlgoConfig,
                     check_arrivals: bool = False) -> DelayedObservation | None:
     """The agent's view of the delays: the transform its ``algo.view`` names.
 
@@ -187,7 +187,7 @@ class Learner:
             loss.load_state_dict(state[name])
 
 
-def make_learner(cfg: Mapping, algo: Algorithm, env: EnvBase) -> Learner:
+def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
     """The actor, the acting policy and the losses of the algorithm, on the env's device."""
     hidden = list(cfg["hidden"])
     action_spec = env.full_action_spec[env.action_key]

@@ -1,18 +1,28 @@
-"""The train recipe's configuration: the agents it knows and the checks made at start.
+"""The train recipe's configuration schema: one dataclass per config group, checked where
+it is defined.
 
-A configuration is what Hydra composes from ``configs/`` (one file per algorithm,
-environment and delay process); :func:`validate` refuses a bad one before anything is
-built, with a message naming the key and the allowed values.
+:class:`TrainConfig` holds the recipe's keys with their defaults; :class:`AlgoConfig`,
+:class:`EnvConfig` and one :class:`DelayConfig` per delay kind are the schemas of the files
+in ``configs/algo``, ``configs/env`` and ``configs/delay``, which are thin instances of them
+(each names its schema in its defaults list). Importing this module registers the schemas in
+Hydra's ``ConfigStore``, so that composing ``configs/train.yaml`` types every value (Hydra
+refuses ``lr=abc`` or an unknown key naming it); ``__post_init__`` makes the checks that
+types cannot (ranges, choices, keys that must agree), and :func:`validate` runs all of it
+on a plain dict, such as a config saved with a run. Every refusal is a :class:`ConfigError`
+whose message names the key and what is allowed.
 """
 
 from __future__ import annotations
 
 import importlib.util
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_delay.delays import (
     ConstantDelay,
@@ -24,20 +34,55 @@ from torchrl_delay.delays import (
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
-__all__ = ["ADDED_KEYS", "ALGORITHMS", "DELAY_KINDS", "DELAY_PROCESSES", "Algorithm",
-           "ConfigError", "complete", "delay_process", "max_delay_of", "resolve_device",
-           "validate"]
+__all__ = ["ADDED_KEYS", "DELAY_CONFIGS", "LOSSES", "VIEWS", "AlgoConfig", "ConfigError",
+           "ConstantDelayConfig", "DelayConfig", "EnvConfig", "LogNormalDelayConfig",
+           "NoDelayConfig", "TrainConfig", "TruncatedPoissonDelayConfig", "UniformDelayConfig",
+           "complete", "delay_config", "delay_process", "max_delay_of", "resolve_device",
+           "train_config", "validate"]
 
 
 class ConfigError(ValueError):
     """A configuration value that cannot be used; the message names the key."""
 
 
-@dataclass(frozen=True)
-class Algorithm:
-    """What an agent is made of.
+def _fail(key: str, got: Any, allowed: str) -> None:
+    raise ConfigError(f"{key}: got {got!r}; allowed: {allowed}")
+
+
+def _check_int(key: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        _fail(key, value, f"an integer >= {low}")
+
+
+def _check_choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        _fail(key, value, ", ".join(allowed))
+
+
+# --- algorithm ---------------------------------------------------------------------------
+
+#: how delayed states are used (``AlgoConfig.view``)
+VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
+#: the learners (``AlgoConfig.loss``)
+LOSSES = ("sac", "bpql", "delayed_sac", "none")
+_VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
+#: the keys each view writes, which the actor and the critic may read
+VIEW_KEYS = {
+    "none": ("observation",),
+    "normal": _VARIABLE,
+    "latest": _VARIABLE,
+    "freeze": _VARIABLE,
+    "conservative": ("observation", "augmented_state", "true_observation"),
+    "constant": ("observation", "augmented_state", "true_observation"),
+}
+
+
+@dataclass
+class AlgoConfig:
+    """What an agent is made of (the schema of ``configs/algo/*.yaml``).
 
     Attributes:
+        name: the agent's name (run folders are named after it).
         view: how delayed states are used: ``"none"`` (no delay at all), ``"normal"``
             (Definition 1: in generation order, one new state a step), ``"latest"`` (the
             newest arrived state), ``"freeze"`` (Appendix A.1), ``"conservative"``
@@ -53,68 +98,284 @@ class Algorithm:
             this quantile of the delay process, and a late state reuses the last one.
     """
 
-    view: str
-    loss: str
-    actor_key: str
-    critic_key: str
+    name: str = MISSING
+    view: str = MISSING
+    loss: str = MISSING
+    actor_key: str = MISSING
+    critic_key: str = MISSING
     freeze_length: int | None = None
     max_delay_quantile: float | None = None
 
+    def __post_init__(self) -> None:
+        _check_choice("algo.view", self.view, VIEWS)
+        _check_choice("algo.loss", self.loss, LOSSES)
+        keys = VIEW_KEYS[self.view]
+        for key in ("actor_key", "critic_key"):
+            if getattr(self, key) not in keys:
+                _fail(f"algo.{key}", getattr(self, key),
+                      f"{', '.join(keys)} (what view {self.view!r} writes)")
+        if self.actor_key == "true_observation":
+            _fail("algo.actor_key", "true_observation",
+                  "a key the agent observes (not the true state)")
+        if self.loss == "delayed_sac" and (self.actor_key != "augmented_state"
+                                           or self.view not in ("normal", "conservative")):
+            _fail("algo.loss", "delayed_sac", "with view normal or conservative and actor_key "
+                  "augmented_state (the policy rolls the model over x_t's actions)")
+        if self.view == "freeze":
+            _check_int("algo.freeze_length", self.freeze_length, 0)
+        elif self.freeze_length is not None:
+            _fail("algo.freeze_length", self.freeze_length, "null unless algo.view is freeze")
+        quantile = self.max_delay_quantile
+        if quantile is not None:
+            if self.view != "conservative":
+                _fail("algo.max_delay_quantile", quantile,
+                      "null unless algo.view is conservative")
+            if not 0 < quantile < 1:
+                _fail("algo.max_delay_quantile", quantile, "a number in (0, 1), or null")
 
-#: The agents of the paper, as ``configs/algo/*.yaml`` define them (for reference and tests).
-ALGORITHMS: dict[str, Algorithm] = {
-    "sac": Algorithm("none", "sac", "observation", "observation"),
-    "normal_sac": Algorithm("normal", "sac", "observation", "observation"),
-    "conservative_sac": Algorithm("conservative", "sac", "augmented_state", "augmented_state"),
-    "bpql": Algorithm("constant", "bpql", "augmented_state", "true_observation"),
-    "conservative_bpql": Algorithm("conservative", "bpql", "augmented_state", "true_observation"),
-    "random": Algorithm("none", "none", "observation", "observation"),
-    "freeze_bpql": Algorithm("freeze", "bpql", "augmented_state_with_age", "true_observation",
-                             freeze_length=3),
-    "state_augmentation_mlp": Algorithm("latest", "bpql", "augmented_state_with_age",
-                                        "true_observation"),
-    "normal_bpql": Algorithm("normal", "bpql", "augmented_state_with_age", "true_observation"),
-    "delayed_sac_normal": Algorithm("normal", "delayed_sac", "augmented_state",
-                                    "true_observation"),
-    "delayed_sac_conservative": Algorithm("conservative", "delayed_sac", "augmented_state",
-                                          "true_observation"),
-    "conservative_bpql_quantile": Algorithm("conservative", "bpql", "augmented_state",
-                                            "true_observation", max_delay_quantile=0.95),
+
+# --- environment -------------------------------------------------------------------------
+
+ENV_IDS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Humanoid-v5",
+           "InvertedPendulum-v5", "Pendulum-v1")
+
+
+@dataclass
+class EnvConfig:
+    """A gymnasium task (the schema of ``configs/env/*.yaml``)."""
+
+    name: str = MISSING
+    id: str = MISSING
+    max_episode_steps: int = MISSING
+
+    def __post_init__(self) -> None:
+        _check_choice("env.id", self.id, ENV_IDS)
+        _check_int("env.max_episode_steps", self.max_episode_steps, 1)
+
+
+# --- delay processes ---------------------------------------------------------------------
+
+@dataclass
+class DelayConfig:
+    """A delay process (the schema of ``configs/delay/*.yaml``, one subclass per kind).
+
+    A subclass sets ``kind`` and builds its process in :meth:`process`; Δmax, the
+    conservative agent's Δ and the causal replay delay, is that process's ``max_delay``.
+    """
+
+    #: the fields that are delay bounds, in steps
+    step_fields: ClassVar[tuple[str, ...]] = ()
+    name: str = MISSING
+    kind: str = MISSING
+
+    def process(self) -> DelayProcess | None:
+        raise NotImplementedError
+
+    @property
+    def max_delay(self) -> int:
+        process = self.process()
+        return 0 if process is None else int(process.max_delay)
+
+    def __post_init__(self) -> None:
+        kind = type(self).kind
+        if self.kind != kind:
+            _fail("delay.kind", self.kind, f"{kind!r} in a {type(self).__name__} (pick another "
+                  "delay file: delay=<kind>)")
+        for key in self.step_fields:
+            value = getattr(self, key)
+            if value < 0:
+                _fail(f"delay.{key}", value, "an integer >= 0 (Δmax < 0 is not a delay)")
+        try:
+            self.process()  # the process checks the rest of its own arguments
+        except (ValueError, TypeError) as error:
+            raise ConfigError(f"delay ({self.kind}): {error}") from None
+
+
+@dataclass
+class NoDelayConfig(DelayConfig):
+    """No delay (the delay-free agents)."""
+
+    kind: str = "none"
+
+    def process(self) -> None:
+        return None
+
+
+@dataclass
+class ConstantDelayConfig(DelayConfig):
+    """Every state ``value`` steps late."""
+
+    kind: str = "constant"
+    step_fields: ClassVar[tuple[str, ...]] = ("value",)
+    value: int = MISSING
+
+    def process(self) -> ConstantDelay:
+        return ConstantDelay(self.value)
+
+
+@dataclass
+class UniformDelayConfig(DelayConfig):
+    """Uniform on {low, ..., high}; Δmax = high."""
+
+    kind: str = "uniform"
+    step_fields: ClassVar[tuple[str, ...]] = ("low", "high")
+    low: int = MISSING
+    high: int = MISSING
+
+    def __post_init__(self) -> None:
+        if 0 <= self.high < self.low:
+            _fail("delay.low", self.low, f"an integer <= delay.high ({self.high})")
+        super().__post_init__()
+
+    def process(self) -> UniformDelay:
+        return UniformDelay(self.low, self.high)
+
+
+@dataclass
+class TruncatedPoissonDelayConfig(DelayConfig):
+    """Poisson(rate) truncated to {0, ..., max_delay} (the paper's Section 4.2)."""
+
+    kind: str = "truncated_poisson"
+    step_fields: ClassVar[tuple[str, ...]] = ("max_delay",)
+    rate: float = MISSING
+    max_delay: int = MISSING  # Δmax itself (shadows the base's property)
+
+    def process(self) -> TruncatedPoissonDelay:
+        return TruncatedPoissonDelay(self.rate, self.max_delay)
+
+
+@dataclass
+class LogNormalDelayConfig(DelayConfig):
+    """Quantised log-normal delays capped at ``cap`` (long-tailed, Appendix A.2)."""
+
+    kind: str = "lognormal"
+    step_fields: ClassVar[tuple[str, ...]] = ("cap",)
+    mu: float = MISSING
+    sigma: float = MISSING
+    cap: int = MISSING
+
+    def process(self) -> LogNormalDelay:
+        return LogNormalDelay(self.mu, self.sigma, self.cap)
+
+
+#: each delay kind's schema: the one place a kind is dispatched
+DELAY_CONFIGS: dict[str, type[DelayConfig]] = {
+    schema.kind: schema for schema in (NoDelayConfig, ConstantDelayConfig, UniformDelayConfig,
+                                       TruncatedPoissonDelayConfig, LogNormalDelayConfig)
 }
-VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
-LOSSES = ("sac", "bpql", "delayed_sac", "none")
-_VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
-VIEW_KEYS = {
-    "none": ("observation",),
-    "normal": _VARIABLE,
-    "latest": _VARIABLE,
-    "freeze": _VARIABLE,
-    "conservative": ("observation", "augmented_state", "true_observation"),
-    "constant": ("observation", "augmented_state", "true_observation"),
-}
-#: each delay kind's process and the config fields it takes, in its constructor's order: the
-#: one place a delay kind is dispatched (the process then knows its own Δmax)
-DELAY_PROCESSES: dict[str, tuple[type[DelayProcess], tuple[str, ...]]] = {
-    "constant": (ConstantDelay, ("value",)),
-    "uniform": (UniformDelay, ("low", "high")),
-    "truncated_poisson": (TruncatedPoissonDelay, ("rate", "max_delay")),
-    "lognormal": (LogNormalDelay, ("mu", "sigma", "cap")),
-}
-DELAY_KINDS = ("none", *DELAY_PROCESSES)
+
+
+# --- the train recipe --------------------------------------------------------------------
+
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
 UPDATE_ORDERS = ("joint", "sequential")
-ENV_IDS = (
-    "Ant-v5",
-    "HalfCheetah-v5",
-    "Hopper-v5",
-    "Walker2d-v5",
-    "Humanoid-v5",
-    "InvertedPendulum-v5",
-    "Pendulum-v1",
-)
-
-
 DEVICES = ("cpu", "cuda", "auto")
+
+
+@dataclass
+class TrainConfig:
+    """The train recipe's keys and their defaults: the paper's Table 4 and BPQL's code.
+
+    ``configs/train.yaml`` picks the groups and the embedded default (``experiment:
+    quick``, the README's main job); ``experiment=paper`` restores the full protocol.
+    """
+
+    algo: AlgoConfig = MISSING
+    env: EnvConfig = MISSING
+    delay: Any = MISSING  # one of DELAY_CONFIGS, chosen by the delay file's schema
+    seed: int = 0
+    seeds: list[int] | None = None  # [0,1,2,...]: those seeds in one process, each its own run
+    total_frames: int = 1_000_000
+    frames_per_batch: int = 50  # BPQL's update_every: 50 steps, then 50 updates
+    init_random_frames: int = 10_000  # BPQL's start_step: uniform random actions before
+    update_after: int = 1000  # BPQL's update_after
+    utd_ratio: int = 1  # updates per collected frame
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    gamma: float = 0.99
+    lr: float = 3.0e-4
+    tau: float = 0.005  # soft update: target <- 0.995 target + 0.005 online
+    # The SAC family's learner choices, for every agent alike. BPQL's code's, not Table 4's
+    # nor TorchRL's: they measured faster (issue 15's ablation, BENCHMARKS.md). The paper's
+    # Table 4 with TorchRL's conventions: init=default alpha_init=0.2
+    # temperature_loss=log_alpha update_order=joint.
+    alpha_init: float = 1.0  # Table 4: 0.2; BPQL's code: 1 (log α = 0)
+    #: alpha: BPQL code's -α (log π + H̄) | log_alpha: TorchRL's -log α (log π + H̄)
+    temperature_loss: str = "alpha"
+    init: str = "orthogonal"  # orthogonal: BPQL code's, zero biases | default: PyTorch's
+    #: sequential: critic step, then actor and α | joint: one summed step
+    update_order: str = "sequential"
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    eval_every: int = 5000
+    eval_episodes: int = 5
+    checkpoint_every: int = 5000
+    threads: int = 1
+    device: str = "cpu"  # cpu | cuda | auto: policy, replay, losses (the simulator: CPU)
+    #: true: the conservative agent simulates and checks every arrival even where no state
+    #: can be late (Proposition 3.1 measured)
+    check_arrivals: bool = False
+    logger: str = "csv"  # csv | tensorboard | wandb | none
+    wandb_project: str = "torchrl_delay"
+    resume: bool = True
+    progress: bool = True
+    runs_root: str = "runs"
+    run_dir: str = "${runs_root}/${algo.name}/${env.name}/${delay.name}/seed${seed}"
+    #: a benchmark's bookkeeping, no effect on training: the name of a variant, and named sets
+    #: of values that an experiment's interpolations pick from (bench_sample_efficiency)
+    variant: str | None = None
+    variants: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo.view != "none" and self.delay.kind == "none":
+            _fail("delay.kind", "none", f"a delay process: algo {self.algo.name!r} is a "
+                  "delayed agent")
+        for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
+                    "eval_every", "eval_episodes", "checkpoint_every", "threads"):
+            _check_int(key, getattr(self, key), 1)
+        for key in ("init_random_frames", "update_after", "utd_ratio", "seed"):
+            _check_int(key, getattr(self, key), 0)
+        for key in ("total_frames", "eval_every", "checkpoint_every"):
+            if getattr(self, key) % self.frames_per_batch:
+                _fail(key, getattr(self, key),
+                      f"a multiple of frames_per_batch ({self.frames_per_batch})")
+        if not 0 < self.gamma <= 1:
+            _fail("gamma", self.gamma, "a number in (0, 1]")
+        if not 0 < self.tau <= 1:
+            _fail("tau", self.tau, "a number in (0, 1] (the soft update 1 - polyak)")
+        for key in ("lr", "alpha_init"):
+            if getattr(self, key) <= 0:
+                _fail(key, getattr(self, key), "a number > 0")
+        for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
+                             ("update_order", UPDATE_ORDERS), ("logger", LOGGERS)):
+            _check_choice(key, getattr(self, key), allowed)
+        resolve_device(self.device)
+        seeds = self.seeds
+        if seeds is not None and (not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds)):
+            _fail("seeds", seeds, "null (one run, seed=...) or a non-empty list of distinct "
+                  "integers >= 0 (those seeds in one process)")
+        if not self.hidden or min(self.hidden) <= 0:
+            _fail("hidden", self.hidden, "a non-empty list of positive integers")
+        package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
+        if package is not None and importlib.util.find_spec(package) is None:
+            raise ConfigError(
+                f"logger: {self.logger!r} needs the {package} package, which is not installed "
+                f"(pip install -e .[{package}]); or use logger=csv"
+            )
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` (the current CUDA device) or ``auto`` (CUDA when there is one)."""
+    _check_choice("device", name, DEVICES)
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        _fail("device", "cuda", "cpu or auto: torch sees no CUDA device here "
+              f"(torch {torch.__version__}, CUDA build: {torch.version.cuda is not None})")
+    return torch.device(name)
+
+
+# --- plain dicts (a composed config, a saved one) -----------------------------------------
+
 #: keys added to the train config after runs were saved without them, with the value that
 #: reproduces those runs (what the code did before the key existed)
 ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
@@ -126,160 +387,60 @@ def complete(cfg: Mapping) -> dict:
     return {**ADDED_KEYS, **cfg}
 
 
-def resolve_device(name: str) -> torch.device:
-    """``cpu``, ``cuda`` (the current CUDA device) or ``auto`` (CUDA when there is one)."""
-    if name not in DEVICES:
-        _fail("device", name, ", ".join(DEVICES))
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda" and not torch.cuda.is_available():
-        _fail("device", "cuda", "cpu or auto: torch sees no CUDA device here "
-              f"(torch {torch.__version__}, CUDA build: {torch.version.cuda is not None})")
-    return torch.device(name)
+def _typed(schema: type, values: Mapping, where: str) -> Any:
+    """``values`` typed and checked by ``schema``: an instance of it."""
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), values))
+    except OmegaConfBaseException as error:  # a type OmegaConf cannot convert, an unknown key
+        key = f"{where}{error.full_key}" if error.full_key else where.rstrip(".")
+        raise ConfigError(f"{key}: {error.msg.splitlines()[0]}") from None
 
 
-def _fail(key: str, got: Any, allowed: str) -> None:
-    raise ConfigError(f"{key}: got {got!r}; allowed: {allowed}")
-
-
-def _positive_int(cfg: Mapping, key: str, zero_ok: bool = False) -> int:
-    value = cfg[key]
-    low = 0 if zero_ok else 1
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        _fail(key, value, f"an integer >= {low}")
-    return value
-
-
-def _number(cfg: Mapping, key: str, allowed: str) -> float:
-    value = cfg[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        _fail(key, value, allowed)
-    return value
+def delay_config(delay: Mapping) -> DelayConfig:
+    """The :class:`DelayConfig` of a delay config's values (its ``kind`` picks the schema)."""
+    kind = delay.get("kind")
+    if kind not in DELAY_CONFIGS:
+        _fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
+    return _typed(DELAY_CONFIGS[kind], delay, "delay.")
 
 
 def delay_process(delay: Mapping) -> DelayProcess | None:
     """The :class:`~torchrl_delay.delays.DelayProcess` of a delay config (None: no delay)."""
-    if delay["kind"] == "none":
-        return None
-    process, fields = DELAY_PROCESSES[delay["kind"]]
-    return process(*(delay[field] for field in fields))
+    return delay_config(delay).process()
 
 
 def max_delay_of(delay: Mapping) -> int:
     """Δmax of a delay config (the conservative agent's Δ, and the causal replay delay): the
     process's own maximum."""
-    process = delay_process(delay)
-    return 0 if process is None else int(process.max_delay)
+    return delay_config(delay).max_delay
 
 
-def _validate_delay(delay: Mapping) -> None:
-    kind = delay.get("kind")
-    if kind not in DELAY_KINDS:
-        _fail("delay.kind", kind, ", ".join(DELAY_KINDS))
-    for field in DELAY_PROCESSES.get(kind, (None, ()))[1]:
-        if field not in delay:
-            raise ConfigError(f"delay.{field}: missing for delay.kind={kind!r}")
-    for field in ("value", "low", "high", "max_delay", "cap"):
-        if field in delay and (not isinstance(delay[field], int) or delay[field] < 0):
-            _fail(f"delay.{field}", delay[field], "an integer >= 0 (Δmax < 0 is not a delay)")
-    if kind == "uniform" and delay["low"] > delay["high"]:
-        _fail("delay.low", delay["low"], f"an integer <= delay.high ({delay['high']})")
+def train_config(cfg: Mapping) -> TrainConfig:
+    """A train config's values as a checked :class:`TrainConfig` (its delay's ``kind`` picks
+    the delay schema)."""
+    delay = cfg.get("delay")
+    kind = delay.get("kind") if isinstance(delay, Mapping) else None
+    if kind not in DELAY_CONFIGS:
+        _fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
+    schema = OmegaConf.structured(TrainConfig)
+    schema.delay = OmegaConf.structured(DELAY_CONFIGS[kind])
     try:
-        delay_process(delay)  # the process checks the rest of its own arguments
-    except (ValueError, TypeError) as error:
-        raise ConfigError(f"delay ({kind}): {error}") from None
+        return OmegaConf.to_object(OmegaConf.merge(schema, cfg))
+    except OmegaConfBaseException as error:  # a type OmegaConf cannot convert, an unknown key
+        raise ConfigError(f"{error.full_key}: {error.msg.splitlines()[0]}") from None
 
 
-def _algorithm(algo: Mapping) -> Algorithm:
-    for field in ("name", "view", "loss", "actor_key", "critic_key"):
-        if field not in algo:
-            raise ConfigError(f"algo.{field}: missing (see configs/algo/*.yaml)")
-    if algo["view"] not in VIEWS:
-        _fail("algo.view", algo["view"], ", ".join(VIEWS))
-    if algo["loss"] not in LOSSES:
-        _fail("algo.loss", algo["loss"], ", ".join(LOSSES))
-    keys = VIEW_KEYS[algo["view"]]
-    for field in ("actor_key", "critic_key"):
-        if algo[field] not in keys:
-            _fail(f"algo.{field}", algo[field], f"{', '.join(keys)} (what view {algo['view']!r} "
-                  "writes)")
-    if algo["actor_key"] == "true_observation":
-        _fail("algo.actor_key", "true_observation", "a key the agent observes (not the true state)")
-    if algo["loss"] == "delayed_sac" and (algo["actor_key"] != "augmented_state"
-                                          or algo["view"] not in ("normal", "conservative")):
-        _fail("algo.loss", "delayed_sac", "with view normal or conservative and actor_key "
-              "augmented_state (the policy rolls the model over x_t's actions)")
-    freeze_length = algo.get("freeze_length")
-    if algo["view"] == "freeze":
-        if isinstance(freeze_length, bool) or not isinstance(freeze_length, int) \
-                or freeze_length < 0:
-            _fail("algo.freeze_length", freeze_length, "an integer >= 0 (view freeze)")
-    elif freeze_length is not None:
-        _fail("algo.freeze_length", freeze_length, "null unless algo.view is freeze")
-    quantile = algo.get("max_delay_quantile")
-    if quantile is not None:
-        if algo["view"] != "conservative":
-            _fail("algo.max_delay_quantile", quantile, "null unless algo.view is conservative")
-        if isinstance(quantile, bool) or not isinstance(quantile, int | float) \
-                or not 0 < quantile < 1:
-            _fail("algo.max_delay_quantile", quantile, "a number in (0, 1), or null")
-    return Algorithm(algo["view"], algo["loss"], algo["actor_key"], algo["critic_key"],
-                     freeze_length, quantile)
+def validate(cfg: Mapping) -> AlgoConfig:
+    """Checks a composed (or saved) train config; returns its :class:`AlgoConfig`."""
+    return train_config(cfg).algo
 
 
-def validate(cfg: Mapping) -> Algorithm:
-    """Checks a composed train config; returns its :class:`Algorithm`."""
-    algo = cfg["algo"]["name"]
-    spec = _algorithm(cfg["algo"])
-    env_id = cfg["env"]["id"]
-    if env_id not in ENV_IDS:
-        _fail("env.id", env_id, ", ".join(ENV_IDS))
-    _validate_delay(cfg["delay"])
-    if spec.view != "none" and cfg["delay"]["kind"] == "none":
-        _fail("delay.kind", "none", f"a delay process: algo {algo!r} is a delayed agent")
-    for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
-                "eval_every", "eval_episodes", "checkpoint_every", "threads"):
-        _positive_int(cfg, key)
-    for key in ("init_random_frames", "update_after", "utd_ratio"):
-        _positive_int(cfg, key, zero_ok=True)
-    batch = cfg["frames_per_batch"]
-    for key in ("total_frames", "eval_every", "checkpoint_every"):
-        if cfg[key] % batch:
-            _fail(key, cfg[key], f"a multiple of frames_per_batch ({batch})")
-    if not 0 < _number(cfg, "gamma", "a number in (0, 1]") <= 1:
-        _fail("gamma", cfg["gamma"], "a number in (0, 1]")
-    if not 0 < _number(cfg, "tau", "a number in (0, 1]") <= 1:
-        _fail("tau", cfg["tau"], "a number in (0, 1] (the soft update 1 - polyak)")
-    for key in ("lr", "alpha_init"):
-        if _number(cfg, key, "a number > 0") <= 0:
-            _fail(key, cfg[key], "a number > 0")
-    for key, default in (("resume", True), ("progress", True), ("check_arrivals", False)):
-        if not isinstance(cfg.get(key, default), bool):
-            _fail(key, cfg[key], "true or false")
-    for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
-                         ("update_order", UPDATE_ORDERS)):
-        if cfg[key] not in allowed:
-            _fail(key, cfg[key], ", ".join(allowed))
-    resolve_device(cfg["device"])
-    seed = cfg["seed"]
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        _fail("seed", seed, "an integer >= 0")
-    seeds = cfg.get("seeds")
-    if seeds is not None and (
-            not isinstance(seeds, list | tuple) or not seeds
-            or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
-            or len(set(seeds)) != len(seeds)):
-        _fail("seeds", seeds, "null (one run, seed=...) or a non-empty list of distinct "
-              "integers >= 0 (those seeds in one process)")
-    hidden = list(cfg["hidden"])
-    if not hidden or any(not isinstance(w, int) or w <= 0 for w in hidden):
-        _fail("hidden", hidden, "a non-empty list of positive integers")
-    if cfg["logger"] not in LOGGERS:
-        _fail("logger", cfg["logger"], ", ".join(LOGGERS))
-    package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(cfg["logger"])
-    if package is not None and importlib.util.find_spec(package) is None:
-        raise ConfigError(
-            f"logger: {cfg['logger']!r} needs the {package} package, which is not installed "
-            f"(pip install -e .[{package}]); or use logger=csv"
-        )
-    return spec
+def _register(store: ConfigStore) -> None:
+    store.store(name="train_schema", node=TrainConfig)
+    store.store(group="algo", name="schema", node=AlgoConfig)
+    store.store(group="env", name="schema", node=EnvConfig)
+    for kind, schema in DELAY_CONFIGS.items():
+        store.store(group="delay", name=f"schema_{kind}", node=schema)
+
+
+_register(ConfigStore.instance())
