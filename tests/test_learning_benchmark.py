@@ -39,7 +39,7 @@ def test_suite_runs_seed_by_seed_within_a_block_and_every_config_is_valid():
     assert jobs[12].env_id == "InvertedPendulum-v5"
     # HalfCheetah's seed 2 comes later, in the block that names the whole experiment
     assert [job.seed for job in jobs if job.env_id == "HalfCheetah-v5"][12:18] == [2] * 6
-    assert len(jobs) == 18 + 42 + 30 + 12 + 12 + 12
+    assert len(jobs) == 18 + 42 + 30 + 12 + 12 + 12 + 6 + 3 + 3
     for job in jobs[:: len(jobs) // 8]:
         from omegaconf import OmegaConf
 
@@ -468,7 +468,7 @@ def test_other_agents_are_read_against_the_paper_and_freeze_counts_its_frozen_st
     agents = found["others"]["agents"]
     assert agents["delayed_sac_normal"]["final"] == pytest.approx((970.0, 28.284), abs=1e-3)
     assert agents["delayed_sac_normal"]["against_paper"] is R.INDISTINGUISHABLE
-    assert agents["delayed_sac_normal"]["paper_view_unknown"]
+    assert agents["delayed_sac_normal"]["quoted_as"] == "delayed_sac"
     assert agents["state_augmentation_mlp"]["against_paper"] is R.ABOVE  # the paper's 283.1
     assert agents["freeze_bpql"]["frozen_fraction"] == pytest.approx((0.1 + 0.2) / 2)
     assert found["others"]["against_conservative_bpql"] == {}  # no BPQL row yet

@@ -11,6 +11,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
 
 from torchrl_delay._torchrl import (
+    UniformStartSliceSampler,
     draws_like_random_sampler,
     random_indices,
     render,
@@ -50,3 +51,22 @@ def test_render_reaches_the_gymnasium_env_under_the_torchrl_wrappers():
     env.reset()
     with pytest.raises(AttributeError, match="Unexpected mode: None"):  # MuJoCo's own answer
         render(env)  # to an env made without a render_mode: the call reached it
+
+
+def test_the_slice_sampler_hook_takes_the_drawn_trajectories():
+    """``SliceSampler._sample_slices(..., traj_idx)`` samples slices of the trajectories it is
+    given: with every draw on the 2-step episode, every slice starts there."""
+    done = torch.zeros(20, 1, dtype=torch.bool)
+    done[[1, 19]] = True
+    sampler = UniformStartSliceSampler(slice_len=3, end_key=("next", "done"),
+                                       strict_length=False, span=(False, True),
+                                       output_layout="batch_time")
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100), sampler=sampler,
+                                    batch_size=3 * 500)
+    buffer.extend(TensorDict({"step": torch.arange(20), ("next", "done"): done}, [20]))
+    original = sampler._sample_slices
+    sampler._sample_slices = lambda lengths, *args, traj_idx=None, **kwargs: original(
+        lengths, *args, traj_idx=torch.zeros(500, dtype=torch.long), **kwargs)
+    batch = buffer.sample()
+    assert batch.shape == (500, 3) and set(batch["step"][:, 0].tolist()) <= {0, 1}
+    assert not batch["collector", "mask"].all()  # the 2-step episode cuts 3-step slices

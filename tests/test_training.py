@@ -281,7 +281,8 @@ GROUPS = ("algo", "env", "delay")
 @pytest.mark.parametrize("group", GROUPS)
 def test_every_group_file_is_an_instance_of_its_schema(group, tmp_path):
     for path in sorted((ROOT / "configs" / group).glob("*.yaml")):
-        agent = ["algo=sac"] if (group, path.stem) == ("delay", "none") else []
+        agent = {("delay", "none"): ["algo=sac"],  # a delay-free agent
+                 ("algo", "dcac"): ["delay.low=1"]}.get((group, path.stem), [])  # delays >= 1
         cfg = _cfg(f"{group}={path.stem}", f"run_dir={tmp_path}", *agent)
         algo = validate(cfg)
         assert isinstance(algo, AlgoConfig) and algo.name == cfg["algo"]["name"]

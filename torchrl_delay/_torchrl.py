@@ -12,10 +12,36 @@ from collections.abc import Sequence
 import torch
 from tensordict.utils import NestedKey
 from torchrl.data import ReplayBuffer
-from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.data.replay_buffers.samplers import RandomSampler, SliceSampler
 from torchrl.envs import EnvBase
 
-__all__ = ["draws_like_random_sampler", "random_indices", "render", "storage_leaves"]
+__all__ = ["UniformStartSliceSampler", "draws_like_random_sampler", "random_indices", "render",
+           "storage_leaves"]
+
+
+class UniformStartSliceSampler(SliceSampler):
+    """TorchRL's ``SliceSampler`` with every stored transition equally likely as a start.
+
+    ``SliceSampler`` draws a trajectory uniformly, then a start in it: a 5-step episode
+    weighs as much as a 1000-step one, so on InvertedPendulum, whose early episodes fall in
+    a few steps, most slices would come from failures. DC/AC's replay draws sub-trajectory
+    starts uniformly. This draws the trajectory in proportion to its length, and
+    ``SliceSampler`` then draws the start uniformly within it (with ``span=(False, True)``
+    every stored step can start a slice), which together is a uniform start. TorchRL's
+    own way, ``PrioritizedSliceSampler`` at ``alpha=0``, needs its C++ sum tree, which the
+    CPU wheel of torchrl 0.15 lacks (``RuntimeError: SumSegmentTreeFp32 is not available``).
+
+    Private hook: ``SliceSampler._sample_slices(..., traj_idx)``, which takes the drawn
+    trajectories and samples the rest (``tests/test_torchrl_private.py``).
+    """
+
+    def _sample_slices(self, lengths, start_idx, stop_idx, seq_length, num_slices,
+                       storage_length, traj_idx=None, *, storage):
+        if traj_idx is None:
+            traj_idx = torch.multinomial(lengths.to(torch.float), num_slices, replacement=True,
+                                         generator=self._rng)
+        return super()._sample_slices(lengths, start_idx, stop_idx, seq_length, num_slices,
+                                      storage_length, traj_idx, storage=storage)
 
 
 def draws_like_random_sampler(buffer: ReplayBuffer) -> bool:

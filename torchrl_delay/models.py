@@ -23,7 +23,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from torchrl_delay.objectives._fast import ConcatInputs, TanhGaussian
 
-__all__ = ["FastTanhActor", "LocScale", "make_actor", "make_qvalue"]
+__all__ = ["FastTanhActor", "LocScale", "make_actor", "make_qvalue", "make_value"]
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
@@ -87,6 +87,13 @@ def make_qvalue(
         in_keys=[*state_keys, action_key],
         out_keys=["state_action_value"],
     )
+
+
+def make_value(state_key: NestedKey, in_features: int,
+               hidden: Sequence[int] = (256, 256)) -> ValueOperator:
+    """V(x) over ``state_key`` (DC/AC's state-value critic), writing ``state_value``."""
+    return ValueOperator(ConcatInputs(_mlp(in_features, 1, hidden)), in_keys=[state_key],
+                         out_keys=["state_value"])
 
 
 class FastTanhActor(TensorDictModuleBase):

@@ -8,6 +8,7 @@ read from the suite file's ``report`` section (``configs/benchmark/cpu_scale.yam
 
 from __future__ import annotations
 
+import itertools
 import json
 import statistics
 from dataclasses import dataclass
@@ -25,25 +26,26 @@ PAPER = {
     ("HalfCheetah-v5", 5): {"random": (-285.01, None), "sac": (8608.4, None),
                             "normal_sac": (-279.5, None), "conservative_bpql": (5583.9, 0.68),
                             "bpql": (5212.7, 0.62), "delayed_sac": (4569.4, None),
-                            "state_augmentation_mlp": (2442.1, None)},
+                            "state_augmentation_mlp": (2442.1, None), "dcac": (2561.8, None)},
     ("InvertedPendulum-v5", 5): {"random": (5.6, None), "sac": (964.3, None),
                                  "normal_sac": (32.2, None),
                                  "conservative_bpql": (958.8, 0.99), "bpql": (955.9, 1.00),
                                  "delayed_sac": (964.2, None),
-                                 "state_augmentation_mlp": (283.1, None)},
+                                 "state_augmentation_mlp": (283.1, None), "dcac": (854.7, None)},
     ("InvertedPendulum-v5", 10): {"normal_sac": (31.3, None), "conservative_bpql": (936.9, 0.98),
                                   "bpql": (934.7, 0.97), "delayed_sac": (947.6, None),
-                                  "state_augmentation_mlp": (58.7, None)},
+                                  "state_augmentation_mlp": (58.7, None), "dcac": (4.9, None)},
     ("InvertedPendulum-v5", 20): {"normal_sac": (24.3, None), "conservative_bpql": (566.9, 0.58),
                                   "bpql": (608.7, 0.58), "delayed_sac": (933.5, None),
-                                  "state_augmentation_mlp": (24.3, None)},
+                                  "state_augmentation_mlp": (24.3, None), "dcac": (4.1, None)},
 }
 #: our agents whose paper figure is another name's: the paper does not say which view its
 #: delayed-SAC used, so its figure is quoted against both
-PAPER_NAME = {"delayed_sac_normal": "delayed_sac", "delayed_sac_conservative": "delayed_sac"}
-#: issue 6's agents, read against the paper and against conservative-BPQL
+PAPER_NAME = {"delayed_sac_normal": "delayed_sac", "delayed_sac_conservative": "delayed_sac",
+              "dcac_rlrd": "dcac"}
+#: issue 6's and 18's agents, read against the paper and against conservative-BPQL
 OTHERS = ("freeze_bpql", "delayed_sac_normal", "delayed_sac_conservative",
-          "state_augmentation_mlp")
+          "state_augmentation_mlp", "dcac", "dcac_rlrd")
 #: episode lengths under the zero action (benchmarks/noop_episodes.py, committed)
 NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
 #: how many seed stds apart two means must lie to be told apart (the report's one rule)
@@ -270,7 +272,7 @@ def other_agent_findings(rows: list[dict], cells: dict, table: Table) -> dict[st
         found = {"final": row["final"], "auc": row["auc"], "seeds": len(row["seeds"]),
                  "paper_final": row["paper_final"],
                  "against_paper": against_value(row["final"], row["paper_final"]),
-                 "paper_view_unknown": algo in PAPER_NAME}
+                 "quoted_as": PAPER_NAME.get(algo)}  # the paper's agent whose figure is quoted
         if algo == "freeze_bpql":
             cell = cells[(table.env, algo, table.delay, table.frames)]
             found["frozen_fraction"] = statistics.mean(
@@ -286,6 +288,26 @@ def other_agent_findings(rows: list[dict], cells: dict, table: Table) -> dict[st
     return {"agents": agents, "conservative_bpql_auc": None if cbpql is None else cbpql["auc"],
             "conservative_bpql_seeds": 0 if cbpql is None else len(cbpql["seeds"]),
             "against_conservative_bpql": against_cbpql}
+
+
+def across_delays(cells: dict, tables: list[Table], algo: str) -> dict[str, Any]:
+    """One agent's final return per Δmax on each env, and each Δmax against the next smaller
+    (the paper: DC/AC's effectiveness deteriorates substantially as Δmax grows)."""
+    found: dict[str, Any] = {}
+    for env in sorted({t.env for t in tables}):
+        points = []
+        for table in sorted((t for t in tables if t.env == env and algo in t.agents),
+                            key=lambda t: t.max_delay):
+            cell = cells.get((env, algo, table.delay, table.frames))
+            if cell is not None:
+                points.append({"max_delay": table.max_delay, "final": cell.final(),
+                               "seeds": len(cell.seeds)})
+        for smaller, larger in itertools.pairwise(points):
+            larger["against_smaller"] = compare(larger["final"], larger["seeds"],
+                                                smaller["final"], smaller["seeds"])
+        if points:
+            found[env] = points
+    return found
 
 
 # --- Figure 3 -------------------------------------------------------------------------------

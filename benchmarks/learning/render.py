@@ -17,6 +17,7 @@ LABELS = {
     "delayed_sac_normal": "delayed-SAC (normal view)",
     "delayed_sac_conservative": "delayed-SAC (conservative view)",
     "state_augmentation_mlp": "state augmentation-MLP", "normal_bpql": "normal-BPQL",
+    "dcac": "DC/AC", "dcac_rlrd": "DC/AC (its code's target)",
 }
 #: a relation of one mean to another, in words
 RELATION = {Relation.ABOVE: "above", Relation.BELOW: "below",
@@ -178,8 +179,10 @@ def other_agents(found: dict[str, Any], table: Table) -> list[str]:
         if agent["against_paper"] is not None:
             text += (f"; {AGAINST_VALUE[agent['against_paper']]} the paper's "
                      f"{agent['paper_final']:.1f} at 1M steps")
-            if agent["paper_view_unknown"]:
+            if agent["quoted_as"] == "delayed_sac":
                 text += " (the paper does not say which view its delayed-SAC used)"
+            elif agent["quoted_as"] is not None:
+                text += f" (the paper's {label(agent['quoted_as'])}, the authors' code)"
         if "frozen_fraction" in agent:
             text += (f"; frozen (no-op) for {agent['frozen_fraction']:.0%} of its steps on "
                      "average, which replay excludes")
@@ -201,6 +204,21 @@ def other_agents(found: dict[str, Any], table: Table) -> list[str]:
                    "`configs/algo/state_augmentation_mlp.yaml`). The paper does not give "
                    "its variant's settings, so we cannot say which difference accounts "
                    "for the gap.")
+    return out
+
+
+def across_delays(found: dict[str, Any], algo: str) -> list[str]:
+    """An agent's final return as Δmax grows, each Δmax against the next smaller."""
+    out = []
+    for env, points in found.items():
+        if len(points) < 2:
+            continue
+        parts = [f"Δmax {p['max_delay']}: {pm(p['final'], p['seeds'])}"
+                 + ("" if "against_smaller" not in p else
+                    f" ({RELATION[p['against_smaller']['relation']]} the Δmax "
+                    f"{points[i - 1]['max_delay']} return)") for i, p in enumerate(points)]
+        out.append(f"- **{label(algo)} as Δmax grows** ({env}; the paper: it deteriorates "
+                   f"substantially): " + "; ".join(parts) + ".")
     return out
 
 

@@ -100,6 +100,7 @@ def compute(suite: str) -> tuple[dict, dict, list]:
         "tables": {t.slug: findings.table_findings(t, cells, spec["seeds"]) for t in tables},
         "fig3": findings.fig3_findings(cells, spec["fig3"]),
         "quantile": findings.quantile_findings(cells, spec["quantile"]),
+        "dcac_across_delays": findings.across_delays(cells, tables, "dcac"),
         "wall_clock": findings.wall_clock_findings(cells, tables),
         "cost": findings.cost_findings(cells),
         "remaining": findings.remaining_findings(findings.missing_jobs(suite, results_root),
@@ -156,6 +157,9 @@ def main() -> int:
     for table in findings.tables_of(spec):
         lines += render.table(table, found["tables"][table.slug], spec["seeds"])
         plot_table(table, cells, plots / f"{table.slug}.png")
+    across = render.across_delays(found["dcac_across_delays"], "dcac")
+    if across:
+        lines += ["### Across Δmax", "", *across, ""]
     lines += render.fig3(found["fig3"], spec["fig3"])
     plot_fig3(found["fig3"], spec["fig3"], plots / "fig3.png")
     lines += [*render.quantile(found["quantile"], spec["quantile"]),

@@ -58,11 +58,13 @@ def initialise_(loss: LossModule, scheme: str) -> LossModule:
         return loss
     # the actor's parameters are the actor module's own (shared with the acting policy)
     orthogonal_linear_(loss.actor_network)
-    params = loss.qvalue_network_params
-    for key in _linear_keys(loss.qvalue_network):
+    # Q(s, a) critics (SAC, BPQL) or V(x) critics (DC/AC)
+    name = "qvalue_network" if hasattr(loss, "qvalue_network_params") else "value_network"
+    params = getattr(loss, f"{name}_params")
+    for key in _linear_keys(getattr(loss, name)):
         _orthogonal_stack_(params.get((*key, "weight")).data)
         bias = params.get((*key, "bias"), None)
         if bias is not None:
             bias.data.zero_()
-    loss.target_qvalue_network_params.data.update_(params.data)
+    getattr(loss, f"target_{name}_params").data.update_(params.data)
     return loss

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import torch
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import (
     CatTensors,
     Compose,
@@ -20,6 +21,7 @@ from torchrl.envs import (
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import LossModule
 
+from torchrl_delay._torchrl import UniformStartSliceSampler
 from torchrl_delay.agents import (
     conservative_agent,
     constant_delay_agent,
@@ -27,10 +29,10 @@ from torchrl_delay.agents import (
     normal_agent,
 )
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
-from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
-from torchrl_delay.objectives import BPQLLoss, DynamicsLoss, SACFamilyLoss, initialise_
+from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue, make_value
+from torchrl_delay.objectives import BPQLLoss, DCACLoss, DynamicsLoss, SACFamilyLoss, initialise_
 from torchrl_delay.training.config import AlgoConfig, delay_process, max_delay_of
-from torchrl_delay.transforms import DelayedObservation
+from torchrl_delay.transforms import ArrivedReward, DelayedObservation, DelayedStateVector
 
 __all__ = [
     "AGED_STATE_KEY",
@@ -39,6 +41,7 @@ __all__ = [
     "delay_transform",
     "make_env",
     "make_learner",
+    "make_replay_buffer",
     "seed_env",
     "transforms_of",
 ]
@@ -65,6 +68,9 @@ def make_env(
     transform = delay_transform(cfg["delay"], algo, check_arrivals=cfg.get("check_arrivals", False))
     if transform is not None:
         env.append_transform(transform)
+    if algo.loss == "dcac":  # the rewards that arrive with the states, and x_t as one vector
+        env.append_transform(ArrivedReward())
+        env.append_transform(DelayedStateVector(out_key=algo.actor_key))
     if algo.actor_key == AGED_STATE_KEY:
         # TorchRL's own transforms: the age as float, concatenated after x_t.
         env.append_transform(DTypeCastTransform(torch.long, torch.float32, in_keys=["state_age"],
@@ -89,14 +95,33 @@ def delay_transform(delay: Mapping, algo: AlgoConfig,
     process = delay_process(delay)
     if algo.view == "normal":
         return normal_agent(process)
-    if algo.view == "latest":
-        return latest_agent(process)
+    if algo.view == "latest":  # DC/AC also reads the return delivered with each state
+        return latest_agent(process, **({"info": ("warmup", "return")}
+                                        if algo.loss == "dcac" else {}))
     if algo.view == "freeze":
         return DelayedObservation(process, "freeze", max_delay=algo.freeze_length)
     if algo.max_delay_quantile is not None:  # Appendix A.2's pseudo-maximum
         return conservative_agent(process, max_delay=process.quantile(algo.max_delay_quantile),
                                   late="reuse")
     return conservative_agent(process, check_arrivals=True if check_arrivals else None)
+
+
+def make_replay_buffer(cfg: Mapping, algo: AlgoConfig, device: torch.device
+                       ) -> TensorDictReplayBuffer:
+    """Uniform transitions; for DC/AC, sub-trajectories of Δmax steps.
+
+    DC/AC's batches are (batch_size, Δmax): slices of one episode, starting at a uniformly
+    drawn stored transition and cut short (``("collector", "mask")``) where the episode, or
+    what has been stored of it, ends first."""
+    storage = LazyTensorStorage(cfg["buffer_size"], device=device)
+    if algo.loss != "dcac":
+        return TensorDictReplayBuffer(storage=storage, batch_size=cfg["batch_size"])
+    length = max(max_delay_of(cfg["delay"]), 1)
+    sampler = UniformStartSliceSampler(slice_len=length, end_key=("next", "done"),
+                                       strict_length=False, span=(False, True),
+                                       output_layout="batch_time")
+    return TensorDictReplayBuffer(storage=storage, sampler=sampler,
+                                  batch_size=cfg["batch_size"] * length)
 
 
 def seed_env(env: EnvBase, seed: int) -> None:
@@ -145,9 +170,12 @@ class Learner:
 
     def parameter_groups(self) -> list[dict]:
         """Actor, critics, temperature (and model): one Adam parameter group each."""
+        critic = getattr(self.loss, "qvalue_network_params", None)
+        if critic is None:  # DC/AC's state-value critics
+            critic = self.loss.value_network_params
         groups = [
             {"params": list(self.loss.actor_network_params.values(True, True))},
-            {"params": list(self.loss.qvalue_network_params.values(True, True))},
+            {"params": list(critic.values(True, True))},
             {"params": [self.loss.log_alpha]},
         ]
         if self.model_loss is not None:
@@ -196,12 +224,20 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
     # Delayed-SAC's actor lives on the original state; the others read what the policy reads.
     actor_key = algo.critic_key if algo.loss == "delayed_sac" else algo.actor_key
     actor = make_actor(actor_key, _features(env, actor_key), action_spec, hidden).to(device)
-    critic = make_qvalue([algo.critic_key], _features(env, algo.critic_key) + action_size,
-                         hidden).to(device)
     with torch.no_grad():  # materialise the modules' shapes on a real input
         actor(env.fake_tensordict())
     kwargs = {"alpha_init": cfg["alpha_init"], "action_spec": action_spec,
-              "temperature_loss": cfg["temperature_loss"]}
+              "temperature_loss": cfg["temperature_loss"],
+              "fixed_alpha": cfg.get("fixed_alpha", False)}
+    if algo.loss == "dcac":
+        (layout,) = [t.layout for t in transforms_of(env) if isinstance(t, DelayedStateVector)]
+        value = make_value(algo.critic_key, _features(env, algo.critic_key), hidden).to(device)
+        loss = DCACLoss(actor, value, layout, target=algo.dcac_target, gamma=cfg["gamma"],
+                        **kwargs).to(device)
+        initialise_(loss, cfg["init"])
+        return Learner(actor, FastTanhActor(actor), loss)
+    critic = make_qvalue([algo.critic_key], _features(env, algo.critic_key) + action_size,
+                         hidden).to(device)
     if algo.loss == "bpql":
         loss = BPQLLoss(actor, critic, augmented_state_key=algo.actor_key,
                         state_key=algo.critic_key, **kwargs)

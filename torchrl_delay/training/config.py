@@ -34,7 +34,8 @@ from torchrl_delay.delays import (
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
-__all__ = ["ADDED_KEYS", "DELAY_CONFIGS", "LOSSES", "VIEWS", "AlgoConfig", "ConfigError",
+__all__ = ["ADDED_KEYS", "DCAC_STATE_KEY", "DELAY_CONFIGS", "LOSSES", "VIEWS", "AlgoConfig",
+           "ConfigError",
            "ConstantDelayConfig", "DelayConfig", "EnvConfig", "LogNormalDelayConfig",
            "NoDelayConfig", "TrainConfig", "TruncatedPoissonDelayConfig", "UniformDelayConfig",
            "complete", "delay_config", "delay_process", "max_delay_of", "resolve_device",
@@ -64,13 +65,16 @@ def _check_choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
 #: how delayed states are used (``AlgoConfig.view``)
 VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
 #: the learners (``AlgoConfig.loss``)
-LOSSES = ("sac", "bpql", "delayed_sac", "none")
+LOSSES = ("sac", "bpql", "delayed_sac", "dcac", "none")
 _VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
+#: DC/AC's x_t: the latest state, the whole action buffer, the age one-hot
+DCAC_STATE_KEY = "delayed_state"
+DCAC_TARGETS = ("paper", "rlrd")
 #: the keys each view writes, which the actor and the critic may read
 VIEW_KEYS = {
     "none": ("observation",),
     "normal": _VARIABLE,
-    "latest": _VARIABLE,
+    "latest": (*_VARIABLE, DCAC_STATE_KEY),
     "freeze": _VARIABLE,
     "conservative": ("observation", "augmented_state", "true_observation"),
     "constant": ("observation", "augmented_state", "true_observation"),
@@ -89,13 +93,18 @@ class AlgoConfig:
             (s_{t-Δmax} under the random delays) or ``"constant"`` (the constant-delay MDP,
             Δ = Δmax).
         loss: ``"sac"``, ``"bpql"``, ``"delayed_sac"`` (SAC on the original state, a
-            dynamics model, and a policy acting on the predicted state) or ``"none"``.
+            dynamics model, and a policy acting on the predicted state), ``"dcac"`` (DC/AC:
+            a state-value critic on x_t and partial trajectory resampling, view
+            ``"latest"``, keys ``"delayed_state"``) or ``"none"``.
         actor_key: what the policy reads. ``"augmented_state_with_age"`` is x_t with the
             age t - u appended (the variable-length views).
         critic_key: what the critic reads (with the action).
         freeze_length: the freeze view's maximum augmented-state length, in actions.
         max_delay_quantile: the conservative view's pseudo-maximum (Appendix A.2): Δ is
             this quantile of the delay process, and a late state reuses the last one.
+        dcac_target: DC/AC's value target: ``"paper"`` (its paper's equations) or
+            ``"rlrd"`` (the recursion of the authors' code; see
+            :mod:`torchrl_delay.objectives.dcac`).
     """
 
     name: str = MISSING
@@ -105,6 +114,7 @@ class AlgoConfig:
     critic_key: str = MISSING
     freeze_length: int | None = None
     max_delay_quantile: float | None = None
+    dcac_target: str = "paper"
 
     def __post_init__(self) -> None:
         _check_choice("algo.view", self.view, VIEWS)
@@ -121,6 +131,16 @@ class AlgoConfig:
                                            or self.view not in ("normal", "conservative")):
             _fail("algo.loss", "delayed_sac", "with view normal or conservative and actor_key "
                   "augmented_state (the policy rolls the model over x_t's actions)")
+        if self.loss == "dcac" and (self.view != "latest" or self.actor_key != DCAC_STATE_KEY
+                                    or self.critic_key != DCAC_STATE_KEY):
+            _fail("algo.loss", "dcac", f"with view latest and actor_key = critic_key = "
+                  f"{DCAC_STATE_KEY} (DC/AC's x_t)")
+        if DCAC_STATE_KEY in (self.actor_key, self.critic_key) and self.loss != "dcac":
+            _fail("algo.actor_key", self.actor_key, f"a key other than {DCAC_STATE_KEY} unless "
+                  "algo.loss is dcac")
+        _check_choice("algo.dcac_target", self.dcac_target, DCAC_TARGETS)
+        if self.dcac_target != "paper" and self.loss != "dcac":
+            _fail("algo.dcac_target", self.dcac_target, "paper unless algo.loss is dcac")
         if self.view == "freeze":
             _check_int("algo.freeze_length", self.freeze_length, 0)
         elif self.freeze_length is not None:
@@ -300,6 +320,7 @@ class TrainConfig:
     # Table 4 with TorchRL's conventions: init=default alpha_init=0.2
     # temperature_loss=log_alpha update_order=joint.
     alpha_init: float = 1.0  # Table 4: 0.2; BPQL's code: 1 (log α = 0)
+    fixed_alpha: bool = False  # true: α stays alpha_init (DC/AC's code: 0.2, fixed)
     #: alpha: BPQL code's -α (log π + H̄) | log_alpha: TorchRL's -log α (log π + H̄)
     temperature_loss: str = "alpha"
     init: str = "orthogonal"  # orthogonal: BPQL code's, zero biases | default: PyTorch's
@@ -329,6 +350,10 @@ class TrainConfig:
         if self.algo.view != "none" and self.delay.kind == "none":
             _fail("delay.kind", "none", f"a delay process: algo {self.algo.name!r} is a "
                   "delayed agent")
+        if self.algo.loss == "dcac" and float(self.delay.process().pmf()[0]) > 0:
+            _fail("delay", self.delay.name, "delays of at least 1 step for algo.loss dcac: a "
+                  "state seen at no delay depends on the action DC/AC resamples, and its "
+                  "environment assumes one step of action delay (e.g. delay.low=1)")
         for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
                     "eval_every", "eval_episodes", "checkpoint_every", "threads"):
             _check_int(key, getattr(self, key), 1)
@@ -379,7 +404,7 @@ def resolve_device(name: str) -> torch.device:
 #: keys added to the train config after runs were saved without them, with the value that
 #: reproduces those runs (what the code did before the key existed)
 ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
-              "device": "cpu", "seeds": None, "check_arrivals": False}
+              "device": "cpu", "seeds": None, "check_arrivals": False, "fixed_alpha": False}
 
 
 def complete(cfg: Mapping) -> dict:

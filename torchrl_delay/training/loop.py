@@ -30,13 +30,18 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives import SoftUpdate
 
 from torchrl_delay.replay import CausalWriter
-from torchrl_delay.training.builders import make_env, make_learner, seed_env, transforms_of
+from torchrl_delay.training.builders import (
+    make_env,
+    make_learner,
+    make_replay_buffer,
+    seed_env,
+    transforms_of,
+)
 from torchrl_delay.training.checkpoint import (
     atomic_save,
     atomic_write_json,
@@ -139,10 +144,7 @@ class Run:
             self.optimizer = _adam(self.learner.parameter_groups(), lr=cfg["lr"])
             self.updater = SoftUpdate(self.loss, tau=cfg["tau"])
             keys = self.learner.in_keys
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(cfg["buffer_size"], device=self.device),
-            batch_size=cfg["batch_size"],
-        )
+        self.buffer = make_replay_buffer(cfg, self.algo, self.device)
         replay_delay = 0 if self.algo.view == "none" else max_delay_of(cfg["delay"])
         self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
         self.frames = self.updates = self.episodes = 0
@@ -224,8 +226,8 @@ class Run:
                 losses = self.learner.losses(batch)
                 self._step(losses)
             self.updater.step()
-            for key in ("loss_actor", "loss_qvalue", "alpha", "entropy", "loss_model",
-                        "model_error"):
+            for key in ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
+                        "loss_model", "model_error", "steps_used", "first_step_off_policy"):
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
         self.updates += count

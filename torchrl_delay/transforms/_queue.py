@@ -58,7 +58,8 @@ class ArrivalQueue:
     Args:
         window: ring slots (the oldest state a rule may read is window - 1 ticks old).
         history_length: how many executed actions to keep.
-        feedback: also keep each state's delay, reward and done flag (for the info entries).
+        feedback: also keep each state's delay, reward, done flag and return (the episode's
+            rewards before it), for the info entries.
         state_templates: one (B, *shape) tensor per delayed entry (sets shapes and dtypes).
         action_template, reward_template: (B, *shape) tensors for the action and the reward.
         delay: the delay process; its per-environment memory lives here.
@@ -90,6 +91,9 @@ class ArrivalQueue:
         self.rewards = ring(reward_template) if feedback else None
         self.dones = ring(None, torch.bool, False) if feedback else None
         self.delays = ring(None, torch.long) if feedback else None
+        self.returns = ring(reward_template) if feedback else None
+        #: each env's return so far: the sum of its episode's rewards up to the newest state
+        self.running_return = torch.zeros_like(reward_template) if feedback else None
         self.arrival = ring(None, torch.long, NEVER)
         self.history = torch.zeros(
             n_envs,
@@ -145,6 +149,11 @@ class ArrivalQueue:
             self.delays[index] = delays
             self.rewards[index] = reward
             self.dones[index] = done
+            if rows is None:  # a step: s_{t+1}'s return adds r_t
+                self.running_return = self.running_return + reward
+            else:  # a reset: s_0's return is 0
+                self.running_return[rows] = 0
+            self.returns[index] = self.running_return if rows is None else 0
 
     def push_action(self, executed: torch.Tensor) -> None:
         """Appends the action executed at this tick to the history (a fresh tensor)."""
@@ -206,12 +215,12 @@ class ArrivalQueue:
 
     def used_values(self, decision: RuleStep) -> list[torch.Tensor]:
         """Each ring's entry for the used state: the delayed entries, then (if kept) its delay,
-        reward and done flag. Reused copies where the rule reused a state (the ring slot may
+        reward, done flag and return. Reused copies where the rule reused a state (the ring slot may
         have been overwritten since), zeros (False) where nothing is usable."""
         rings = (
             self.states
             if not self.feedback
-            else [*self.states, self.delays, self.rewards, self.dones]
+            else [*self.states, self.delays, self.rewards, self.dones, self.returns]
         )
         if decision.reused is not None and len(self.last_used) != len(rings):
             self.last_used = [torch.zeros_like(r[0]) for r in rings]

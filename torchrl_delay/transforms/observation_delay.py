@@ -20,7 +20,9 @@ on time under their usual keys: the episode ends when the environment ends, and 
 causality through the replay writer. Bookkeeping entries (prefix ``"delay_"``, see
 ``info``): ``warmup`` (the policy's action was replaced), ``late_count`` (this episode),
 ``used_step`` (u, -1 if none), what arrived with the used state: ``used_delay`` (d_u),
-``reward`` (r_{u-1}) and ``done``, and ``drawn``: the delay d_t drawn for the state generated
+``reward`` (r_{u-1}), ``done`` and ``return`` (r_0 + ... + r_{u-1}, the episode's rewards up
+to s_u: what a delayed reward stream has delivered, as DC/AC's environment sends it), and
+``drawn``: the delay d_t drawn for the state generated
 at this step (instrumentation: the agent cannot know it).
 
 While nothing is usable (the conservative warm-up t < Δ, or before s_0 arrives) the policy's
@@ -67,9 +69,10 @@ from torchrl_delay.transforms.rules import (
 __all__ = ["DEFAULT_INFO", "INFO_ENTRIES", "WARMUP_ACTIONS", "DelayedObservation"]
 
 WARMUP_ACTIONS = ("noop", "random")
-INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "warmup", "late_count", "drawn")
+INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "return", "warmup", "late_count",
+                "drawn")
 DEFAULT_INFO = ("warmup",)
-_FEEDBACK_ENTRIES = ("used_delay", "reward", "done", "drawn")
+_FEEDBACK_ENTRIES = ("used_delay", "reward", "done", "return", "drawn")
 
 
 def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
@@ -104,7 +107,7 @@ class DelayedObservation(SeededTransform):
         info: which bookkeeping entries to emit, among :data:`INFO_ENTRIES`, or ``"all"``.
             Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
             be late. Each entry costs time on every step; the feedback entries (``used_delay``,
-            ``reward``, ``done``, ``drawn``) also a ring.
+            ``reward``, ``done``, ``return``, ``drawn``) also a ring.
         check_arrivals: the conservative rule only. ``None`` (default): simulate arrivals and
             check that each due state has arrived only where one can be late (the process
             can exceed Δ). ``True``: always, so that a test or a benchmark measures
@@ -281,6 +284,7 @@ class DelayedObservation(SeededTransform):
             "warmup": flag(),
             "done": flag(),
             "reward": Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device),
+            "return": Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device),
         }
         for name in self.info:
             observation_spec[self.info_keys[name]] = info[name]
@@ -447,12 +451,13 @@ class DelayedObservation(SeededTransform):
         if "late_count" in wanted:
             info["late_count"] = queue.late_count.unsqueeze(-1)
         if feedback:
-            used_delay, reward, done = feedback
+            used_delay, reward, done, returned = feedback
             drawn = queue.delays[queue.tick % queue.window].clone()
             for name, value in (
                 ("used_delay", used_delay.unsqueeze(-1)),
                 ("reward", reward),
                 ("done", done.unsqueeze(-1)),
+                ("return", returned),
                 ("drawn", drawn.unsqueeze(-1)),
             ):
                 if name in wanted:
