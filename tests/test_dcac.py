@@ -360,3 +360,24 @@ def test_dcac_trains_and_fills_its_run_folder(tmp_path):
 def test_bad_dcac_settings_fail_at_start_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
         validate(_cfg(*overrides))
+
+
+def test_the_soft_update_moves_the_target_critics(tmp_path):
+    from torchrl_delay.training.loop import Run, start_collector
+
+    cfg = _cfg("algo=dcac", "env=pendulum", "delay.low=1", "delay.high=3",
+               f"run_dir={tmp_path}", *TINY)
+    run = Run(cfg)
+    batches = iter(start_collector(run))
+    while len(run.buffer) < 60:
+        run.writer.extend(next(batches))
+    before = run.loss.target_value_network_params.clone()
+    online = run.loss.value_network_params.clone()
+    run.update(3)
+    after = run.loss.target_value_network_params
+    moved = [not torch.equal(a, b) for a, b in zip(before.values(True, True),
+                                                   after.values(True, True), strict=True)]
+    assert all(moved)
+    assert not all(torch.equal(a, b) for a, b in zip(online.values(True, True),
+                                                     run.loss.value_network_params.values(
+                                                         True, True), strict=True))

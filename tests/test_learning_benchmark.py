@@ -39,7 +39,7 @@ def test_suite_runs_seed_by_seed_within_a_block_and_every_config_is_valid():
     assert jobs[12].env_id == "InvertedPendulum-v5"
     # HalfCheetah's seed 2 comes later, in the block that names the whole experiment
     assert [job.seed for job in jobs if job.env_id == "HalfCheetah-v5"][12:18] == [2] * 6
-    assert len(jobs) == 18 + 42 + 30 + 12 + 12 + 12 + 6 + 3 + 3
+    assert len(jobs) == 18 + 42 + 30 + 12 + 12 + 12 + 6 + 3 + 3 + 12 + 6
     for job in jobs[:: len(jobs) // 8]:
         from omegaconf import OmegaConf
 

@@ -20,24 +20,28 @@ from aggregate import Cell, evaluation_returns, identical_curves, normalized_sco
 from omegaconf import OmegaConf
 from store import REPO, result_path
 
-#: The paper's Table 1 and Table 2 (1M steps, 5 seeds, -v3/-v2 tasks), for reference only:
+#: The paper's Tables 1, 2 and 3 (1M steps, 5 seeds, -v3/-v2 tasks), for reference only:
 #: (env, Δmax) -> algo -> (final return, normalized score or None).
 PAPER = {
     ("HalfCheetah-v5", 5): {"random": (-285.01, None), "sac": (8608.4, None),
                             "normal_sac": (-279.5, None), "conservative_bpql": (5583.9, 0.68),
                             "bpql": (5212.7, 0.62), "delayed_sac": (4569.4, None),
-                            "state_augmentation_mlp": (2442.1, None), "dcac": (2561.8, None)},
+                            "state_augmentation_mlp": (2442.1, None), "dcac": (2561.8, None),
+                            "conservative_vdpo": (4871.9, None)},
     ("InvertedPendulum-v5", 5): {"random": (5.6, None), "sac": (964.3, None),
                                  "normal_sac": (32.2, None),
                                  "conservative_bpql": (958.8, 0.99), "bpql": (955.9, 1.00),
                                  "delayed_sac": (964.2, None),
-                                 "state_augmentation_mlp": (283.1, None), "dcac": (854.7, None)},
+                                 "state_augmentation_mlp": (283.1, None), "dcac": (854.7, None),
+                                 "conservative_vdpo": (774.2, None)},
     ("InvertedPendulum-v5", 10): {"normal_sac": (31.3, None), "conservative_bpql": (936.9, 0.98),
                                   "bpql": (934.7, 0.97), "delayed_sac": (947.6, None),
-                                  "state_augmentation_mlp": (58.7, None), "dcac": (4.9, None)},
+                                  "state_augmentation_mlp": (58.7, None), "dcac": (4.9, None),
+                                  "conservative_vdpo": (610.9, None)},
     ("InvertedPendulum-v5", 20): {"normal_sac": (24.3, None), "conservative_bpql": (566.9, 0.58),
                                   "bpql": (608.7, 0.58), "delayed_sac": (933.5, None),
-                                  "state_augmentation_mlp": (24.3, None), "dcac": (4.1, None)},
+                                  "state_augmentation_mlp": (24.3, None), "dcac": (4.1, None),
+                                  "conservative_vdpo": (19.4, None)},
 }
 #: our agents whose paper figure is another name's: the paper does not say which view its
 #: delayed-SAC used, so its figure is quoted against both
@@ -45,7 +49,7 @@ PAPER_NAME = {"delayed_sac_normal": "delayed_sac", "delayed_sac_conservative": "
               "dcac_rlrd": "dcac"}
 #: issue 6's and 18's agents, read against the paper and against conservative-BPQL
 OTHERS = ("freeze_bpql", "delayed_sac_normal", "delayed_sac_conservative",
-          "state_augmentation_mlp", "dcac", "dcac_rlrd")
+          "state_augmentation_mlp", "dcac", "dcac_rlrd", "conservative_vdpo", "vdpo")
 #: episode lengths under the zero action (benchmarks/noop_episodes.py, committed)
 NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
 #: how many seed stds apart two means must lie to be told apart (the report's one rule)
@@ -504,16 +508,16 @@ def missing_jobs(suite: str, results_root: Path) -> list:
 def remaining_findings(jobs: list, results_root: Path) -> dict[str, Any]:
     """What the runs not done yet cost, per experiment, at the finished runs' speed.
 
-    From the committed result files alone: each job's whole budget at the median speed of
-    its (env, kind), not the local checkpoints' progress, so the report is the same on
-    every clone.
+    From the committed files alone: each job's whole budget at the median speed of its (env,
+    kind) (a kind not run yet: the SAC family's over its measured update-cost ratio), not
+    the local checkpoints' progress, so the report is the same on every clone.
     """
-    from sweep import DEFAULT_RATE, measured_rates
+    from sweep import measured_rates, single_rate
 
     rates = measured_rates(results_root)
     per_experiment: dict[str, list[float]] = {}
     for job in jobs:
-        rate = rates.get((job.env_id, job.kind), DEFAULT_RATE[job.kind])
+        rate = single_rate(job.env_id, job.kind, rates)
         per_experiment.setdefault(job.experiment, []).append(job.frames / rate / 3600)
     return {"core_hours": sum(sum(hours) for hours in per_experiment.values()),
             "experiments": {name: {"runs": len(hours), "core_hours": sum(hours)}

@@ -18,6 +18,7 @@ LABELS = {
     "delayed_sac_conservative": "delayed-SAC (conservative view)",
     "state_augmentation_mlp": "state augmentation-MLP", "normal_bpql": "normal-BPQL",
     "dcac": "DC/AC", "dcac_rlrd": "DC/AC (its code's target)",
+    "conservative_vdpo": "conservative-VDPO (random)", "vdpo": "VDPO (constant Δmax)",
 }
 #: a relation of one mean to another, in words
 RELATION = {Relation.ABOVE: "above", Relation.BELOW: "below",

@@ -58,6 +58,35 @@ CONFIGS = REPO / "configs"
 DEFAULT_RATE = {"learning": 35.0, "random": 1500.0}
 #: aggregate steps/s of K seeds in one process against K processes on the same core
 STACK_SPEEDUPS = REPO / "benchmarks" / "results" / "train_throughput_seeds.json"
+#: each agent's update cost against BPQL's, side by side (benchmarks/update_cost.py)
+UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
+#: losses whose update costs another order than the SAC family's: a kind of their own
+OWN_KINDS = ("dcac", "vdpo")
+
+
+def job_kind(loss: str) -> str:
+    """``"random"``, ``"learning"`` (the SAC family) or a loss of :data:`OWN_KINDS`."""
+    return "random" if loss == "none" else loss if loss in OWN_KINDS else "learning"
+
+
+def update_cost_ratio(kind: str, path: Path = UPDATE_COSTS) -> float:
+    """How many times a SAC-family update one update of ``kind`` costs, as measured; 1 for
+    the SAC family, or where nothing is measured."""
+    if kind in ("learning", "random") or not path.exists():
+        return 1.0
+    rows = [r for r in json.loads(path.read_text())["rows"] if r["loss"] == kind]
+    return statistics.median(r["ratio_to_bpql"] for r in rows) if rows else 1.0
+
+
+def single_rate(env_id: str, kind: str, rates: dict[tuple[str, str, int], float]) -> float:
+    """Steps/s of one seed of ``kind`` on ``env_id``: measured where a run has finished, else
+    the SAC family's measured (or assumed) rate over the measured update-cost ratio."""
+    measured = rates.get((env_id, kind, 1))
+    if measured is not None:
+        return measured
+    if kind == "random":
+        return DEFAULT_RATE["random"]
+    return rates.get((env_id, "learning", 1), DEFAULT_RATE["learning"]) / update_cost_ratio(kind)
 
 
 @dataclass
@@ -68,7 +97,7 @@ class Job:
     runs_root: Path
     frames: int
     env_id: str
-    kind: str  # "learning" or "random"
+    kind: str  # "random", "learning" (the SAC family) or a loss of OWN_KINDS
     seed: int
     #: names of the jobs this one starts together with, one per core (the suite's ``together``)
     together: tuple[str, ...] = ()
@@ -108,7 +137,7 @@ def make_job(experiment: str, overrides: list[str]) -> Job:
     return Job(
         experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
         runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames), env_id=cfg.env.id,
-        kind="random" if cfg.algo.loss == "none" else "learning", seed=int(cfg.seed),
+        kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
         hidden=tuple(int(h) for h in cfg.hidden),
     )
 
@@ -225,7 +254,7 @@ def measured_rates(results_root: Path) -> dict[tuple[str, str, int], float]:
     rates: dict[tuple[str, str, int], list[float]] = {}
     for record in load_results(results_root):
         summary = record["summary"]
-        kind = "random" if record["config"]["algo"]["loss"] == "none" else "learning"
+        kind = job_kind(record["config"]["algo"]["loss"])
         stacked = len(summary.get("process_seeds") or [0])
         if summary["wall_clock_s"] > 0:
             rates.setdefault((summary["env"], kind, stacked), []).append(
@@ -263,8 +292,8 @@ def estimate_s(job: Job, rates: dict[tuple[str, str, int], float], stacked: int 
     the single-seed rate over :func:`stack_speedup`)."""
     rate = rates.get((job.env_id, job.kind, stacked))
     if rate is None:
-        single = rates.get((job.env_id, job.kind, 1), DEFAULT_RATE[job.kind])
-        rate = single * stack_speedup(stacked, job.hidden) / stacked
+        rate = single_rate(job.env_id, job.kind, rates) * stack_speedup(stacked, job.hidden) \
+            / stacked
     left = max(job.frames - frames_done(job), 0)
     return 1.1 * left / rate + 30.0  # 10 % and half a minute of margin
 

@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: bpql
 view: constant        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # sac | bpql | delayed_sac | dcac | none
+loss: bpql        # sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation

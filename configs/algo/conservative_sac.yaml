@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: conservative_sac
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: sac        # sac | bpql | delayed_sac | dcac | none
+loss: sac        # sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: augmented_state

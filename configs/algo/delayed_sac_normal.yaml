@@ -5,6 +5,6 @@ defaults:
   - _self_
 name: delayed_sac_normal
 view: normal        # none | normal | latest | freeze | conservative | constant
-loss: delayed_sac        # sac | bpql | delayed_sac | dcac | none
+loss: delayed_sac        # sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation

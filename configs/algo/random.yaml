@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: random
 view: none        # none | normal | latest | freeze | conservative | constant
-loss: none        # sac | bpql | delayed_sac | dcac | none
+loss: none        # sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: observation
 critic_key: observation

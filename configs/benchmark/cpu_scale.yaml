@@ -27,6 +27,8 @@ blocks:
   - [bench_dcac_inverted_pendulum]                          # issue 18, Table 1's DC/AC rows
   - [bench_dcac_target_inverted_pendulum]                   # issue 18, the authors' recursion
   - [bench_dcac_half_cheetah]
+  - [bench_vdpo_inverted_pendulum]                          # issue 18, Table 3 (VDPO)
+  - [bench_vdpo_half_cheetah]
 # Jobs that differ only in an algo of one group start together, one per core, so that each
 # runs beside the other alone: Figure 5 compares BPQL's wall-clock with conservative-BPQL's
 # (issue 4: "same machine, same run"). Each pair is queued where its last job (BPQL) was.
@@ -44,9 +46,10 @@ report:
       delay: uniform1-5
       agents: [conservative_bpql, bpql, conservative_sac, normal_sac,
                                    freeze_bpql, delayed_sac_normal, delayed_sac_conservative,
-                                   state_augmentation_mlp, dcac]
+                                   state_augmentation_mlp, dcac, conservative_vdpo, vdpo]
       experiments: [bench_table1_half_cheetah, bench_reference_half_cheetah,
-                    bench_other_agents_half_cheetah, bench_dcac_half_cheetah]
+                    bench_other_agents_half_cheetah, bench_dcac_half_cheetah,
+                    bench_vdpo_half_cheetah]
     - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..5}, 30k steps"
       slug: table1_inverted_pendulum_d5
       env: InvertedPendulum-v5
@@ -55,19 +58,21 @@ report:
       delay: uniform1-5
       agents: [conservative_bpql, bpql, conservative_sac, normal_sac, freeze_bpql,
                delayed_sac_normal, delayed_sac_conservative, state_augmentation_mlp, dcac,
-               dcac_rlrd]
+               dcac_rlrd, conservative_vdpo, vdpo]
       experiments: [bench_table1_inverted_pendulum delay.high=5, bench_reference_inverted_pendulum,
                     bench_other_agents_inverted_pendulum, bench_dcac_inverted_pendulum delay.high=5,
-                    bench_dcac_target_inverted_pendulum]
+                    bench_dcac_target_inverted_pendulum, bench_vdpo_inverted_pendulum delay.high=5]
     - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..10}, 30k steps"
       slug: table1_inverted_pendulum_d10
       env: InvertedPendulum-v5
       frames: 30000
       max_delay: 10
       delay: uniform1-10
-      agents: [conservative_bpql, bpql, conservative_sac, normal_sac, dcac]
+      agents: [conservative_bpql, bpql, conservative_sac, normal_sac, dcac, conservative_vdpo,
+               vdpo]
       experiments: [bench_table1_inverted_pendulum delay.high=10, bench_reference_inverted_pendulum,
-                    bench_dcac_inverted_pendulum delay.high=10]
+                    bench_dcac_inverted_pendulum delay.high=10,
+                    bench_vdpo_inverted_pendulum delay.high=10]
     - title: "Table 1 at CPU scale: InvertedPendulum-v5, uniform delays {1..20}, 30k steps"
       slug: table1_inverted_pendulum_d20
       env: InvertedPendulum-v5

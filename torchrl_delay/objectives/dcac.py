@@ -196,7 +196,6 @@ class DCACLoss(LossModule):
         layout, x = self.layout, tensordict.get(self.tensor_keys.state)
         steps = x.shape[-2]
         actions, log_probs = [], []
-        new = x.new_zeros(*x.shape[:-2], layout.history_length, layout.action_size)
         with self.actor_network_params.to_module(self.actor_network):
             for i in range(steps):  # each x̃_i holds ã_0..ã_{i-1}: a sequential chain
                 x_i = x[..., i, :]

@@ -10,6 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import (
+    CatFrames,
     CatTensors,
     Compose,
     DoubleToFloat,
@@ -28,9 +29,11 @@ from torchrl_delay.agents import (
     latest_agent,
     normal_agent,
 )
+from torchrl_delay.belief import BeliefTransformer, DelayedBeliefPolicy
 from torchrl_delay.model_based import DynamicsModel, PredictiveActor
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue, make_value
 from torchrl_delay.objectives import BPQLLoss, DCACLoss, DynamicsLoss, SACFamilyLoss, initialise_
+from torchrl_delay.objectives.vdpo import VDPOBeliefLoss
 from torchrl_delay.training.config import AlgoConfig, delay_process, max_delay_of
 from torchrl_delay.transforms import ArrivedReward, DelayedObservation, DelayedStateVector
 
@@ -48,6 +51,8 @@ __all__ = [
 
 #: x_t with its age t - u appended, for policies on a variable-length view.
 AGED_STATE_KEY = "augmented_state_with_age"
+#: s_{t-Δ+1}, ..., s_t concatenated (VDPO's reconstruction and KL targets)
+TRUE_WINDOW_KEY = "true_state_window"
 
 
 def make_env(
@@ -68,6 +73,10 @@ def make_env(
     transform = delay_transform(cfg["delay"], algo, check_arrivals=cfg.get("check_arrivals", False))
     if transform is not None:
         env.append_transform(transform)
+    if algo.loss == "vdpo":  # the true states s_{t-Δ+1..t}: the belief's targets (learner-side)
+        (delayed,) = [t for t in transforms_of(env) if isinstance(t, DelayedObservation)]
+        env.append_transform(CatFrames(delayed.max_delay, dim=-1, in_keys=["true_observation"],
+                                       out_keys=[TRUE_WINDOW_KEY]))
     if algo.loss == "dcac":  # the rewards that arrive with the states, and x_t as one vector
         env.append_transform(ArrivedReward())
         env.append_transform(DelayedStateVector(out_key=algo.actor_key))
@@ -152,7 +161,9 @@ class Learner:
         actor: the trained actor (a :func:`~torchrl_delay.models.make_actor` actor).
         policy: what acts in the env; it shares the actor's parameters (and the model's).
         loss: the agent's loss, SACLoss or BPQLLoss.
-        model_loss: delayed-SAC's :class:`~torchrl_delay.objectives.DynamicsLoss`, or None.
+        model_loss: delayed-SAC's :class:`~torchrl_delay.objectives.DynamicsLoss`, VDPO's
+            :class:`~torchrl_delay.objectives.vdpo.VDPOBeliefLoss` (its delayed policy), or
+            None.
     """
 
     actor: ProbabilisticActor
@@ -236,6 +247,8 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
                         **kwargs).to(device)
         initialise_(loss, cfg["init"])
         return Learner(actor, FastTanhActor(actor), loss)
+    if algo.loss == "vdpo":
+        return _vdpo_learner(cfg, algo, env, kwargs)
     critic = make_qvalue([algo.critic_key], _features(env, algo.critic_key) + action_size,
                          hidden).to(device)
     if algo.loss == "bpql":
@@ -257,3 +270,26 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
     policy = PredictiveActor(actor, model, state_size, history,
                              age_key=None if algo.view == "conservative" else "state_age")
     return Learner(actor, policy, loss, model_loss)
+
+
+def _vdpo_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase, kwargs: dict) -> Learner:
+    """VDPO: the reference SAC on the true state, the delayed policy and its belief loss."""
+    hidden, device = list(cfg["hidden"]), env.device
+    action_spec = env.full_action_spec[env.action_key]
+    state_size, action_size = _features(env, algo.critic_key), action_spec.shape[-1]
+    reference = make_actor(algo.critic_key, state_size, action_spec, hidden).to(device)
+    critic = make_qvalue([algo.critic_key], state_size + action_size, hidden).to(device)
+    with torch.no_grad():
+        reference(env.fake_tensordict())
+    loss = SACFamilyLoss(reference, critic, num_qvalue_nets=2, loss_function="l2",
+                         **kwargs).to(device)
+    initialise_(loss, cfg["init"])
+    loss.make_value_estimator(gamma=cfg["gamma"])
+    (delayed,) = [t for t in transforms_of(env) if isinstance(t, DelayedObservation)]
+    belief = BeliefTransformer(state_size, action_size, delayed.max_delay,
+                               width=algo.belief_width, heads=algo.belief_heads,
+                               layers=algo.belief_layers, dropout=algo.belief_dropout).to(device)
+    belief_loss = VDPOBeliefLoss(belief, reference).to(device)
+    policy = DelayedBeliefPolicy(belief, action_spec.space.low.to(device),
+                                 action_spec.space.high.to(device))
+    return Learner(reference, policy, loss, belief_loss)

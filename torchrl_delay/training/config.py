@@ -65,7 +65,7 @@ def _check_choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
 #: how delayed states are used (``AlgoConfig.view``)
 VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
 #: the learners (``AlgoConfig.loss``)
-LOSSES = ("sac", "bpql", "delayed_sac", "dcac", "none")
+LOSSES = ("sac", "bpql", "delayed_sac", "dcac", "vdpo", "none")
 _VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
 #: DC/AC's x_t: the latest state, the whole action buffer, the age one-hot
 DCAC_STATE_KEY = "delayed_state"
@@ -95,7 +95,9 @@ class AlgoConfig:
         loss: ``"sac"``, ``"bpql"``, ``"delayed_sac"`` (SAC on the original state, a
             dynamics model, and a policy acting on the predicted state), ``"dcac"`` (DC/AC:
             a state-value critic on x_t and partial trajectory resampling, view
-            ``"latest"``, keys ``"delayed_state"``) or ``"none"``.
+            ``"latest"``, keys ``"delayed_state"``), ``"vdpo"`` (VDPO: a reference SAC on the
+            true state, critic_key ``"true_observation"``, and a transformer delayed policy
+            on x_t cloned from it; view ``"constant"`` or ``"conservative"``) or ``"none"``.
         actor_key: what the policy reads. ``"augmented_state_with_age"`` is x_t with the
             age t - u appended (the variable-length views).
         critic_key: what the critic reads (with the action).
@@ -115,6 +117,11 @@ class AlgoConfig:
     freeze_length: int | None = None
     max_delay_quantile: float | None = None
     dcac_target: str = "paper"
+    #: VDPO's delayed policy, a causal transformer over x_t (VDPO's code: 256, 1, 3, 0.1)
+    belief_width: int = 256
+    belief_heads: int = 1
+    belief_layers: int = 3
+    belief_dropout: float = 0.1
 
     def __post_init__(self) -> None:
         _check_choice("algo.view", self.view, VIEWS)
@@ -141,6 +148,18 @@ class AlgoConfig:
         _check_choice("algo.dcac_target", self.dcac_target, DCAC_TARGETS)
         if self.dcac_target != "paper" and self.loss != "dcac":
             _fail("algo.dcac_target", self.dcac_target, "paper unless algo.loss is dcac")
+        if self.loss == "vdpo" and (self.view not in ("constant", "conservative")
+                                    or self.actor_key != "augmented_state"
+                                    or self.critic_key != "true_observation"):
+            _fail("algo.loss", "vdpo", "with view constant or conservative, actor_key "
+                  "augmented_state (x_t) and critic_key true_observation (the reference SAC)")
+        for key in ("belief_width", "belief_heads", "belief_layers"):
+            _check_int(f"algo.{key}", getattr(self, key), 1)
+        if self.belief_width % self.belief_heads:
+            _fail("algo.belief_width", self.belief_width,
+                  f"a multiple of algo.belief_heads ({self.belief_heads})")
+        if not 0 <= self.belief_dropout < 1:
+            _fail("algo.belief_dropout", self.belief_dropout, "a number in [0, 1)")
         if self.view == "freeze":
             _check_int("algo.freeze_length", self.freeze_length, 0)
         elif self.freeze_length is not None:

@@ -227,7 +227,8 @@ class Run:
                 self._step(losses)
             self.updater.step()
             for key in ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
-                        "loss_model", "model_error", "steps_used", "first_step_off_policy"):
+                        "loss_model", "model_error", "steps_used", "first_step_off_policy",
+                        "loss_reconstruction", "loss_kl", "reconstruction_error"):
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
         self.updates += count

@@ -58,7 +58,8 @@ SEED_KEYS = ("seed", "run_dir")
 #: the update's metrics each seed logs (what a single-seed run logs)
 LOGGED = ("loss_actor", "loss_qvalue", "alpha", "entropy")
 REFUSED_LOSSES = {"none": "it has no learner", "delayed_sac": "its dynamics model is not stacked",
-                  "dcac": "its sub-trajectory update is not stacked"}
+                  "dcac": "its sub-trajectory update is not stacked",
+                  "vdpo": "its delayed policy is not stacked"}
 
 
 def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[dict]:

@@ -1,0 +1,28 @@
+# @package _global_
+# Table 3 at CPU scale (issue 18): VDPO under the constant delay Δmax and conservative-VDPO
+# under the random delays, beside BPQL and conservative-BPQL in the same cells:
+# HalfCheetah-v5, uniform random delays on {1..5}, 100k steps.
+#   python recipes/train.py -m experiment=bench_vdpo_half_cheetah hydra/launcher=local
+defaults:
+  - override /env: half_cheetah
+  - override /delay: uniform
+
+delay:
+  low: 1
+  high: 5
+total_frames: 100000
+progress: false
+runs_root: benchmarks/runs/cpu_scale
+
+# The suite's learner choices (Table 4's, as its other cells ran on), for the reference SAC.
+init: default
+alpha_init: 0.2
+temperature_loss: log_alpha
+update_order: joint
+
+hydra:
+  sweeper:
+    params:
+      seed: 0,1,2
+      # VDPO (constant Δmax) last: at a fixed seed it repeats conservative-VDPO's computation
+      algo: conservative_vdpo,vdpo

@@ -1,0 +1,187 @@
+"""VDPO and conservative-VDPO: the belief's reconstruction and KL terms by hand, the delayed
+policy's inputs, the reference policy's update, training runs, and Proposition 3.1."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torch.distributions import Normal, kl_divergence
+from torchrl.data import Bounded
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from torchrl_delay import check_policy_keys
+from torchrl_delay.belief import BeliefTransformer, DelayedBeliefPolicy
+from torchrl_delay.models import make_actor, make_qvalue
+from torchrl_delay.objectives import SACFamilyLoss
+from torchrl_delay.objectives.vdpo import VDPOBeliefLoss
+from torchrl_delay.training import ConfigError, train, validate
+from torchrl_delay.training.builders import make_env, make_learner
+from torchrl_delay.training.checkpoint import load
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["total_frames=300", "frames_per_batch=50", "init_random_frames=100", "update_after=100",
+        "batch_size=8", "hidden=[8]", "algo.belief_width=8", "algo.belief_layers=1",
+        "eval_every=150", "eval_episodes=1", "checkpoint_every=150", "env.max_episode_steps=40",
+        "logger=csv", "progress=false", "threads=1"]
+S, A, D = 3, 2, 4
+
+
+def _cfg(*overrides: str) -> dict:
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=list(overrides)), resolve=True)
+
+
+def _pieces():
+    torch.manual_seed(0)
+    spec = Bounded(-1.0, 1.0, (A,))
+    reference = make_actor("true_observation", S, spec, hidden=[8])
+    belief = BeliefTransformer(S, A, D, width=8, heads=2, layers=2, dropout=0.0)
+    return reference, belief, spec
+
+
+def _batch(batch: int = 5) -> TensorDict:
+    torch.manual_seed(1)
+    return TensorDict({"observation": torch.randn(batch, S),
+                       "action_history": torch.rand(batch, D, A) * 2 - 1,
+                       "true_state_window": torch.randn(batch, D * S)}, [batch])
+
+
+def test_reconstruction_and_kl_are_the_hand_computed_values():
+    reference, belief, _ = _pieces()
+    loss = VDPOBeliefLoss(belief, reference)
+    batch = _batch()
+    out = loss(batch)
+    states, loc, scale = belief(batch["observation"], batch["action_history"])
+    true = batch["true_state_window"].view(5, D, S)
+    expected_rec = sum(((states[b, i] - true[b, i]) ** 2).mean() for b in range(5)
+                       for i in range(D)) / (5 * D)
+    torch.testing.assert_close(out["loss_reconstruction"], expected_rec)
+    kls = []
+    for b in range(5):
+        for i in range(D):  # token i against the reference at s_{t-Δ+i+1}, torch's own KL
+            ref_loc, ref_scale = reference.module[0].module(true[b, i])
+            kls.append(kl_divergence(Normal(loc[b, i], scale[b, i]),
+                                     Normal(ref_loc, ref_scale)).mean())
+    torch.testing.assert_close(out["loss_kl"], torch.stack(kls).mean())
+
+
+def test_the_kl_term_trains_the_belief_and_never_the_reference():
+    reference, belief, _ = _pieces()
+    loss = VDPOBeliefLoss(belief, reference)
+    out = loss(_batch())
+    assert not set(map(id, reference.parameters())) & set(map(id, loss.parameters()))
+    grads = torch.autograd.grad(out["loss_kl"], list(reference.parameters()) +
+                                list(belief.parameters()), allow_unused=True)
+    reference_grads = grads[: len(list(reference.parameters()))]
+    assert all(g is None for g in reference_grads)
+    assert any(g is not None and g.abs().sum() > 0 for g in grads[len(reference_grads):])
+    # the decoder is trained by the reconstruction alone, the policy head by the KL alone
+    decoder = torch.autograd.grad(out["loss_kl"], list(belief.decoder.parameters()),
+                                  allow_unused=True, retain_graph=True)
+    assert all(g is None for g in decoder)
+
+
+def test_the_width_must_divide_by_the_heads():
+    with pytest.raises(ValueError, match="width: got 10; allowed: a multiple of heads"):
+        BeliefTransformer(S, A, D, width=10, heads=3)
+
+
+def test_the_delayed_policy_reads_only_what_the_agent_observes():
+    _, belief, spec = _pieces()
+    policy = DelayedBeliefPolicy(belief, spec.space.low, spec.space.high)
+    assert policy.in_keys == ["observation", "action_history"]
+    check_policy_keys(policy)
+    batch = _batch()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        first = policy(batch.clone())["action"]
+        changed = batch.clone()
+        changed["true_state_window"] = changed["true_state_window"] + 100.0
+        torch.testing.assert_close(policy(changed)["action"], first)
+    assert (first.abs() <= 1).all()
+    # the token the agent acts with is the last one: s_t after all Δ actions
+    _, loc, _ = belief(batch["observation"], batch["action_history"])
+    torch.testing.assert_close(first, torch.tanh(loc[:, -1]))
+
+
+def test_the_reference_policy_update_is_sacs_on_the_true_state(tmp_path):
+    cfg = _cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY)
+    env = make_env(cfg, validate(cfg), 0)
+    learner = make_learner(cfg, validate(cfg), env)
+    reference = learner.loss
+    assert isinstance(reference, SACFamilyLoss)
+    assert reference.actor_network.in_keys == ["true_observation"]
+    # the same SAC loss built by hand on "observation" from the same parameters
+    spec = env.full_action_spec["action"]
+    actor = make_actor("observation", 4, spec, hidden=[8])
+    critic = make_qvalue(["observation"], 4 + 1, hidden=[8])
+    plain = SACFamilyLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
+                          alpha_init=cfg["alpha_init"], action_spec=spec,
+                          temperature_loss=cfg["temperature_loss"])
+    plain.make_value_estimator(gamma=cfg["gamma"])
+    plain.load_state_dict(reference.state_dict())
+    torch.manual_seed(2)
+    td = env.rollout(20)
+    renamed = td.clone()
+    for prefix in ((), ("next",)):
+        renamed.set((*prefix, "observation"), td.get((*prefix, "true_observation")))
+    torch.manual_seed(3)
+    ours = reference(td.clone())
+    torch.manual_seed(3)
+    theirs = plain(renamed)
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
+        torch.testing.assert_close(ours[key], theirs[key])
+
+
+@pytest.mark.parametrize("algo", ["vdpo", "conservative_vdpo"])
+def test_vdpo_trains_and_its_saved_policy_evaluates(algo, tmp_path):
+    cfg = _cfg(f"algo={algo}", f"run_dir={tmp_path}", *TINY)
+    summary = train(cfg)
+    assert summary["finished"] and summary["frames"] == 300
+    env = make_env(cfg, validate(cfg), 0)
+    learner = make_learner(cfg, validate(cfg), env)
+    check_policy_keys(learner.policy, env)
+    from torchrl_delay.training.evaluation import evaluate_saved_policy
+
+    assert len(evaluate_saved_policy(tmp_path, episodes=1)) == 1
+
+
+def test_conservative_vdpo_under_random_delays_trains_exactly_as_vdpo_under_constant_delay(
+    tmp_path,
+):
+    """Proposition 3.1 for VDPO: the conservative agent's inputs, and the true states the
+    belief learns from, do not depend on the delays, so at one seed the two runs are one
+    computation. The random-delay run simulates and checks every arrival."""
+    runs = {}
+    for name, overrides in {"constant": ["algo=vdpo"],
+                            "random": ["algo=conservative_vdpo", "check_arrivals=true"],
+                            "control": ["algo=conservative_vdpo", "delay.high=4"]}.items():
+        folder = tmp_path / name
+        summary = train(_cfg(f"run_dir={folder}", *overrides, *TINY))
+        runs[name] = ([e["returns"] for e in summary["evaluations"]],
+                      load(folder / "checkpoint.pt")["loss"])
+
+    def same(a, b):
+        if runs[a][0] != runs[b][0]:
+            return False
+        return all(torch.equal(x, y) for part in ("loss", "model")
+                   for x, y in zip(runs[a][1][part].values(), runs[b][1][part].values(),
+                                   strict=True))
+
+    assert same("constant", "random")
+    assert not same("constant", "control")  # Δmax 4 against 5: another computation
+
+
+@pytest.mark.parametrize(("overrides", "key"), [
+    (["algo=vdpo", "algo.belief_width=10", "algo.belief_heads=3"], "algo.belief_width"),
+    (["algo=vdpo", "algo.view=latest"], "algo.loss"),
+    (["algo=vdpo", "algo.belief_dropout=1.5"], "algo.belief_dropout"),
+    (["algo=vdpo", "algo.belief_layers=0"], "algo.belief_layers"),
+])
+def test_bad_vdpo_settings_fail_at_start_naming_the_key(overrides, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
+        validate(_cfg(*overrides))
