@@ -26,6 +26,7 @@ from torchrl_delay.training.checkpoint import load
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["total_frames=300", "frames_per_batch=50", "init_random_frames=100", "update_after=100",
         "batch_size=8", "hidden=[8]", "algo.belief_width=8", "algo.belief_layers=1",
+        "algo.kl_every=50",
         "eval_every=150", "eval_episodes=1", "checkpoint_every=150", "env.max_episode_steps=40",
         "logger=csv", "progress=false", "threads=1"]
 S, A, D = 3, 2, 4
@@ -176,7 +177,31 @@ def test_conservative_vdpo_under_random_delays_trains_exactly_as_vdpo_under_cons
     assert not same("constant", "control")  # Δmax 4 against 5: another computation
 
 
+def test_kl_steps_come_in_bursts_on_vdpos_schedule(tmp_path, monkeypatch):
+    """k KL-only steps after every k-th update, and no KL term in the updates themselves."""
+    from torchrl_delay.training.loop import Run, start_collector
+
+    cfg = _cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY, "algo.kl_every=4")
+    run = Run(cfg)
+    batches = iter(start_collector(run))
+    while len(run.buffer) < 20:
+        run.writer.extend(next(batches))
+    belief_loss = run.learner.model_loss
+    assert "loss_kl" not in run.learner.losses(run.buffer.sample())
+    calls = []
+    original = belief_loss.kl_terms
+    monkeypatch.setattr(belief_loss, "kl_terms", lambda batch: calls.append(run.updates)
+                        or original(batch))
+    run.update(3)
+    assert calls == []  # updates 1..3
+    run.update(6)  # updates 4..9: bursts after the 4th and the 8th
+    assert len(calls) == 8
+    with pytest.raises(ValueError, match="kl_every: got 0"):
+        type(belief_loss)(belief_loss.belief, run.learner.actor, kl_every=0)
+
+
 @pytest.mark.parametrize(("overrides", "key"), [
+    (["algo=vdpo", "algo.kl_every=0"], "algo.kl_every"),
     (["algo=vdpo", "algo.belief_width=10", "algo.belief_heads=3"], "algo.belief_width"),
     (["algo=vdpo", "algo.view=latest"], "algo.loss"),
     (["algo=vdpo", "algo.belief_dropout=1.5"], "algo.belief_dropout"),

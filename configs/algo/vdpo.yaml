@@ -15,3 +15,4 @@ belief_width: 256     # VDPO's code: embedding 256, 1 head, 3 layers, dropout 0.
 belief_heads: 1
 belief_layers: 3
 belief_dropout: 0.1
+kl_every: 1000       # VDPO's code: 1000 KL steps every 1000 steps (1: one in every update)

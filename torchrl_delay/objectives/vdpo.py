@@ -38,6 +38,9 @@ class VDPOBeliefLoss(LossModule):
         belief: the delayed policy's transformer (its parameters are this loss's).
         reference_actor: the reference SAC actor on the true state (read, never trained here).
         kl_weight: the KL term's weight (1 in VDPO).
+        kl_every: 1 puts the KL term in every update; k > 1 leaves it out of them and the
+            train loop runs k KL-only steps after every k-th update (:meth:`kl_terms`,
+            VDPO's schedule: 1000 KL steps every 1000 steps), the same count in bursts.
 
     Keys (:meth:`set_keys`): ``state`` (s_{t-Δ}, ``"observation"``), ``history``
     (``"action_history"``), ``true_states`` (s_{t-Δ+1..t} concatenated,
@@ -54,9 +57,11 @@ class VDPOBeliefLoss(LossModule):
     tensor_keys: _AcceptedKeys
 
     def __init__(self, belief: BeliefTransformer, reference_actor: ProbabilisticActor,
-                 kl_weight: float = 1.0) -> None:
+                 kl_weight: float = 1.0, kl_every: int = 1) -> None:
         super().__init__()
-        self.belief, self.kl_weight = belief, kl_weight
+        if isinstance(kl_every, bool) or not isinstance(kl_every, int) or kl_every < 1:
+            raise ValueError(f"kl_every: got {kl_every!r}; allowed: an integer >= 1")
+        self.belief, self.kl_weight, self.kl_every = belief, kl_weight, kl_every
         reference = TanhGaussian.from_actor(reference_actor, reference_actor.in_keys[0])
         if reference is None:
             raise ValueError("reference_actor: VDPOBeliefLoss takes the actors make_actor "
@@ -72,7 +77,23 @@ class VDPOBeliefLoss(LossModule):
     def out_keys(self) -> list[str]:
         return ["loss_reconstruction", "loss_kl", "reconstruction_error"]
 
+    @property
+    def periodic_every(self) -> int:
+        """Every how many updates the train loop runs a burst of :meth:`kl_terms` (0: never,
+        the KL term is in every update)."""
+        return self.kl_every if self.kl_every > 1 else 0
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        out = self._terms(tensordict)
+        if self.kl_every > 1:
+            del out["loss_kl"]
+        return out
+
+    def kl_terms(self, tensordict: TensorDictBase) -> TensorDict:
+        """``loss_kl`` alone: one step of a KL burst."""
+        return self._terms(tensordict).select("loss_kl")
+
+    def _terms(self, tensordict: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
         state = tensordict.get(keys.state)
         history = tensordict.get(keys.history).to(state.dtype)

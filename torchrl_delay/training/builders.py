@@ -199,6 +199,16 @@ class Learner:
         keys = [k for loss in self._losses.values() for k in loss.in_keys]
         return list(dict.fromkeys(keys))
 
+    @property
+    def periodic_every(self) -> int:
+        """Every how many updates :meth:`periodic_losses` runs a burst of as many steps (VDPO's
+        KL schedule); 0: no burst."""
+        return getattr(self.model_loss, "periodic_every", 0)
+
+    def periodic_losses(self, batch) -> dict[str, torch.Tensor]:
+        """One step of the burst: VDPO's KL term alone."""
+        return dict(self.model_loss.kl_terms(batch).items())
+
     def losses(self, batch) -> dict[str, torch.Tensor]:
         out = dict(self.loss(batch).items())
         if self.model_loss is not None:
@@ -289,7 +299,7 @@ def _vdpo_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase, kwargs: dict) ->
     belief = BeliefTransformer(state_size, action_size, delayed.max_delay,
                                width=algo.belief_width, heads=algo.belief_heads,
                                layers=algo.belief_layers, dropout=algo.belief_dropout).to(device)
-    belief_loss = VDPOBeliefLoss(belief, reference).to(device)
+    belief_loss = VDPOBeliefLoss(belief, reference, kl_every=algo.kl_every).to(device)
     policy = DelayedBeliefPolicy(belief, action_spec.space.low.to(device),
                                  action_spec.space.high.to(device))
     return Learner(reference, policy, loss, belief_loss)

@@ -122,6 +122,9 @@ class AlgoConfig:
     belief_heads: int = 1
     belief_layers: int = 3
     belief_dropout: float = 0.1
+    #: VDPO's KL schedule: k KL-only steps after every k-th update (VDPO's code: 1000);
+    #: 1: the KL term in every update instead
+    kl_every: int = 1000
 
     def __post_init__(self) -> None:
         _check_choice("algo.view", self.view, VIEWS)
@@ -153,7 +156,7 @@ class AlgoConfig:
                                     or self.critic_key != "true_observation"):
             _fail("algo.loss", "vdpo", "with view constant or conservative, actor_key "
                   "augmented_state (x_t) and critic_key true_observation (the reference SAC)")
-        for key in ("belief_width", "belief_heads", "belief_layers"):
+        for key in ("belief_width", "belief_heads", "belief_layers", "kl_every"):
             _check_int(f"algo.{key}", getattr(self, key), 1)
         if self.belief_width % self.belief_heads:
             _fail("algo.belief_width", self.belief_width,

@@ -218,7 +218,8 @@ class Run:
     def update(self, count: int) -> dict[str, float]:
         totals: dict[str, torch.Tensor] = {}
         sequential = self.cfg["update_order"] == "sequential"
-        for _ in range(count):
+        every = self.learner.periodic_every
+        for done in range(1, count + 1):
             batch = self.buffer.sample()
             if sequential:
                 losses = self._sequential_step(batch)
@@ -226,6 +227,11 @@ class Run:
                 losses = self.learner.losses(batch)
                 self._step(losses)
             self.updater.step()
+            if every and (self.updates + done) % every == 0:  # VDPO's KL burst
+                for _ in range(every):
+                    burst = self.learner.periodic_losses(self.buffer.sample())
+                    self._step(burst)
+                losses = {**losses, **burst}
             for key in ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
                         "loss_model", "model_error", "steps_used", "first_step_off_policy",
                         "loss_reconstruction", "loss_kl", "reconstruction_error"):
