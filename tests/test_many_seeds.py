@@ -161,9 +161,9 @@ def test_a_finished_seed_is_skipped_and_its_summary_returned(tmp_path):
     assert summaries[1]["frames"] == 200 and summaries[1]["process_seeds"] == [0, 1]
 
 
-@pytest.mark.parametrize("algo", ["random", "delayed_sac_conservative"])
+@pytest.mark.parametrize("algo", ["random", "delayed_sac_conservative", "dcac", "vdpo"])
 def test_agents_that_are_not_stacked_are_refused_naming_the_algo(algo, tmp_path):
-    base = _cfg(f"algo={algo}")
+    base = _cfg(f"algo={algo}", *(["delay.low=1"] if algo == "dcac" else []))
     with pytest.raises(ConfigError, match=f"algo '{algo}'.*separately"):
         train_seeds(configs_for_seeds(base, [0, 1], lambda s: tmp_path / str(s)))
     assert not any(tmp_path.iterdir())  # refused before any run folder was made

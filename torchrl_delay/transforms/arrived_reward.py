@@ -15,7 +15,9 @@ truncation the rest is never delivered, as there: the learner bootstraps instead
 
 DC/AC learns from r̃ rather than from r_t = r(s_t, a_t): r̃_t depends only on actions taken
 before s_{u_{t+1}} was generated, which is what lets it resample the later actions of a
-sub-trajectory (Bouteiller et al., 2021, Section 4).
+sub-trajectory (Bouteiller et al., 2021, Section 4). The terminal step's flush is the
+exception: it holds rewards of later actions too, so the resampling argument covers it only
+where the rewards do not depend on the actions.
 """
 
 from __future__ import annotations
