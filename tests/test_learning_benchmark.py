@@ -335,6 +335,7 @@ def test_the_seed_rule_is_twice_the_summed_std_and_needs_two_seeds():
     assert findings.compare((10.0, 0.0), 1, (5.0, 0.0), 2)["relation"] is R.TOO_FEW_SEEDS
     assert findings.against_value((100.0, 10.0), 79.0) is R.ABOVE
     assert findings.against_value((100.0, 10.0), 81.0) is R.INDISTINGUISHABLE
+    assert findings.against_value((100.0, 0.0), 50.0, seeds=1) is R.TOO_FEW_SEEDS
 
 
 def test_table_rows_normalized_score_and_identity_check():
@@ -682,3 +683,14 @@ def test_the_runs_left_are_costed_per_experiment_from_the_committed_speeds(tmp_p
     assert found["runs"] == ["e1/seed0", "e1/seed1", "e2/seed0"]
     assert "| `e2` | 1 | 1.0 |" in render.remaining(found, "cpu_scale")
     assert findings.remaining_findings([], tmp_path)["core_hours"] == 0.0
+
+
+def test_speeds_are_kept_per_kind_and_the_protocol_is_costed_on_the_sac_family():
+    records = [_record("conservative_bpql", 0, [1.0], wall=1000.0),
+               _record("bpql", 0, [1.0], wall=2000.0),
+               _record("dcac", 0, [1.0], wall=4000.0)]
+    records[2]["config"]["algo"]["loss"] = "dcac"
+    found = findings.cost_findings(aggregate.cells_of(records))
+    assert found["steps_per_s"]["learning"]["HalfCheetah-v5"]["median"] == pytest.approx(75.0)
+    assert found["steps_per_s"]["dcac"]["HalfCheetah-v5"]["median"] == pytest.approx(25.0)
+    assert found["protocol"]["steps_per_s"] == pytest.approx(75.0)  # not DC/AC's 25

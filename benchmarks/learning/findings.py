@@ -93,10 +93,14 @@ def compare(a: Stats | None, a_seeds: int, b: Stats | None, b_seeds: int,
     return {"relation": relation, "gap": gap, "spread": spread}
 
 
-def against_value(stats: Stats | None, value: float | None) -> Relation | None:
-    """A mean against a reference figure (the paper's), at :data:`SEPARATION` seed stds."""
+def against_value(stats: Stats | None, value: float | None, seeds: int = 2,
+                  min_seeds: int = 2) -> Relation | None:
+    """A mean against a reference figure (the paper's), at :data:`SEPARATION` seed stds; too
+    few seeds under ``min_seeds`` (one seed has no spread)."""
     if stats is None or value is None:
         return None
+    if seeds < min_seeds:
+        return Relation.TOO_FEW_SEEDS
     mean, std = stats
     return (Relation.ABOVE if mean - SEPARATION * std > value
             else Relation.BELOW if mean + SEPARATION * std < value else Relation.INDISTINGUISHABLE)
@@ -275,7 +279,8 @@ def other_agent_findings(rows: list[dict], cells: dict, table: Table) -> dict[st
             continue
         found = {"final": row["final"], "auc": row["auc"], "seeds": len(row["seeds"]),
                  "paper_final": row["paper_final"],
-                 "against_paper": against_value(row["final"], row["paper_final"]),
+                 "against_paper": against_value(row["final"], row["paper_final"],
+                                                len(row["seeds"])),
                  "quoted_as": PAPER_NAME.get(algo)}  # the paper's agent whose figure is quoted
         if algo == "freeze_bpql":
             cell = cells[(table.env, algo, table.delay, table.frames)]
@@ -476,20 +481,25 @@ def wall_clock_findings(cells: dict, tables: list[Table]) -> dict[str, Any]:
 
 
 def cost_findings(cells: dict) -> dict[str, Any]:
-    """The measured speed of the learning runs per env, and what the paper's 1M-step
-    protocol would cost at the slowest."""
-    rates: dict[str, list[float]] = {}
+    """The measured speed of the learning runs per kind (the SAC family, DC/AC, VDPO) and
+    env, and what the paper's 1M-step protocol would cost at the SAC family's slowest."""
+    from sweep import job_kind
+
+    rates: dict[str, dict[str, list[float]]] = {}
     for cell in cells.values():
-        if cell.algo == "random":
-            continue
         for run in cell.runs:
+            kind = job_kind(run["config"]["algo"].get("loss", "sac"))
+            if kind == "random":
+                continue
             s = run["summary"]
-            rates.setdefault(cell.env, []).append(s["frames"] / s["wall_clock_s"])
-    speeds = {env: {"median": statistics.median(v), "min": min(v), "max": max(v), "runs": len(v)}
-              for env, v in sorted(rates.items())}
+            rates.setdefault(kind, {}).setdefault(cell.env, []).append(
+                s["frames"] / s["wall_clock_s"])
+    speeds = {kind: {env: {"median": statistics.median(v), "min": min(v), "max": max(v),
+                           "runs": len(v)} for env, v in sorted(by_env.items())}
+              for kind, by_env in sorted(rates.items())}
     found: dict[str, Any] = {"steps_per_s": speeds}
-    if speeds:
-        rate = min(s["median"] for s in speeds.values())
+    if speeds.get("learning"):
+        rate = min(s["median"] for s in speeds["learning"].values())
         hours = 1e6 / rate / 3600
         runs = 6 * (5 * 3 + 2) * 5  # 6 tasks, 5 delayed agents x 3 Δmax + 2 references, 5 seeds
         found["protocol"] = {"steps_per_s": rate, "hours_per_run": hours, "runs": runs,

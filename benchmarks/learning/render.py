@@ -26,7 +26,8 @@ RELATION = {Relation.ABOVE: "above", Relation.BELOW: "below",
             Relation.TOO_FEW_SEEDS: "too few seeds to compare with"}
 #: a relation of a mean to a reference figure, in words
 AGAINST_VALUE = {Relation.ABOVE: "above", Relation.BELOW: "below",
-                 Relation.INDISTINGUISHABLE: f"within {SEPARATION} seed stds of"}
+                 Relation.INDISTINGUISHABLE: f"within {SEPARATION} seed stds of",
+                 Relation.TOO_FEW_SEEDS: "one seed so far: no verdict against"}
 MACHINE = {True: "on one machine", False: "on two machines", None: "machines not recorded"}
 YES_NO = {True: "yes", False: "no", None: "not recorded"}
 SPREAD_WORDS = "twice the summed seed std" if SEPARATION == 2 else \
@@ -391,10 +392,13 @@ def wall_clock(found: dict[str, Any]) -> list[str]:
 
 def cost(found: dict[str, Any]) -> list[str]:
     lines = ["### Cost of the paper's full protocol", ""]
-    for env, s in found["steps_per_s"].items():
-        lines.append(f"- Measured here: {env} trains at a median {s['median']:.1f} steps/s "
-                     f"({s['runs']} runs, {s['min']:.1f} to {s['max']:.1f} across the "
-                     "sessions' machines; one thread, two runs at once on 2 cores).")
+    kinds = {"learning": "the SAC family", "dcac": "DC/AC", "vdpo": "VDPO"}
+    for kind, by_env in found["steps_per_s"].items():
+        for env, s in by_env.items():
+            lines.append(f"- Measured here: {env}, {kinds.get(kind, kind)}, trains at a median "
+                         f"{s['median']:.1f} steps/s ({s['runs']} runs, {s['min']:.1f} to "
+                         f"{s['max']:.1f} across the sessions' machines; one thread, two runs "
+                         "at once on 2 cores).")
     if "protocol" in found:
         p = found["protocol"]
         lines += [
