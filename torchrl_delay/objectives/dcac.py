@@ -192,7 +192,7 @@ class DCACLoss(LossModule):
 
     # ----------------------------------------------------------------- the update
     def _resample(self, tensordict: TensorDictBase):
-        """ã_i ~ π(· | x̃_i) along the slice: (new actions (B, H, A), log π (B, T), x̃_0)."""
+        """ã_i ~ π(· | x̃_i) along the slice: (new actions (B, H, A), log π(ã_i | x̃_i) (B, T))."""
         layout, x = self.layout, tensordict.get(self.tensor_keys.state)
         steps = x.shape[-2]
         actions, log_probs = [], []
