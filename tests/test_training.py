@@ -89,8 +89,12 @@ def _kill_after_first_checkpoint(cfg_args: list[str], run_dir: Path) -> None:
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
 
 
-def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp_path):
-    args = [*TINY, "total_frames=600", "checkpoint_every=200", "eval_every=200", "seed=3"]
+@pytest.mark.parametrize("agent", [[], ["algo=dcac", "delay.low=1"],
+                                   ["algo=vdpo", "algo.belief_width=8", "algo.kl_every=40"]],
+                         ids=["conservative_bpql", "dcac", "vdpo"])
+def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(agent, tmp_path):
+    args = [*TINY, "total_frames=600", "checkpoint_every=200", "eval_every=200", "seed=3",
+            *agent]
     whole = train(_cfg(f"run_dir={tmp_path / 'whole'}", *args))
 
     killed = tmp_path / "killed"
@@ -113,15 +117,19 @@ def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(tmp
     assert resumed["updates"] == whole["updates"]
     assert resumed["replay"] == whole["replay"]
     assert [e["mean"] for e in resumed["evaluations"]] == [e["mean"] for e in whole["evaluations"]]
-    for name in ("eval/return.csv", "loss_qvalue.csv"):  # no step logged twice
+    critic_log = "loss_value.csv" if "algo=dcac" in agent else "loss_qvalue.csv"
+    for name in ("eval/return.csv", critic_log):  # no step logged twice
         rows = [(tmp_path / run / "logs" / "scalars" / name).read_text()
                 for run in ("killed", "whole")]
         assert rows[0] == rows[1] != "", name
-    a = load(tmp_path / "whole" / "checkpoint.pt")["loss"]["loss"]
-    b = load(killed / "checkpoint.pt")["loss"]["loss"]
-    assert a.keys() == b.keys() and len(a) > 0
-    for key in a:
-        assert torch.equal(a[key], b[key]), key
+    whole_losses = load(tmp_path / "whole" / "checkpoint.pt")["loss"]
+    resumed_losses = load(killed / "checkpoint.pt")["loss"]
+    assert whole_losses.keys() == resumed_losses.keys()
+    for part in whole_losses:  # the loss, and VDPO's delayed policy
+        a, b = whole_losses[part], resumed_losses[part]
+        assert a.keys() == b.keys() and len(a) > 0
+        for key in a:
+            assert torch.equal(a[key], b[key]), (part, key)
 
 
 def test_resume_false_refuses_an_existing_checkpoint(tmp_path):
