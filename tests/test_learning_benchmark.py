@@ -694,3 +694,13 @@ def test_speeds_are_kept_per_kind_and_the_protocol_is_costed_on_the_sac_family()
     assert found["steps_per_s"]["learning"]["HalfCheetah-v5"]["median"] == pytest.approx(75.0)
     assert found["steps_per_s"]["dcac"]["HalfCheetah-v5"]["median"] == pytest.approx(25.0)
     assert found["protocol"]["steps_per_s"] == pytest.approx(75.0)  # not DC/AC's 25
+
+
+def test_dcacs_two_targets_are_compared_where_both_ran():
+    table = TABLES[1]
+    records = [_record(algo, seed, [final], env=table.env, frames=table.frames)
+               for algo, finals in (("dcac", (100.0, 120.0)), ("dcac_rlrd", (400.0, 420.0)))
+               for seed, final in enumerate(finals)]
+    found = _table(aggregate.cells_of(records), table)
+    assert found["dcac_target"]["final"]["relation"] is R.BELOW
+    assert found["dcac_target"]["final"]["gap"] == pytest.approx(-300.0)

@@ -188,6 +188,9 @@ def table_findings(table: Table, cells: dict, seeds: int) -> dict[str, Any]:
         if cbpql and other in by_algo:
             found[key] = {measure: _compare_rows(cbpql, by_algo[other], measure)
                           for measure in ("final", "auc")}
+    if "dcac" in by_algo and "dcac_rlrd" in by_algo:  # its paper's target against its code's
+        found["dcac_target"] = {measure: _compare_rows(by_algo["dcac"], by_algo["dcac_rlrd"],
+                                                       measure) for measure in ("final", "auc")}
     if cbpql and cbpql["normalized"] is not None and cbpql["paper_normalized"] is not None:
         found["normalized"] = {
             "final": cbpql["normalized"], "auc": cbpql["normalized_auc"],

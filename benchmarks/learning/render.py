@@ -113,6 +113,14 @@ def table_verdicts(table: Table, found: dict[str, Any], seeds: int) -> list[str]
             f"{shown('conservative_bpql', 'auc')} against {shown('conservative_sac', 'auc')} "
             "(the AUC measures sample efficiency, the paper's point)"
             + (" (fewer than two seeds each so far)" if few else "") + ".")
+    if "dcac_target" in found:
+        c = found["dcac_target"]
+        out.append(
+            f"- **DC/AC's paper target against its code's recursion** (`algo.dcac_target`, "
+            f"where the authors' code and paper disagree): final return {shown('dcac')} against "
+            f"{shown('dcac_rlrd')}, {RELATION[c['final']['relation']]} it; AUC "
+            f"{shown('dcac', 'auc')} against {shown('dcac_rlrd', 'auc')}, "
+            f"{RELATION[c['auc']['relation']]} it (at {SPREAD_WORDS}).")
     if "normalized" in found:
         n = found["normalized"]
         out.append(
