@@ -54,6 +54,8 @@ def test_the_slurm_path_composes_and_a_submitit_multirun_runs_up_to_the_schedule
 
     from hydra import compose, initialize_config_dir
 
+    import torchrl_delay.training  # noqa: F401 - registers the config schemas it composes
+
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
         cfg = compose("train", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=cpu"],
                       return_hydra_config=True)
