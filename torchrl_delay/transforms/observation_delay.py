@@ -44,18 +44,16 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Binary, Composite, Unbounded
+from torchrl.data import Composite
 
 from torchrl_delay.delays import DelayProcess, check_non_negative_int
 from torchrl_delay.transforms._common import (
     SeededTransform,
-    action_bounds,
-    action_history_spec,
-    default_action,
     reset_rows_mask,
     seeded_generator,
 )
 from torchrl_delay.transforms._queue import ArrivalQueue
+from torchrl_delay.transforms._view import FEEDBACK_ENTRIES, AgentViewMixin
 from torchrl_delay.transforms.rules import (
     ConservativeRule,
     FreezeRule,
@@ -63,7 +61,6 @@ from torchrl_delay.transforms.rules import (
     RuleStep,
     UsageRule,
     make_rule,
-    per_env,
 )
 
 __all__ = ["DEFAULT_INFO", "INFO_ENTRIES", "WARMUP_ACTIONS", "DelayedObservation"]
@@ -72,7 +69,6 @@ WARMUP_ACTIONS = ("noop", "random")
 INFO_ENTRIES = ("used_step", "used_delay", "reward", "done", "return", "warmup", "late_count",
                 "drawn")
 DEFAULT_INFO = ("warmup",)
-_FEEDBACK_ENTRIES = ("used_delay", "reward", "done", "return", "drawn")
 
 
 def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
@@ -81,7 +77,7 @@ def _prefixed(prefix: str, key: NestedKey) -> NestedKey:
     return (*key[:-1], prefix + key[-1])
 
 
-class DelayedObservation(SeededTransform):
+class DelayedObservation(AgentViewMixin, SeededTransform):
     """Random observation delays and the agent that copes with them, as one transform.
 
     Args:
@@ -226,7 +222,7 @@ class DelayedObservation(SeededTransform):
         self.draws_delays = not (
             isinstance(self.rule, ConservativeRule)
             and not self.rule.check_arrivals
-            and not any(name in self.info for name in _FEEDBACK_ENTRIES)
+            and not any(name in self.info for name in FEEDBACK_ENTRIES)
         )
         self.augmented_key = augmented_key
         self._seed = seed
@@ -245,50 +241,8 @@ class DelayedObservation(SeededTransform):
                     f"available: {available}"
                 )
             observation_spec[true_key] = observation_spec[in_key].clone()
-        action_spec = self._action_spec()
-        action_shape = action_spec.shape[len(batch) :]
-        device = action_spec.device
-
-        def counter():
-            return Unbounded(shape=(*batch, 1), dtype=torch.long, device=device)
-
-        def flag():
-            return Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device)
-
-        observation_spec[self.history_key] = action_history_spec(
-            action_spec, batch, self.history_length
-        )
-        if self.variable_length:
-            observation_spec[self.history_mask_key] = Binary(
-                n=self.history_length,
-                shape=(*batch, self.history_length),
-                dtype=torch.bool,
-                device=device,
-            )
-            observation_spec[self.age_key] = counter()
-        flat_size, flat_dtype = self.history_length * action_shape.numel(), action_spec.dtype
-        for in_key in self.in_keys:
-            spec = observation_spec[in_key]
-            flat_size += spec.shape[len(batch) :].numel()
-            flat_dtype = torch.promote_types(flat_dtype, spec.dtype)
-        observation_spec[self.augmented_key] = Unbounded(
-            shape=(*batch, flat_size), dtype=flat_dtype, device=device
-        )
-
         reward_spec = self.parent.full_reward_spec[self.parent.reward_key]
-        info = {
-            "used_step": counter(),
-            "used_delay": counter(),
-            "drawn": counter(),
-            "late_count": counter(),
-            "warmup": flag(),
-            "done": flag(),
-            "reward": Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device),
-            "return": Unbounded(shape=reward_spec.shape, dtype=reward_spec.dtype, device=device),
-        }
-        for name in self.info:
-            observation_spec[self.info_keys[name]] = info[name]
-        return observation_spec
+        return self._view_specs(observation_spec, self._action_spec(), reward_spec, batch)
 
     def _inv_drops_key(self, key: NestedKey) -> bool:
         return key in self._added_keys
@@ -353,134 +307,10 @@ class DelayedObservation(SeededTransform):
             torch.zeros(n_envs, *self._reward_shape, dtype=reward_spec.dtype, device=device),
             self.delay,
             self._generator,
-            feedback=any(name in self.info for name in _FEEDBACK_ENTRIES),
+            feedback=any(name in self.info for name in FEEDBACK_ENTRIES),
         )
-        self._flat_dtype = action_spec.dtype
-        for state in states:
-            self._flat_dtype = torch.promote_types(self._flat_dtype, state.dtype)
-        self._state_sizes = [state[0].numel() for state in states]
-        # One vector-valued entry whose dtype x_t keeps: the used state can be a view of x_t.
-        self._single_flat_state = (
-            len(states) == 1 and states[0].ndim == 2 and states[0].dtype == self._flat_dtype
-        )
-        self._noop, self._action_low, self._action_high = self._warmup_bounds(action_spec, device)
-        # Constant outputs of the conservative steady state: expanded 0-d tensors, so no copy
-        # is made and nobody can write into them in place.
-        self._full_mask = torch.ones((), dtype=torch.bool, device=device).expand(
-            n_envs, self.history_length
-        )
-        self._no_warmup = torch.zeros((), dtype=torch.bool, device=device).expand(n_envs, 1)
-        self._constant_age = torch.tensor(self.max_delay, device=device).expand(n_envs, 1)
+        self._bind_view(states, action_spec, device)
         self._ready = True
-
-    def _warmup_bounds(self, action_spec, device):
-        """(no-op action, low, high) for the warm-up replacement."""
-        shape = self._action_shape
-        low, high = action_bounds(action_spec, shape, device)
-        if low is None and self.warmup_action == "random":
-            raise ValueError(
-                "warmup_action='random' needs a bounded action spec (Bounded); got "
-                f"{type(action_spec).__name__}. Use warmup_action='noop'."
-            )
-        noop = default_action(action_spec, shape, device, self.noop_action, "noop_action")
-        return noop, low, high
-
-    # ----------------------------------------------------------------- batch layout
-    def _flat(self, value: torch.Tensor) -> torch.Tensor:
-        """(*batch, *shape) -> (B, *shape)."""
-        if self._flat_batch:
-            return value
-        return value.reshape(self._n_envs, *value.shape[len(self._batch_shape) :])
-
-    def _unflat(self, value: torch.Tensor) -> torch.Tensor:
-        """(B, *shape) -> (*batch, *shape)."""
-        if self._flat_batch:
-            return value
-        return value.reshape(*self._batch_shape, *value.shape[1:])
-
-    # ----------------------------------------------------------------- outputs
-    def _emit(self, data: TensorDictBase, decision: RuleStep) -> TensorDictBase:
-        """Writes the policy's view of this tick and the bookkeeping entries."""
-        queue, unflat = self._queue, self._unflat
-        history = queue.history
-        mask, age, full_history = self._augmented_indices(decision)
-        if not full_history:
-            history = history * mask.reshape(*mask.shape, *([1] * self._action_dims))
-        flat_history = history.reshape(self._n_envs, -1)
-        feedback: list[torch.Tensor] = []
-        if (
-            self._single_flat_state
-            and isinstance(decision.used, int)
-            and (decision.no_state is None and decision.reused is None)
-        ):
-            # Steady conservative step: concatenate straight from the ring slot; the used
-            # state is then a view of x_t (one copy instead of two).
-            flat = torch.cat([queue.states[0][decision.used % self.window], flat_history], -1)
-            states = [flat[:, : self._state_sizes[0]]]
-            if queue.feedback:
-                feedback = queue.used_values(decision)[1:]
-        else:
-            values = queue.used_values(decision)
-            states, feedback = values[: len(self.in_keys)], values[len(self.in_keys) :]
-            flat_parts = [s if s.ndim == 2 else s.reshape(self._n_envs, -1) for s in states]
-            flat = torch.cat([*flat_parts, flat_history], dim=-1)
-        if flat.dtype != self._flat_dtype:
-            flat = flat.to(self._flat_dtype)
-        for key, true_key, state in zip(self.in_keys, self.true_keys, states, strict=True):
-            data.set(true_key, data.get(key))
-            data.set(key, unflat(state))
-        data.set(self.history_key, unflat(queue.history))
-        if self.variable_length:
-            data.set(self.history_mask_key, unflat(mask))
-            data.set(self.age_key, unflat(age))
-        data.set(self.augmented_key, unflat(flat))
-        if self.info:
-            for name, value in self._info(decision, feedback).items():
-                data.set(self.info_keys[name], unflat(value))
-        return data
-
-    def _info(self, decision: RuleStep, feedback) -> dict[str, torch.Tensor]:
-        queue, wanted, info, no_state = self._queue, self.info, {}, decision.no_state
-        if "used_step" in wanted:  # u = used tick - start, -1 if nothing is used
-            used_step = decision.used - queue.start
-            if no_state is not None:
-                used_step = torch.where(no_state, -1, used_step)
-            info["used_step"] = used_step.unsqueeze(-1)
-        if "warmup" in wanted:
-            info["warmup"] = self._no_warmup if no_state is None else no_state.unsqueeze(-1)
-        if "late_count" in wanted:
-            info["late_count"] = queue.late_count.unsqueeze(-1)
-        if feedback:
-            used_delay, reward, done, returned = feedback
-            drawn = queue.delays[queue.tick % queue.window].clone()
-            for name, value in (
-                ("used_delay", used_delay.unsqueeze(-1)),
-                ("reward", reward),
-                ("done", done.unsqueeze(-1)),
-                ("return", returned),
-                ("drawn", drawn.unsqueeze(-1)),
-            ):
-                if name in wanted:
-                    info[name] = value
-        return info
-
-    def _augmented_indices(self, decision: RuleStep):
-        """(history mask, age t - u of shape (B, 1), whether the whole history is in x_t)."""
-        queue = self._queue
-        used, no_state, length = decision.used, decision.no_state, self.history_length
-        start = queue.start
-        if isinstance(used, int) and no_state is None:
-            # Conservative steady state: the full history and age Δ.
-            return self._full_mask, self._constant_age, True
-        used_tick = per_env(used, start)
-        # History entry j holds the action executed at tick (tick - length + j).
-        action_tick = queue.tick - length + torch.arange(length, device=start.device)
-        mask = action_tick >= torch.maximum(used_tick, start)[:, None]
-        age = queue.tick - used_tick
-        if no_state is not None:
-            mask = mask & ~no_state[:, None]
-            age = torch.where(no_state, 0, age)
-        return mask, age.unsqueeze(-1), False
 
     # ----------------------------------------------------------------- hooks
     def _reset(
@@ -516,20 +346,8 @@ class DelayedObservation(SeededTransform):
                 f"{(*self._batch_shape, *self._action_shape)}"
             )
         executed = self._flat(action)
-        no_state = self._queue.no_state
-        if no_state is not None:
-            if self.warmup_action == "noop":
-                replacement = self._noop
-            else:
-                uniform = torch.rand(
-                    executed.shape,
-                    generator=self._generator,
-                    device=executed.device,
-                    dtype=executed.dtype,
-                )
-                replacement = self._action_low + (self._action_high - self._action_low) * uniform
-            no_state = no_state.reshape(-1, *([1] * self._action_dims))
-            executed = torch.where(no_state, replacement, executed)
+        if self._queue.no_state is not None:
+            executed = self._executed_action(executed)
             tensordict.set(self._action_key, self._unflat(executed))
         self._queue.sent_action = executed
         # The base env needs none of the entries added here; batched envs split every entry
