@@ -88,8 +88,8 @@ KEYS["normal"] = KEYS["latest"] = [*KEYS["conservative"], "action_history_mask",
 def assert_same_view(mine, theirs, keys, index) -> None:
     """Every key of ``keys`` the transform wrote (a reset writes no reward) equal, bitwise."""
     for key in keys:
-        if key not in theirs.keys():
-            assert key not in mine.keys(), (index, key)
+        if key not in theirs:
+            assert key not in mine, (index, key)
             continue
         assert torch.equal(mine[key], theirs[key].reshape(mine[key].shape)), (index, key)
 
@@ -125,9 +125,9 @@ def test_bad_link_settings_name_their_argument():
         LinkEnv(TASK, (LOOPBACK, 9), 5, "freeze")
     with pytest.raises(ValueError, match="info: \\['drawn'\\]"):
         LinkEnv(TASK, (LOOPBACK, 9), 5, info=("drawn",))
-    with pytest.raises(ValueError, match="unit: 'ms' needs a wall clock"):
+    with pytest.raises(ValueError, match=r"unit: 'ms' needs a wall clock"):
         ProxyConfig(plant=("", 0), agent=("", 0), clock="stepped", unit="ms")
-    with pytest.raises(ValueError, match="drop: got 1.5"):
+    with pytest.raises(ValueError, match=r"drop: got 1\.5"):
         ProxyConfig(plant=("", 0), agent=("", 0), drop=1.5)
     with pytest.raises(ValueError, match="clock: got 'fast'"):
         PlantConfig(TASK, to=("", 0), clock="fast")
@@ -298,3 +298,57 @@ def test_real_time_counts_add_up():
             + accounts["unused_at_episode_end"] + accounts["pending"]) == accounts["generated"]
     # every arrival that counted was at most Δ late (a later one is a late arrival)
     assert all(0 <= arrival - generated <= 4 for _, _, generated, arrival in env.arrivals)
+
+
+# --------------------------------------------------------------------------- trained policies
+def composed(*overrides: str) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import torchrl_delay.training  # noqa: F401  (registers the config schemas)
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    with initialize_config_dir(str(root / "configs"), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=list(overrides)), resolve=True)
+
+
+@pytest.mark.parametrize("algo", ["conservative_bpql", "normal_bpql"])
+def test_a_policy_built_for_simulation_acts_on_the_link_unchanged(algo):
+    """The simulated env's and the link env's specs agree on every key the policy reads, and
+    the policy (which reads no true state) acts on the link."""
+    from torchrl_delay import check_policy_keys
+    from torchrl_delay.network.agent import link_env_for
+    from torchrl_delay.training.builders import make_env, make_learner
+    from torchrl_delay.training.config import validate
+
+    cfg = composed(f"algo={algo}", "hidden=[8]", "delay.high=3")
+    spec = validate(cfg)
+    sim = make_env(cfg, spec, 0)
+    policy = make_learner(cfg, spec, sim).policy
+    link = ThreadLink(PlantConfig(TASK, to=("", 0), clock="stepped", idle_timeout=20),
+                      ProxyConfig(plant=("", 0), agent=("", 0), clock="stepped",
+                                  state_delay=parse_delay("kind=uniform,low=0,high=3"),
+                                  idle_timeout=20))
+    env = link_env_for(cfg, spec, link.link, clock="stepped", port=link.agent_port)
+    try:
+        keys = check_policy_keys(policy, sim)
+        for key in keys:
+            assert env.observation_spec[key] == sim.observation_spec[key], key
+        rollout = env.rollout(30, policy, break_when_any_done=False)
+    finally:
+        link.stop()
+        env.close()
+    assert rollout["next", "reward"].shape == (30, 1)
+    assert rollout["augmented_state"].shape == (30, 4 + 3)
+
+
+def test_a_view_a_link_cannot_give_is_refused_naming_the_key():
+    from torchrl_delay.network.agent import link_rule
+    from torchrl_delay.training.config import validate
+
+    cfg = composed("algo=dcac", "delay.low=1")
+    with pytest.raises(ValueError, match=r"algo\.loss: 'dcac'"):
+        link_rule(cfg["delay"], validate(cfg))
+    cfg = composed("algo=freeze_bpql")
+    with pytest.raises(ValueError, match=r"algo\.view: 'freeze'"):
+        link_rule(cfg["delay"], validate(cfg))

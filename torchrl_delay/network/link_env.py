@@ -397,7 +397,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
             raise RuntimeError("LinkEnv: reset the environment before stepping it")
         queue = self._queue
         executed = self._executed_action(
-            tensordict.get("action").reshape(1, *self._action_shape).to(self.state_dtype))
+            tensordict.get("action").detach().reshape(1, *self._action_shape).to(self.state_dtype))
         step = queue.tick - int(queue.start[0])
         self._sent[step] = executed[0].clone()
         self._sent.pop(step - 4 * self.window - 8, None)

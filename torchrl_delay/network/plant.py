@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import statistics
 import time
 from dataclasses import dataclass, field
@@ -247,6 +248,8 @@ def main(argv: list[str] | None = None) -> dict:
         args.env, parse_address(args.to, "--to"), args.port, args.host, args.clock, args.period,
         args.seed, args.max_episode_steps, args.max_ticks, args.max_seconds, args.idle_timeout,
         args.summary))
+    # SIGTERM ends the run at the next tick, so the summary is still written
+    signal.signal(signal.SIGTERM, lambda *_: plant.stop())
     print(json.dumps({"ready": "plant", "port": plant.port}), flush=True)
     try:
         return plant.run()

@@ -33,6 +33,7 @@ import csv
 import heapq
 import itertools
 import json
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,8 +303,10 @@ def main(argv: list[str] | None = None) -> dict:
     proxy = DelayProxy(ProxyConfig(
         parse_address(args.plant, "--plant"), parse_address(args.agent, "--agent"), args.port,
         args.host, state_delay, parse_delay(args.action_delay), args.unit, args.period,
-        args.clock, args.drop, args.action_drop, args.duplicate, args.seed, args.record, args.summary,
-        args.max_seconds, args.idle_timeout))
+        args.clock, args.drop, args.action_drop, args.duplicate, args.seed, args.record,
+        args.summary, args.max_seconds, args.idle_timeout))
+    # SIGTERM ends the run at the next tick, so the summary is still written
+    signal.signal(signal.SIGTERM, lambda *_: proxy.stop())
     print(json.dumps({"ready": "proxy", "port": proxy.port}), flush=True)
     try:
         return proxy.run()

@@ -40,6 +40,7 @@ from torchrl_delay.transforms import ArrivedReward, DelayedObservation, DelayedS
 __all__ = [
     "AGED_STATE_KEY",
     "Learner",
+    "append_policy_inputs",
     "delay_process",
     "delay_transform",
     "make_env",
@@ -80,13 +81,19 @@ def make_env(
     if algo.loss == "dcac":  # the rewards that arrive with the states, and x_t as one vector
         env.append_transform(ArrivedReward())
         env.append_transform(DelayedStateVector(out_key=algo.actor_key))
+    append_policy_inputs(env, algo)
+    seed_env(env, seed)
+    return env
+
+
+def append_policy_inputs(env: TransformedEnv, algo: AlgoConfig) -> TransformedEnv:
+    """The inputs a policy reads beyond the view's own entries (x_t with its age appended),
+    from TorchRL's own transforms; shared by the simulated env and a live link's."""
     if algo.actor_key == AGED_STATE_KEY:
-        # TorchRL's own transforms: the age as float, concatenated after x_t.
         env.append_transform(DTypeCastTransform(torch.long, torch.float32, in_keys=["state_age"],
                                                 out_keys=["state_age_float"]))
         env.append_transform(CatTensors(["augmented_state", "state_age_float"], AGED_STATE_KEY,
                                         del_keys=False, sort=False))
-    seed_env(env, seed)
     return env
 
 
