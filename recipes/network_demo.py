@@ -20,10 +20,12 @@ Writes ``--out``.json and .md (the tables BENCHMARKS.md includes) and ``--out``_
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import statistics
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import torch
@@ -55,6 +57,23 @@ def delay_argument(delay: dict) -> str:
     return ",".join(f"{k}={v}" for k, v in delay.items() if k != "name")
 
 
+class CollectorPauses:
+    """The longest pass of Python's garbage collector while it is recording (ms)."""
+
+    def __init__(self):
+        self.longest, self.recording, self._began = 0.0, False, 0.0
+        gc.callbacks.append(self._callback)
+
+    def _callback(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._began = time.perf_counter()
+        elif self.recording:
+            self.longest = max(self.longest, 1000 * (time.perf_counter() - self._began))
+
+
+PAUSES = CollectorPauses()
+
+
 def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
          work: Path, proxy_delay: dict | None = None) -> dict:
     """Sim and live returns of one trained run, with the link's counts and measurements.
@@ -80,7 +99,9 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
         env = link_env_for(cfg, algo, link.link, period=period, port=link.agent_port,
                            record_arrivals=True)
         try:
+            PAUSES.longest, PAUSES.recording = 0.0, True
             returns = evaluate(env, policy, episodes, seed, max_steps)
+            PAUSES.recording = False
             accounts = env.base_env.accounts()
             arrivals = [a - g for _, _, g, a in env.base_env.arrivals]
         finally:
@@ -94,6 +115,7 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
             run_dir), "algo": algo.name, "seed": cfg["seed"], "delay": delay,
         "rule": link_rule(cfg["delay"], algo)[0],
         "sim_returns": simulated, "live_returns": returns, "accounts": accounts,
+        "longest_gc_pass_ms": PAUSES.longest,
         "plant": json.loads(plant_summary.read_text()),
         "proxy": json.loads(proxy_summary.read_text()),
         "delivered_ticks": ticks, "agent_arrival_ticks": arrivals, "latency_ms": latency_ms,
@@ -193,7 +215,11 @@ def markdown(summary: dict, results: list[dict], command: str, episodes: int, ma
                      f"{statistics.fmean(r['sim_returns']):.1f}, live "
                      f"{statistics.fmean(r['live_returns']):.1f} "
                      f"(min {min(r['live_returns']):.0f}); plant tick lateness p99 "
-                     f"{1000 * r['plant']['lateness_p99_s']:.3f} ms")
+                     f"{1000 * r['plant']['lateness_p99_s']:.3f} ms; link timeouts "
+                     f"{r['accounts']['link_timeouts']}, late actions "
+                     f"{r['accounts']['late_actions']}; the agent's longest garbage-collector "
+                     f"pass {r['longest_gc_pass_ms']:.1f} ms (resets included: the full "
+                     "collection LinkEnv makes before each episode)")
     return "\n".join(lines) + "\n"
 
 
@@ -247,8 +273,10 @@ def main(argv: list[str] | None = None) -> dict:
                 proxy_delay={"kind": "none"})
     summary = summarise(results, zero, results[0]["delay"], args.period)
     command = "python recipes/network_demo.py" + (" --train" if args.train else "")
+    raw = ("delivered_ticks", "agent_arrival_ticks", "latency_ms")  # the histograms hold them
     args.out.with_suffix(".json").write_text(json.dumps(
-        {"summary": summary, "runs": results, "zero_delay": zero}, indent=1))
+        {"summary": summary, "runs": [{k: v for k, v in r.items() if k not in raw}
+                                      for r in results]}, indent=1))
     args.out.with_suffix(".md").write_text(markdown(summary, results, command, args.episodes,
                                                         args.max_steps))
     plot(summary, args.out.parent / (args.out.name + "_latency.png"))

@@ -14,6 +14,9 @@ import threading
 import numpy as np
 import pytest
 import torch
+from conftest import examples
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
 
 from torchrl_delay.delays import TraceDelay
@@ -37,21 +40,22 @@ D = 5
 INFO = ("warmup", "late_count", "used_step")
 
 
-def simulated(rule: str, seed: int) -> TransformedEnv:
+def simulated(rule: str, seed: int, trace: list[int] = TRACE) -> TransformedEnv:
     """The same task and the same delays, simulated by the transform."""
     env = TransformedEnv(GymEnv(TASK), DoubleToFloat())
     env.append_transform(DelayedObservation(
-        TraceDelay(TRACE, max_delay=D), rule, late="reuse", info=INFO,
+        TraceDelay(trace, max_delay=D), rule, late="reuse", info=INFO,
         **({"check_arrivals": True} if rule == "conservative" else {})))
     env.set_seed(seed)
     return env
 
 
-def stepped_link(rule: str, seed: int, **proxy) -> tuple[ThreadLink, LinkEnv]:
+def stepped_link(rule: str, seed: int, trace: list[int] = TRACE, **proxy
+                 ) -> tuple[ThreadLink, LinkEnv]:
     link = ThreadLink(
         PlantConfig(TASK, to=("", 0), clock="stepped", seed=seed, idle_timeout=20),
         ProxyConfig(plant=("", 0), agent=("", 0), clock="stepped",
-                    state_delay=TraceDelay(TRACE, max_delay=D), idle_timeout=20, **proxy))
+                    state_delay=TraceDelay(trace, max_delay=D), idle_timeout=20, **proxy))
     env = LinkEnv(TASK, link.link, D, rule, clock="stepped", port=link.agent_port, info=INFO,
                   dead_after=10.0)
     return link, env
@@ -154,6 +158,23 @@ def test_the_link_gives_the_transforms_outputs_step_for_step(rule):
     for index, (mine, theirs) in enumerate(zip(got, expected, strict=True)):
         assert_same_view(mine, theirs, KEYS[rule], index)
     assert env.accounts()["late"] == 0 and env.counts["link_timeouts"] == 0
+
+
+@settings(max_examples=examples(8), deadline=None)
+@given(trace=st.lists(st.integers(0, D), min_size=1, max_size=40),
+       rule=st.sampled_from(["conservative", "normal", "latest"]), seed=st.integers(0, 99))
+def test_the_link_equals_the_transform_on_random_delay_patterns(trace, rule, seed):
+    """The same claim over random traces (bursts, reordering, several arrivals a tick)."""
+    expected = roll(simulated(rule, seed, trace), 60)
+    link, env = stepped_link(rule, seed, trace)
+    try:
+        got = roll(env, 60)
+    finally:
+        link.stop()
+        env.close()
+    assert len(got) == len(expected)
+    for index, (mine, theirs) in enumerate(zip(got, expected, strict=True)):
+        assert_same_view(mine, theirs, KEYS[rule], index)
 
 
 def test_duplicated_datagrams_are_counted_and_change_nothing():

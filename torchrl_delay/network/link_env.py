@@ -41,6 +41,7 @@ part in is decided (used, late or skipped), unused at an episode end, or pending
 
 from __future__ import annotations
 
+import gc
 import socket
 import time
 from collections.abc import Sequence
@@ -103,6 +104,11 @@ class LinkEnv(AgentViewMixin, EnvBase):
         dtype: the dtype of the states the policy reads (the train recipe's is float32).
         record_arrivals: keep (episode, step, generation tick, arrival tick) of every state
             that arrived, in :attr:`arrivals` (the measured delay histogram).
+        collect_garbage: at every reset, run Python's full garbage collection and then
+            ``gc.freeze()`` the survivors, so that no full pass stalls the control loop inside
+            an episode. Measured (``recipes/network_demo.py``): without it, a 170 ms full pass
+            fell inside an episode, the agent missed 8 ticks and the pole fell. It changes the
+            interpreter's collector for the whole process; pass ``False`` to leave it alone.
     """
 
     batch_locked = True
@@ -132,6 +138,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         info_prefix: str = "delay_",
         dtype: torch.dtype = torch.float32,
         record_arrivals: bool = False,
+        collect_garbage: bool = True,
         seed: int | None = None,
     ):
         super().__init__(device="cpu", batch_size=torch.Size([]))
@@ -195,6 +202,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         self._status_seen_at = time.monotonic()  # local time of the last STATUS
         self._sent: dict[int, torch.Tensor] = {}  # agent step -> the action it sent
         self.record_arrivals = record_arrivals
+        self.collect_garbage = collect_garbage
         self.arrivals: list[tuple[int, int, int, int]] = []
         self.counts = {"arrived": 0, "late_arrivals": 0, "duplicates": 0, "malformed": 0,
                        "other_episode": 0, "link_timeouts": 0, "clock_slips": 0, "late_actions": 0,
@@ -346,6 +354,9 @@ class LinkEnv(AgentViewMixin, EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         first = self._queue is None
+        if self.collect_garbage:  # between episodes, not inside one (see the docstring)
+            gc.collect()
+            gc.freeze()
         if first:
             self._allocate()
             self._status_seen_at = time.monotonic()
