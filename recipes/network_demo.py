@@ -103,6 +103,7 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
             returns = evaluate(env, policy, episodes, seed, max_steps)
             PAUSES.recording = False
             accounts = env.base_env.accounts()
+            reaction_ms = [1000 * t for t in env.base_env.reaction_times]
             arrivals = [a - g for _, _, g, a in env.base_env.arrivals]
         finally:
             env.close()
@@ -116,6 +117,8 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
         "rule": link_rule(cfg["delay"], algo)[0],
         "sim_returns": simulated, "live_returns": returns, "accounts": accounts,
         "longest_gc_pass_ms": PAUSES.longest,
+        "reaction_ms": {"median": statistics.median(reaction_ms),
+                        "p99": quantile(reaction_ms, 0.99), "max": max(reaction_ms)},
         "plant": json.loads(plant_summary.read_text()),
         "proxy": json.loads(proxy_summary.read_text()),
         "delivered_ticks": ticks, "agent_arrival_ticks": arrivals, "latency_ms": latency_ms,
@@ -162,6 +165,9 @@ def summarise(results: list[dict], zero: dict, delay: dict, period: float) -> di
         "tick_lateness_median_ms": 1000 * statistics.median(medians),
         "tick_lateness_p99_ms_worst_run": 1000 * max(lateness),
         "tick_lateness_p99_ms_median_run": 1000 * statistics.median(lateness),
+        "agent_reaction_ms_median": statistics.median(r["reaction_ms"]["median"]
+                                                      for r in results),
+        "agent_reaction_ms_p99_worst_run": max(r["reaction_ms"]["p99"] for r in results),
         "configured_pmf": pmf, "measured_pmf": measured, "delivered": len(ticks),
         "agent_measured_pmf": seen, "agent_arrivals": len(agent_ticks),
         "beyond_max_delay": sum(t >= len(pmf) for t in ticks),
@@ -197,6 +203,10 @@ def markdown(summary: dict, results: list[dict], command: str, episodes: int, ma
         f"{summary['tick_lateness_p99_ms_median_run']:.3f} ms (median run), "
         f"{summary['tick_lateness_p99_ms_worst_run']:.3f} ms (worst run), against the target "
         f"of a tenth of the period, {period_ms / 10:.1f} ms.",
+        f"- The agent's reaction (from handing out a tick's view to the action chosen on it: "
+        f"the policy and TorchRL's step loop): median {summary['agent_reaction_ms_median']:.3f}"
+        f" ms, 99th percentile {summary['agent_reaction_ms_p99_worst_run']:.3f} ms (worst "
+        f"run), of the {period_ms:.0f} ms period.",
         f"- The proxy's own latency with no configured delay (plant send to proxy release): "
         f"median {summary['proxy_zero_delay_ms']['median']:.3f} ms, 99th percentile "
         f"{summary['proxy_zero_delay_ms']['p99']:.3f} ms over "

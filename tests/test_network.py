@@ -314,6 +314,7 @@ def test_real_time_counts_add_up():
             accounts = env.accounts()
         finally:
             env.close()
+    assert len(env.reaction_times) == 150 and min(env.reaction_times) >= 0  # one a step
     assert accounts["used"] > 0
     assert (accounts["used"] + accounts["late"] + accounts["skipped"]
             + accounts["unused_at_episode_end"] + accounts["pending"]) == accounts["generated"]

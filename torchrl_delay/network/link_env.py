@@ -44,6 +44,7 @@ from __future__ import annotations
 import gc
 import socket
 import time
+from collections import deque
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -203,6 +204,10 @@ class LinkEnv(AgentViewMixin, EnvBase):
         self._sent: dict[int, torch.Tensor] = {}  # agent step -> the action it sent
         self.record_arrivals = record_arrivals
         self.collect_garbage = collect_garbage
+        #: seconds from handing out a tick's view to receiving the action chosen on it (the
+        #: policy's time and TorchRL's), the last 100 000 steps
+        self.reaction_times: deque[float] = deque(maxlen=100_000)
+        self._view_at: float | None = None
         self.arrivals: list[tuple[int, int, int, int]] = []
         self.counts = {"arrived": 0, "late_arrivals": 0, "duplicates": 0, "malformed": 0,
                        "other_episode": 0, "link_timeouts": 0, "clock_slips": 0, "late_actions": 0,
@@ -393,6 +398,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         self._arrive(states)
         data = TensorDict({}, batch_size=[])
         data = self._emit(data, self._decide(everything))
+        self._view_at = time.monotonic()
         return self._with_flags(data, Flag.NONE)
 
     def _with_flags(self, data: TensorDictBase, flags: Flag) -> TensorDictBase:
@@ -407,6 +413,8 @@ class LinkEnv(AgentViewMixin, EnvBase):
         if self._queue is None or self.episode_over:
             raise RuntimeError("LinkEnv: reset the environment before stepping it")
         queue = self._queue
+        if self._view_at is not None:
+            self.reaction_times.append(time.monotonic() - self._view_at)
         executed = self._executed_action(
             tensordict.get("action").detach().reshape(1, *self._action_shape).to(self.state_dtype))
         step = queue.tick - int(queue.start[0])
@@ -425,6 +433,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         data = self._emit(data, self._decide())
         data.set("reward", torch.tensor([reward], dtype=self.state_dtype))
         self.episode_over = flags.done
+        self._view_at = time.monotonic()
         return self._with_flags(data, flags)
 
     def _set_seed(self, seed: int | None) -> None:

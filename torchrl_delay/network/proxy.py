@@ -145,6 +145,15 @@ class DelayProxy:
         self.stopping = False  # set by stop(), from another thread
 
     # --------------------------------------------------------------- holding
+    def _due(self, tick: int, periods: float, delay: int) -> float:
+        """When a datagram leaves: at ``tick`` (stepped), after ``periods`` control periods
+        (a delay in ticks), or after ``delay`` ms."""
+        if self.config.clock == "stepped":
+            return tick
+        if self.config.unit == "ticks":
+            return time.monotonic() + periods * self.config.period
+        return time.monotonic() + delay / 1000.0
+
     def _hold_state(self, payload: bytes, message) -> None:
         self.counts["states"] += 1
         delay, dropped = self.states.draw()
@@ -153,12 +162,7 @@ class DelayProxy:
             return
         row = {"episode": message.episode, "step": message.step, "tick": message.tick,
                "drawn": delay, "received": time.monotonic(), "sent": message.time}
-        if self.config.clock == "stepped":
-            due: float = message.tick + delay
-        elif self.config.unit == "ticks":
-            due = time.monotonic() + max(delay - 0.5, 0.0) * self.config.period
-        else:
-            due = time.monotonic() + delay / 1000.0
+        due = self._due(message.tick + delay, max(delay - 0.5, 0.0), delay)
         heapq.heappush(self.held, (due, next(self.order), payload, self.config.agent, row))
         if self.config.duplicate > 0 and float(
                 torch.rand((), generator=self.generator)) < self.config.duplicate:
@@ -171,12 +175,8 @@ class DelayProxy:
         if dropped:
             self.counts["actions_dropped"] += 1
             return
-        if self.config.clock == "stepped":
-            due: float = message.tick + delay + 1  # released before the TICK of t + d + 1
-        elif self.config.unit == "ticks":
-            due = time.monotonic() + delay * self.config.period
-        else:
-            due = time.monotonic() + delay / 1000.0
+        # applied at tick t + d + 1: released before that TICK, or held d periods
+        due = self._due(message.tick + delay + 1, float(delay), delay)
         heapq.heappush(self.held_actions, (due, next(self.order), payload, self.config.plant,
                                            None))
 
