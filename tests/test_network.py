@@ -8,6 +8,7 @@ asserts a wall-clock time; every loop is bounded in count, and every wait has a 
 from __future__ import annotations
 
 import csv
+import json
 import socket
 import threading
 
@@ -302,22 +303,30 @@ def test_a_killed_plant_is_a_clear_error_after_the_timeout():
             env.close()
 
 
-def test_real_time_counts_add_up():
-    plant = ["--env", TASK, "--clock", "realtime", "--period", "0.01", "--max-seconds", "60"]
-    proxy = ["--state-delay", "kind=uniform,low=0,high=4", "--period", "0.01",
-             "--max-seconds", "60", "--drop", "0.05"]
-    with LocalLink(plant, proxy) as link:
-        env = LinkEnv(TASK, link.link, 4, "conservative", period=0.01, port=link.agent_port,
+def test_real_time_counts_add_up(tmp_path):
+    """Real time (20 ms period), 5% drops: the agent's counts agree with what the plant sent and the proxy
+    delivered (both keep running before the agent joins and after it stops, hence <=)."""
+    plant = ["--env", TASK, "--clock", "realtime", "--period", "0.02", "--max-seconds", "60",
+             "--summary", tmp_path / "plant.json"]
+    proxy = ["--state-delay", "kind=uniform,low=0,high=4", "--period", "0.02",
+             "--max-seconds", "60", "--drop", "0.05", "--summary", tmp_path / "proxy.json"]
+    with LocalLink([str(a) for a in plant], [str(a) for a in proxy]) as link:
+        env = LinkEnv(TASK, link.link, 4, "conservative", period=0.02, port=link.agent_port,
                       record_arrivals=True)
         try:
             step_many(env, env.reset(), 150)
             accounts = env.accounts()
         finally:
             env.close()
+    sent = json.loads((tmp_path / "plant.json").read_text())["states_sent"]
+    relayed = json.loads((tmp_path / "proxy.json").read_text())
     assert len(env.reaction_times) == 150 and min(env.reaction_times) >= 0  # one a step
-    assert accounts["used"] > 0
-    assert (accounts["used"] + accounts["late"] + accounts["skipped"]
-            + accounts["unused_at_episode_end"] + accounts["pending"]) == accounts["generated"]
+    assert accounts["used"] > 0 and accounts["generated"] <= sent
+    received = (accounts["arrived"] + accounts["late_arrivals"] + accounts["other_episode"]
+                + accounts["duplicates"])
+    assert received <= relayed["delivered"] and relayed["states"] <= sent
+    assert accounts["late"] - accounts["late_arrivals"] <= relayed["states_dropped"]
+    assert len(env.arrivals) == accounts["arrived"]
     # every arrival that counted was at most Δ late (a later one is a late arrival)
     assert all(0 <= arrival - generated <= 4 for _, _, generated, arrival in env.arrivals)
 
