@@ -304,8 +304,8 @@ def test_a_killed_plant_is_a_clear_error_after_the_timeout():
 
 
 def test_real_time_counts_add_up(tmp_path):
-    """Real time (20 ms period), 5% drops: the agent's counts agree with what the plant sent and the proxy
-    delivered (both keep running before the agent joins and after it stops, hence <=)."""
+    """Real time (20 ms period), 5% drops: the agent's counts agree with what the plant sent
+    and the proxy delivered (both run before the agent joins and after it stops, hence <=)."""
     plant = ["--env", TASK, "--clock", "realtime", "--period", "0.02", "--max-seconds", "60",
              "--summary", tmp_path / "plant.json"]
     proxy = ["--state-delay", "kind=uniform,low=0,high=4", "--period", "0.02",
