@@ -179,18 +179,30 @@ def test_the_link_equals_the_transform_on_random_delay_patterns(trace, rule, see
 
 
 def test_duplicated_datagrams_are_counted_and_change_nothing():
+    """Duplicated states (the proxy's ``duplicate``) and stale statuses (an old tick's clock
+    message sent again) leave every output as the transform's."""
     steps = 80
     expected = roll(simulated("conservative", seed=4), steps)
     link, env = stepped_link("conservative", seed=4, duplicate=0.5)
+    stale = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    original = env._advance
+
+    def advance_after_a_stale_status(executed):
+        stale.sendto(encode(Datagram(Kind.STATUS, 0, 0, 0, 0.0, Flag.RESET)), env.address)
+        return original(executed)
+
+    env._advance = advance_after_a_stale_status
     try:
         got = roll(env, steps)
     finally:
+        stale.close()
         summaries = link.stop()
         env.close()
     for index, (mine, theirs) in enumerate(zip(got, expected, strict=True)):
         assert_same_view(mine, theirs, KEYS["conservative"], index)
     assert env.counts["duplicates"] > 0
     assert summaries["proxy"]["duplicated"] >= env.counts["duplicates"]
+    assert env.counts["stale_statuses"] >= steps - 10  # all but those of episode 0's start
 
 
 # --------------------------------------------------------------------------- conservation

@@ -210,8 +210,8 @@ class LinkEnv(AgentViewMixin, EnvBase):
         self._view_at: float | None = None
         self.arrivals: list[tuple[int, int, int, int]] = []
         self.counts = {"arrived": 0, "late_arrivals": 0, "duplicates": 0, "malformed": 0,
-                       "other_episode": 0, "link_timeouts": 0, "clock_slips": 0, "late_actions": 0,
-                       "decided": 0, "episodes": 0}
+                       "other_episode": 0, "stale_statuses": 0, "link_timeouts": 0,
+                       "clock_slips": 0, "late_actions": 0, "decided": 0, "episodes": 0}
 
     # ----------------------------------------------------------------- the link
     def _send(self, kind: Kind, step: int = 0, tick: int = 0, values=None,
@@ -235,7 +235,13 @@ class LinkEnv(AgentViewMixin, EnvBase):
             while self._inbox:
                 message = self._inbox.pop(0)
                 if message.kind is Kind.STATUS:
-                    self.last_status, self._status_seen_at = message, time.monotonic()
+                    last = self.last_status
+                    if last is None or (message.episode, message.tick) >= (last.episode,
+                                                                           last.tick):
+                        self.last_status, self._status_seen_at = message, time.monotonic()
+                    else:  # a stale copy (a duplicate, or overtaken): it moves no clock
+                        self.counts["stale_statuses"] += 1
+                        continue
                     if accept(message):
                         return before, message
                 elif message.kind is Kind.STATE:
@@ -323,7 +329,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         if self.clock == "stepped":
             self._send(Kind.TICK, tick=target)
         states, status = self._until_status(
-            lambda m: m.tick >= target or m.episode != self.episode,
+            lambda m: m.tick >= target or m.episode > self.episode,
             self._expected_deadline(target))
         if status is not None and status.episode == self.episode and status.tick > target:
             # this tick's status never came, a later one did: catch up one tick a step
@@ -426,7 +432,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         flags, reward = Flag.NONE, 0.0
         if status is not None and status.episode == self.episode:
             flags, reward = status.flags, status.reward
-        elif status is not None:  # a new episode began: this one ended while the link was down
+        elif status is not None:  # a later episode began: this one ended while the link was down
             flags = Flag.TRUNCATED
             self._inbox.insert(0, status)
         data = TensorDict({}, batch_size=[])
