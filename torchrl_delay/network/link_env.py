@@ -78,6 +78,11 @@ LINK_RULES = ("conservative", "normal", "latest")
 LINK_INFO = ("warmup", "late_count", "used_step")
 
 
+def _tick(ticks: int | torch.Tensor) -> int:
+    """The one environment's tick, from a rule's shared int or per-environment tensor."""
+    return int(torch.as_tensor(ticks).reshape(-1)[0])
+
+
 class LinkDown(RuntimeError):
     """No ``STATUS`` from the plant for ``dead_after`` seconds."""
 
@@ -263,7 +268,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         """Writes the states that arrived by this tick into the ring."""
         queue = self._queue
         tick, start = queue.tick, int(queue.start[0])
-        decided = int(torch.as_tensor(queue.decided).reshape(-1)[0])
+        decided = _tick(queue.decided)
         ahead = []
         for message in messages:
             n = message.tick
@@ -294,7 +299,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         """The normal rule's fallback: s_c not arrived by c + D takes the last used state."""
         queue = self._queue
         start = int(queue.start[0])
-        used = int(torch.as_tensor(queue.used).reshape(-1)[0])
+        used = _tick(queue.used)
         candidate = max(used + 1, start)
         slot = candidate % self.window
         if candidate > queue.tick - self.max_delay or int(queue.arrival[slot, 0]) <= queue.tick:
@@ -307,11 +312,11 @@ class LinkEnv(AgentViewMixin, EnvBase):
 
     def _decide(self, reset: torch.Tensor | None = None) -> RuleStep:
         queue = self._queue
-        before = int(torch.as_tensor(queue.decided).reshape(-1)[0])
+        before = _tick(queue.decided)
         if isinstance(self.rule, NormalRule):
             self._fill_expired()
         decision = queue.decide(self.rule, reset)
-        after = int(torch.as_tensor(decision.decided).reshape(-1)[0])
+        after = _tick(decision.decided)
         self.counts["decided"] += max(after - max(before, int(queue.start[0]) - 1), 0)
         return decision
 
@@ -459,7 +464,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         queue = self._queue
         if queue is None:
             return {"generated": 0}
-        decided = int(torch.as_tensor(queue.decided).reshape(-1)[0])
+        decided = _tick(queue.decided)
         pending = 0 if self.episode_over else queue.tick - max(decided, int(queue.start[0]) - 1)
         unused = int(queue.unused_at_episode_end.sum())
         if self.episode_over:  # an ended episode's undecided states are unused, not pending
