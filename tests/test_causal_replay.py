@@ -160,3 +160,30 @@ def test_with_the_collector_and_the_instrumented_env():
     # never reach the buffer)
     assert torch.equal(data["action"], data["next", "applied_action"])
     assert (data["action"] != 0).all()  # the policy's, not the no-op
+
+
+def test_a_cut_stores_the_last_transitions_as_truncations_and_leaves_the_batch_alone():
+    stream = _Stream([[3, 20], [20]], warmup=0)
+    batch = stream.batch(5)
+    batch["next", "truncated"] = torch.zeros(2, 5, 1, dtype=torch.bool)
+    batch["next", "terminated"] = batch["next", "done"].clone()
+    buffer = _buffer()
+    writer = CausalWriter(buffer, delay=3)
+    writer.extend(batch, cut=True)
+    assert writer.pending == 0 and len(buffer) == 10  # a cut releases everything
+    stored = buffer[:]
+    last = stored["frame"] == 4
+    assert stored["next", "truncated"][last].all() and stored["next", "done"][last].all()
+    assert not stored["next", "terminated"][last].any()
+    assert not stored["next", "truncated"][~last].any()
+    assert stored["next", "done"][~last].sum() == 1  # env 0's own episode end at frame 2
+    assert not batch["next", "done"][:, -1].any() and not batch["next", "truncated"].any()
+
+
+def test_a_cut_keeps_an_episode_end_that_is_already_there():
+    stream = _Stream([[5]], warmup=0)
+    batch = stream.batch(5)
+    batch["next", "truncated"] = torch.zeros(1, 5, 1, dtype=torch.bool)
+    buffer = _buffer()
+    CausalWriter(buffer, delay=0).extend(batch, cut=True)
+    assert buffer[:]["next", "done"][-1].all() and not buffer[:]["next", "truncated"].any()

@@ -110,50 +110,64 @@ def _loss(target: str = "paper") -> DCACLoss:
     spec = Bounded(-2.0, 2.0, (A,))
     actor = make_actor("delayed_state", layout.size, spec, hidden=[8])
     value = make_value("delayed_state", layout.size, hidden=[8])
-    return DCACLoss(actor, value, layout, alpha_init=0.5, action_spec=spec, gamma=GAMMA,
+    loss = DCACLoss(actor, value, layout, alpha_init=0.5, action_spec=spec, gamma=GAMMA,
                     target=target)
+    with torch.no_grad():  # target critics unlike the online ones: mixing them up must show
+        for param in loss.target_value_network_params.values(True, True):
+            param.add_(torch.randn_like(param))
+    return loss
+
+
+B = 8
 
 
 def _batch() -> TensorDict:
-    """Six sub-trajectories of H = 3 steps, each bootstrapping elsewhere."""
+    """Eight sub-trajectories of H = 3 steps, each bootstrapping elsewhere."""
     layout = StateLayout(S, H, A)
     torch.manual_seed(1)
-    x = torch.randn(6, H, layout.size)
-    x_next = torch.randn(6, H, layout.size)
+    x = torch.randn(B, H, layout.size)
+    x_next = torch.randn(B, H, layout.size)
     age = torch.tensor([[3, 3, 3],   # every step usable: n = 3
                         [1, 1, 3],   # x_2 saw a state the resampled a_0 changed: n = 1
-                        [2, 2, 3],   # terminal out of x_1: n = 2, no bootstrap
+                        [2, 2, 3],   # terminal out of x_1, which ã_0, ã_1 could have avoided:
+                                     # n = 1, bootstrap at x̃_1 (not the behaviour's fall)
                         [3, 3, 3],   # truncated out of x_0: n = 1, bootstrap at x_1
                         [3, 3, 3],   # only 2 steps stored so far: n = 2
-                        [0, 3, 3]])  # a 0-step delay: n = 1, counted as off-policy
-    done = torch.zeros(6, H, dtype=torch.bool)
-    terminated = torch.zeros(6, H, dtype=torch.bool)
+                        [0, 3, 3],   # a 0-step delay: n = 1, counted as off-policy
+                        [3, 3, 3],   # terminal out of x_0: n = 1, no bootstrap
+                        [3, 3, 3]])  # terminal out of x_2: n = 2, bootstrap at x̃_2
+    done = torch.zeros(B, H, dtype=torch.bool)
+    terminated = torch.zeros(B, H, dtype=torch.bool)
     done[2, 1] = terminated[2, 1] = True
     done[3, 0] = True
-    mask = torch.ones(6, H, dtype=torch.bool)
+    done[6, 0] = terminated[6, 0] = True
+    done[7, 2] = terminated[7, 2] = True
+    mask = torch.ones(B, H, dtype=torch.bool)
     mask[4, 2] = False
-    reward = torch.randn(6, H)
+    reward = torch.randn(B, H)
     return TensorDict({
         "delayed_state": x, ("collector", "mask"): mask,
         "next": {"delayed_state": x_next, "state_age": age.unsqueeze(-1),
                  "arrived_reward": reward.unsqueeze(-1), "done": done.unsqueeze(-1),
                  "terminated": terminated.unsqueeze(-1)},
-    }, [6, H])
+    }, [B, H])
 
 
 def _reference(loss: DCACLoss, batch: TensorDict, seed: int):
     """The paper's target and actor objective, sample by sample, with TorchRL's TanhNormal
-    for the log-densities and the same noise draws as the loss (one (B, A) draw a step)."""
+    for the log-densities and the same noise draws as the loss (one (B, A) draw a step).
+    A terminal transition ends the used steps before it unless it is the first one: its fall
+    came from actions the resampling replaces."""
     alpha = loss.log_alpha.exp().item()
     net = loss.actor_network.module[0].module
     torch.manual_seed(seed)
-    noise = [torch.randn(6, A) for _ in range(H)]
+    noise = [torch.randn(B, A) for _ in range(H)]
     x = batch["delayed_state"]
-    new_actions = torch.zeros(6, H, A)
-    log_probs = torch.zeros(6, H)
+    new_actions = torch.zeros(B, H, A)
+    log_probs = torch.zeros(B, H)
     with loss.actor_network_params.to_module(loss.actor_network):
         for i in range(H):
-            for b in range(6):
+            for b in range(B):
                 x_i = x[b, i].clone()
                 hist = x_i[S:S + H * A].view(H, A)
                 for j in range(i):  # ã_0..ã_{i-1} into the buffer's newest entries
@@ -177,10 +191,12 @@ def _reference(loss: DCACLoss, batch: TensorDict, seed: int):
         return torch.stack(outs).min(0).values.squeeze(-1)
 
     targets, objectives, ns = [], [], []
-    for b in range(6):
+    for b in range(B):
         n = 0
         for j in range(1, H + 1):
             if not mask[b, j - 1] or ages[b, j - 1] < j:
+                break
+            if terminated[b, j - 1] and j > 1:
                 break
             n = j
             if done[b, j - 1]:
@@ -206,15 +222,58 @@ def _reference(loss: DCACLoss, batch: TensorDict, seed: int):
 def test_value_target_and_actor_loss_are_the_papers_equations():
     loss, batch = _loss(), _batch()
     y, objective, ns = _reference(loss, batch, seed=7)
-    assert ns == [3, 1, 2, 1, 2, 1]
+    assert ns == [3, 1, 1, 1, 2, 1, 1, 2]
     torch.manual_seed(7)
     out = loss(batch.clone())
     v0 = loss._values(loss.value_network_params, batch["delayed_state"][:, 0]).squeeze(-1)
     expected_value_loss = (v0 - y).pow(2).mean(-1).sum(0)
     torch.testing.assert_close(out["loss_value"], expected_value_loss, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(out["loss_actor"], -objective.mean(), rtol=1e-5, atol=1e-5)
-    assert out["steps_used"].item() == pytest.approx(sum(ns) / 6)
-    assert out["first_step_off_policy"].item() == pytest.approx(1 / 6)
+    assert out["steps_used"].item() == pytest.approx(sum(ns) / B)
+    assert out["first_step_off_policy"].item() == pytest.approx(1 / B)
+
+
+def test_a_fall_the_resampled_actions_could_avoid_is_not_in_the_target():
+    """Sample 2 falls out of x_1 under the behaviour's a_0, a_1: its target bootstraps at x̃_1
+    with the target critics, r̃_0 alone, and never the flushed r̃_1 or the terminal."""
+    loss, batch = _loss(), _batch()
+    flushed = batch.clone()
+    flushed["next", "arrived_reward"][2, 1] = 1e6  # the flush with the fall: must not matter
+    torch.manual_seed(7)
+    out = loss.critic_terms(flushed)
+    torch.manual_seed(7)
+    torch.testing.assert_close(out["loss_value"], loss.critic_terms(batch)["loss_value"])
+    torch.testing.assert_close(out["steps_used"], torch.tensor(12 / B))
+
+
+@pytest.mark.parametrize("target", ["paper", "rlrd"])
+def test_the_loss_module_computes_its_target_with_the_target_critics(target):
+    """Through DCACLoss itself: the value loss equals (V(x_0) - y)² with y from dcac_targets
+    on the target critics; swapping in the online critics changes it."""
+    loss, batch = _loss(target), _batch()
+    torch.manual_seed(3)
+    out = loss.critic_terms(batch)
+    torch.manual_seed(3)
+    new, log_prob = loss._resample(batch)
+    age = batch["next", "state_age"].squeeze(-1)
+    done, terminated = (batch["next", key].squeeze(-1) for key in ("done", "terminated"))
+    mask = batch["collector", "mask"]
+    n = usable_steps(age, mask, done, terminated)
+    rows = torch.arange(B)
+    x_n = loss._bootstrap_state(batch, new, n)
+    length = mask.long().cumprod(-1).sum(-1)
+    reward = batch["next", "arrived_reward"].squeeze(-1)
+
+    def value_loss(params):
+        bootstrap = loss._values(params, x_n).min(0).values.squeeze(-1)
+        y = dcac_targets(reward, log_prob.detach(), bootstrap, terminated[rows, n - 1], n,
+                         GAMMA, loss._alpha, target, terminated[rows, length - 1])
+        v = loss._values(loss.value_network_params, batch["delayed_state"][:, 0]).squeeze(-1)
+        return (v - y.detach()).pow(2).mean(-1).sum(0)
+
+    torch.testing.assert_close(out["loss_value"], value_loss(
+        loss.target_value_network_params), rtol=1e-5, atol=1e-5)
+    assert not torch.allclose(out["loss_value"], value_loss(loss.value_network_params))
 
 
 def test_gradients_reach_only_what_they_should():
@@ -249,10 +308,16 @@ def test_the_actor_gradient_flows_through_the_resampled_buffer():
 
 
 def test_usable_steps_by_hand():
-    age = torch.tensor([[1, 2, 3], [1, 1, 1], [3, 3, 3], [2, 2, 2]])
-    real = torch.tensor([[1, 1, 1], [1, 1, 1], [1, 0, 0], [1, 1, 1]], dtype=torch.bool)
-    done = torch.tensor([[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 1, 0]], dtype=torch.bool)
-    assert usable_steps(age, real, done).tolist() == [3, 1, 1, 2]
+    age = torch.tensor([[1, 2, 3], [1, 1, 1], [3, 3, 3], [2, 2, 2], [3, 3, 3], [3, 3, 3]])
+    real = torch.tensor([[1, 1, 1], [1, 1, 1], [1, 0, 0], [1, 1, 1], [1, 1, 1], [1, 1, 1]],
+                        dtype=torch.bool)
+    done = torch.tensor([[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 1, 0], [0, 1, 0], [1, 0, 0]],
+                        dtype=torch.bool)
+    terminated = torch.zeros_like(done)
+    terminated[4, 1] = terminated[5, 0] = True
+    # a truncation out of x_1 is used (row 3); a termination out of x_1 is not (row 4);
+    # one out of x_0 is (row 5)
+    assert usable_steps(age, real, done, terminated).tolist() == [3, 1, 1, 2, 1, 1]
 
 
 def _rlrd_recursion(c, bootstrap, n, slice_terminal, gamma):
@@ -381,3 +446,54 @@ def test_the_soft_update_moves_the_target_critics(tmp_path):
     assert not all(torch.equal(a, b) for a, b in zip(online.values(True, True),
                                                      run.loss.value_network_params.values(
                                                          True, True), strict=True))
+
+
+def _segments(cfg: dict):
+    """A Run trained over all its segments, as ``train`` does, for its buffer."""
+    from torchrl_delay.training.loop import Run, run_segment
+
+    run = Run(cfg)
+    while run.frames < cfg["total_frames"]:
+        run_segment(run, cfg, None, None)
+    return run
+
+
+def test_no_slice_joins_episodes_across_segment_cuts(tmp_path):
+    """Eight 50-frame segments: within one episode x_{i+1} is the stored next of x_i; across
+    a cut (a reset) it is not. No sampled slice may show such a jump."""
+    cfg = _cfg("algo=dcac", "env=pendulum", "delay.low=1", "delay.high=3",
+               f"run_dir={tmp_path}", *TINY, "total_frames=400", "checkpoint_every=50",
+               "frames_per_batch=25", "env.max_episode_steps=1000", "batch_size=256")
+    run = _segments(cfg)
+    checked = 0
+    for _ in range(8):
+        batch = run.buffer.sample()
+        x, x_next = batch["delayed_state"], batch["next", "delayed_state"]
+        mask = batch["collector", "mask"]
+        for row in range(batch.shape[0]):
+            for i in range(batch.shape[1] - 1):
+                if mask[row, i + 1]:
+                    assert torch.equal(x[row, i + 1], x_next[row, i]), (row, i)
+                    checked += 1
+    assert checked > 1000
+    stored = run.buffer[:]
+    cuts = stored["next", "truncated"].squeeze(-1) & ~stored["next", "terminated"].squeeze(-1)
+    assert int(cuts.sum()) >= 7  # every segment's cut is stored as a truncation
+
+
+def test_the_cut_transition_bootstraps_in_bpqls_target(tmp_path):
+    cfg = _cfg("algo=conservative_bpql", "env=pendulum", "delay.high=3",
+               f"run_dir={tmp_path}", *TINY, "total_frames=200", "checkpoint_every=50",
+               "frames_per_batch=25", "env.max_episode_steps=1000")
+    run = _segments(cfg)
+    stored = run.buffer[:]
+    cut = stored[stored["next", "truncated"].squeeze(-1)]
+    assert cut.shape[0] >= 3 and not cut["next", "terminated"].any()
+    run.loss.make_value_estimator(gamma=0.99)
+    torch.manual_seed(0)
+    as_stored = run.loss.qvalue_v2_loss(cut.clone())[1]["td_error"]
+    ended = cut.clone()
+    ended["next", "terminated"] = torch.ones_like(ended["next", "terminated"])
+    torch.manual_seed(0)
+    as_terminal = run.loss.qvalue_v2_loss(ended)[1]["td_error"]
+    assert not torch.allclose(as_stored, as_terminal)

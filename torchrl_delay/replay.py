@@ -10,6 +10,12 @@ ended (then everything pending of that episode is released, as the agent sees al
 at the end). Transitions whose augmented state is a warm-up one (t < Δ, flagged by
 ``delay_warmup``) are released but not written: x_t does not exist yet.
 
+A training segment that stops mid-episode cuts its episodes: ``extend(batch, cut=True)``
+marks the last transition of every environment as a truncation (``("next", "truncated")``
+and the done key true, ``("next", "terminated")`` untouched), so the stored data says the
+episode ended there: a slice sampler splitting on done never joins it to the next
+segment's first episode, and a learner still bootstraps through it.
+
 It keeps three running counts, ``collected = written + excluded + pending``, over any
 sequence of batches, episode ends and resets. Everything is vectorised over the
 environments and the time dimension; the pending transitions are a (N, Δmax) tensordict.
@@ -40,6 +46,8 @@ class CausalWriter:
         warmup_key: the flag of warm-up steps; those transitions are counted in
             ``excluded``. A batch without it has no warm-up step.
         done_key: where the episode end of a transition is (``("next", "done")``).
+        truncated_key: where a cut marks its truncation (``("next", "truncated")``); kept
+            beside ``keys`` when the batches have it.
 
     Batches have the collector's layout: any environment batch dims, then time last.
     """
@@ -51,11 +59,13 @@ class CausalWriter:
         keys: Sequence[NestedKey] | None = None,
         warmup_key: NestedKey = "delay_warmup",
         done_key: NestedKey = ("next", "done"),
+        truncated_key: NestedKey = ("next", "truncated"),
     ) -> None:
         self.buffer = buffer
         self.delay = check_non_negative_int(delay, "delay")
-        self.keys = None if keys is None else list(dict.fromkeys([*keys, done_key]))
-        self.warmup_key, self.done_key = warmup_key, done_key
+        self.keys = None if keys is None else list(dict.fromkeys([*keys, done_key,
+                                                                  truncated_key]))
+        self.warmup_key, self.done_key, self.truncated_key = warmup_key, done_key, truncated_key
         self.collected = self.written = self.excluded = 0
         self._pending: TensorDictBase | None = None  # (N, Δ), right-aligned
         self._pending_valid: torch.Tensor | None = None  # (N, Δ) bool, a suffix per row
@@ -65,14 +75,20 @@ class CausalWriter:
         """Transitions collected but not yet observable (at most Δmax per environment)."""
         return 0 if self._pending_valid is None else int(self._pending_valid.sum())
 
-    def extend(self, batch: TensorDictBase) -> int:
-        """Takes one collector batch; writes what has become observable; returns how many."""
+    def extend(self, batch: TensorDictBase, cut: bool = False) -> int:
+        """Takes one collector batch; writes what has become observable; returns how many.
+
+        ``cut=True``: the episodes stop after this batch (the last of a segment); each
+        environment's last transition is stored as a truncation and everything is released.
+        """
         if batch.ndim == 0:
             raise ValueError("batch: a collector batch with a time dimension is expected")
         steps = batch.shape[-1]
         flat = batch.reshape(-1, steps)
         if self.keys is not None:
             flat = flat.select(*self.keys, self.warmup_key, strict=False)
+        if cut:
+            flat = self._mark_cut(flat)
         self.collected += flat.numel()
         if self._pending is None:
             self._init_pending(flat)
@@ -88,8 +104,21 @@ class CausalWriter:
         self._keep_pending(rows, valid & ~release)
         return self._write(rows, release)
 
+    def _mark_cut(self, flat: TensorDictBase) -> TensorDictBase:
+        """A copy of ``flat`` (N, T) whose last transitions are truncations, unless ended."""
+        done = flat.get(self.done_key)
+        last = torch.zeros(flat.shape, dtype=torch.bool, device=done.device)
+        last[:, -1] = True
+        last = last.reshape(done.shape) & ~done
+        flat = flat.clone(recurse=False)
+        flat.set(self.done_key, done | last)
+        if self.truncated_key in flat.keys(True):
+            flat.set(self.truncated_key, flat.get(self.truncated_key) | last)
+        return flat
+
     def flush(self) -> int:
-        """Releases everything pending (the episodes were cut, e.g. at a forced reset)."""
+        """Releases everything pending as it is (nothing marks a cut: prefer
+        ``extend(last_batch, cut=True)``, which stores the cut as a truncation)."""
         if self._pending is None:
             return 0
         release = self._pending_valid.clone()

@@ -12,8 +12,18 @@ along it, ã_i ~ π(· | x̃_i), where x̃_i is x_i with the buffer entries of t
 at x_0..x_{i-1} replaced by ã_0..ã_{i-1}. The observation in x_j (age ω_j) was generated
 before the actions taken at x_0..x_{j-1} had any effect iff ω_j >= j, and so were the
 rewards that arrived with it; while that holds, the stored sub-trajectory is one the current
-policy could have produced. With n the number of leading such steps (cut at the episode's
-end or the slice's last stored step):
+policy could have produced. n is the number of leading such steps, cut at the slice's last
+stored step and after an episode end.
+
+Terminals. In DC/AC's own environment (``rlrd/wrappers_rd.py``) the done flag travels with
+the terminal observation, so it obeys the same ω >= i condition as the rewards: no resampled
+action can change whether a used step was terminal. Here the done flag comes on time (the
+timing contract every agent shares), so a termination out of x_i is the behaviour's actions'
+doing. The paper's argument therefore cuts n *before* a terminal transition beyond the first
+(n <= i for a terminal out of x_i, i >= 1): the target bootstraps at x̃_i and never uses a
+fall, or the rewards flushed with it, that ã_0..ã_i could have avoided. Only a terminal out
+of x_0 ends the target (n = 1, no bootstrap), as the first step is always used. A truncation
+(time limit or a segment cut) depends on no action: n may include it, and V bootstraps there.
 
     y = Σ_{i<n} γ^i (r̃_i - α log π(ã_i | x̃_i)) + γ^n (1 - terminal) min_k V̄_k(x̃_n)
 
@@ -49,19 +59,19 @@ __all__ = ["TARGETS", "DCACLoss", "dcac_targets", "usable_steps"]
 TARGETS = ("paper", "rlrd")
 
 
-def usable_steps(next_age: torch.Tensor, real: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
-    """n per sample: the leading steps j = 1..T whose x_j satisfies ω_j >= j, cut after the
-    first episode end and at the slice's last real step; at least 1.
+def usable_steps(next_age: torch.Tensor, real: torch.Tensor, done: torch.Tensor,
+                 terminated: torch.Tensor) -> torch.Tensor:
+    """n per sample: the leading steps j = 1..T whose x_j satisfies ω_j >= j, stopped at the
+    slice's last real step, after the first episode end, and before a terminal transition
+    out of x_{j-1} with j >= 2 (see the module's *Terminals*); at least 1.
 
-    ``next_age`` (B, T) is ω of x_1..x_T; ``real`` (B, T) the sampler's mask; ``done`` (B, T)
-    the end flags of the transitions out of x_0..x_{T-1}.
+    ``next_age`` (B, T) is ω of x_1..x_T; ``real`` (B, T) the sampler's mask; ``done`` and
+    ``terminated`` (B, T) the end flags of the transitions out of x_0..x_{T-1}.
     """
     steps = torch.arange(1, next_age.shape[-1] + 1, device=next_age.device)
-    leading = (next_age >= steps).long().cumprod(-1).sum(-1)
-    length = real.long().cumprod(-1).sum(-1)
-    ended = done & real
-    first_end = torch.where(ended.any(-1), ended.float().argmax(-1) + 1, next_age.shape[-1])
-    return torch.minimum(torch.minimum(leading, length), first_end).clamp(min=1)
+    ended_before = torch.nn.functional.pad((done & real)[..., :-1], (1, 0)).cumsum(-1) > 0
+    usable = (next_age >= steps) & real & ~ended_before & ~(terminated & (steps > 1))
+    return usable.long().cumprod(-1).sum(-1).clamp(min=1)
 
 
 def dcac_targets(reward: torch.Tensor, log_prob: torch.Tensor, bootstrap: torch.Tensor,
@@ -231,7 +241,7 @@ class DCACLoss(LossModule):
         terminated = next_td.get(keys.terminated).reshape(tensordict.shape)
         next_age = next_td.get(keys.age).reshape(tensordict.shape)
         reward = next_td.get(keys.reward).reshape(tensordict.shape)
-        n = usable_steps(next_age, real, done)
+        n = usable_steps(next_age, real, done, terminated)
         rows = torch.arange(n.shape[0], device=n.device)
         terminal = terminated[rows, n - 1]
         length = real.long().cumprod(-1).sum(-1).clamp(min=1)

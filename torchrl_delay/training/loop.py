@@ -5,8 +5,9 @@ seeds derived from (seed, segment index), with fresh episodes; it ends by releas
 pending transitions (the episodes were cut there) and writing an atomic checkpoint. A run
 killed at any point restarts from its last checkpoint and, because the next segment
 starts from the same seeds either way, takes exactly the path an uninterrupted run takes.
-The cost is one extra episode cut every ``checkpoint_every`` frames, counted as a
-truncation, never a termination.
+The cost is one extra episode cut every ``checkpoint_every`` frames, stored as a
+truncation (``("next", "truncated")`` and done true, never terminated: learners bootstrap
+through it, and slice samplers do not join it to the next segment's first episode).
 
 Why a plain loop and not ``torchrl.trainers.Trainer``: the Trainer keeps one collector for
 the whole run, so it cannot restart segments from derived seeds, and its checkpoint would
@@ -151,6 +152,7 @@ class Run:
         self.evaluations: list[dict[str, Any]] = []
         self.wall_clock = 0.0  # seconds spent in finished segments (collect + learn + eval)
         self.segment_start = time.perf_counter()
+        self.segment_end = 0  # the frame count at which the running segment cuts its episodes
         #: this run's torch RNG state while other runs of the process use the global one
         #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
         self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
@@ -383,7 +385,7 @@ def run_segment(run: Run, cfg: Mapping, logger, progress) -> None:
     finally:
         collector.shutdown(close_env=False)
         run.wall_clock += time.perf_counter() - start
-    run.writer.flush()
+    run.writer.flush()  # a no-op after the cut batch; kept for a segment that broke off
 
 
 def segment_frames(run: Run) -> int:
@@ -399,6 +401,7 @@ def start_collector(run: Run) -> Collector:
     torch.manual_seed(derived_seed(run.seed, "segment", index))
     seed_env(run.env, derived_seed(run.seed, "env", index))
     random_frames = max(0, cfg["init_random_frames"] - run.frames)
+    run.segment_end = run.frames + segment_frames(run)
     return Collector(
         run.env, run.policy, frames_per_batch=cfg["frames_per_batch"],
         total_frames=segment_frames(run), init_random_frames=random_frames,
@@ -409,7 +412,7 @@ def start_collector(run: Run) -> Collector:
 def after_batch(run: Run, batch) -> bool:
     """Stores a collected batch and counts it; whether the run updates now."""
     cfg = run.cfg
-    run.writer.extend(batch)
+    run.writer.extend(batch, cut=run.frames + batch.numel() >= run.segment_end)
     run.frames += batch.numel()
     run.episodes += int(batch["next", "done"].sum())
     return bool(run.loss is not None and run.frames >= cfg["update_after"]

@@ -16,8 +16,11 @@ truncation the rest is never delivered, as there: the learner bootstraps instead
 DC/AC learns from r̃ rather than from r_t = r(s_t, a_t): r̃_t depends only on actions taken
 before s_{u_{t+1}} was generated, which is what lets it resample the later actions of a
 sub-trajectory (Bouteiller et al., 2021, Section 4). The terminal step's flush is the
-exception: it holds rewards of later actions too, so the resampling argument covers it only
-where the rewards do not depend on the actions.
+exception: it holds rewards of later actions too, and the termination itself comes on time
+(in DC/AC's environment it travels with the terminal state). :class:`~torchrl_delay.
+objectives.DCACLoss` therefore stops its resampled target before a terminal step beyond the
+sample's first, so neither the flush nor the fall enters a target the resampled actions
+could have changed.
 """
 
 from __future__ import annotations
