@@ -87,6 +87,59 @@ def test_the_kl_term_trains_the_belief_and_never_the_reference():
     assert all(g is None for g in decoder)
 
 
+def _encoder_parameters(belief: BeliefTransformer) -> list[torch.nn.Parameter]:
+    head = set(map(id, belief.head_parameters()))
+    return [p for p in belief.parameters() if id(p) not in head]
+
+
+def test_the_kl_step_leaves_the_encoder_without_gradient():
+    """The authors' VDPO.py computes the embedding without gradient in its KL step: the KL
+    reaches the policy head and nothing else."""
+    reference, belief, _ = _pieces()
+    loss = VDPOBeliefLoss(belief, reference, kl_every=10)
+    loss.kl_terms(_batch())["loss_kl"].backward()
+    encoder = _encoder_parameters(belief)
+    assert len(encoder) > 10 and all(p.grad is None for p in encoder)
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in belief.head_parameters())
+
+
+def test_a_kl_burst_does_not_move_the_reconstruction():
+    reference, belief, _ = _pieces()
+    loss = VDPOBeliefLoss(belief, reference, kl_every=10)
+    optimizer = torch.optim.Adam(belief.parameters(), lr=1e-2)
+    batch = _batch(32)
+
+    def step(term: str) -> None:
+        optimizer.zero_grad(set_to_none=True)  # as the train loop's step
+        loss(batch)[term].backward() if term != "loss_kl" else \
+            loss.kl_terms(batch)[term].backward()
+        optimizer.step()
+
+    for _ in range(20):  # Adam has moments for the encoder before the burst
+        step("loss_reconstruction")
+    before = loss(batch)["loss_reconstruction"].detach()
+    for _ in range(20):
+        step("loss_kl")
+    torch.testing.assert_close(loss(batch)["loss_reconstruction"].detach(), before,
+                               rtol=0, atol=0)
+
+
+def test_the_block_and_the_initialisation_are_vdpos():
+    torch.manual_seed(0)
+    belief = BeliefTransformer(S, A, D, width=16, heads=2, layers=1, dropout=0.0)
+    linears = [m for m in belief.modules() if isinstance(m, torch.nn.Linear)]
+    weights = torch.cat([m.weight.flatten() for m in linears])
+    assert weights.std().item() == pytest.approx(0.02, rel=0.1)
+    assert all(m.bias is None or not m.bias.any() for m in linears)
+    block = belief.blocks[0]
+    x = torch.randn(3, D, 16)
+    normed = block.norm1(x)  # x = norm(x); x = x + attn(x); x = x + mlp(norm(x))
+    attended = block.attention(normed, normed, normed, attn_mask=block.causal)[0]
+    expected = normed + attended
+    expected = expected + block.mlp(block.norm2(expected))
+    torch.testing.assert_close(block(x), expected)
+
+
 def test_the_width_must_divide_by_the_heads():
     with pytest.raises(ValueError, match="width: got 10; allowed: a multiple of heads"):
         BeliefTransformer(S, A, D, width=10, heads=3)
@@ -210,3 +263,25 @@ def test_kl_steps_come_in_bursts_on_vdpos_schedule(tmp_path, monkeypatch):
 def test_bad_vdpo_settings_fail_at_start_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
         validate(_cfg(*overrides))
+
+
+def test_outside_an_exploration_context_the_policies_act_as_torchrls_actor():
+    """TorchRL's ProbabilisticActor returns its mode when no exploration type is set; the
+    fast actor and the belief policy do the same (one action, twice), and sample under
+    RANDOM."""
+    from torchrl_delay.models import FastTanhActor
+
+    reference, belief, spec = _pieces()
+    batch = TensorDict({"true_observation": torch.randn(6, S)}, [6])
+    fast = FastTanhActor(reference)
+    torch.testing.assert_close(fast(batch.clone())["action"], fast(batch.clone())["action"])
+    torch.testing.assert_close(fast(batch.clone())["action"], reference(batch.clone())["action"])
+    with set_exploration_type(ExplorationType.RANDOM):
+        assert not torch.equal(fast(batch.clone())["action"], fast(batch.clone())["action"])
+    policy = DelayedBeliefPolicy(belief, spec.space.low, spec.space.high)
+    observed = _batch(6)
+    torch.testing.assert_close(policy(observed.clone())["action"],
+                               policy(observed.clone())["action"])
+    with set_exploration_type(ExplorationType.RANDOM):
+        assert not torch.equal(policy(observed.clone())["action"],
+                               policy(observed.clone())["action"])

@@ -7,6 +7,12 @@ state (trained by regression on the true states, learner-side data), and a tanh-
 policy head gives the action distribution for it (trained by the KL divergence to the
 reference policy at the true state). The agent acts with the last token's distribution:
 π(· | x_t) for s_t. (Wu et al., "Variational Delayed Policy Optimization", NeurIPS 2024.)
+
+The architecture and initialisation are those of the authors' ``belief.py``: each block
+normalises its input and adds the attention to the normalised input (``x = norm(x);
+x = x + attn(x); x = x + mlp(norm(x))``), and every linear and embedding weight starts
+from N(0, 0.02) with zero biases (the attention's fused input projection keeps PyTorch's
+initialisation there too).
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.envs.utils import ExplorationType, exploration_type
+
+from torchrl_delay.models import samples
 
 __all__ = ["BeliefTransformer", "DelayedBeliefPolicy", "gaussian_kl"]
 
@@ -29,7 +36,8 @@ def gaussian_kl(loc: torch.Tensor, scale: torch.Tensor, ref_loc: torch.Tensor,
 
 
 class _Block(nn.Module):
-    """Pre-norm causal self-attention and an MLP, each with a residual."""
+    """Causal self-attention on the normalised tokens with a residual from them, then an MLP
+    with a pre-norm residual (VDPO's block)."""
 
     def __init__(self, width: int, heads: int, length: int, dropout: float) -> None:
         super().__init__()
@@ -41,8 +49,8 @@ class _Block(nn.Module):
         self.register_buffer("causal", ~torch.tril(torch.ones(length, length, dtype=torch.bool)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.norm1(x)
-        attended = self.attention(h, h, h, attn_mask=self.causal, need_weights=False)[0]
+        x = self.norm1(x)
+        attended = self.attention(x, x, x, attn_mask=self.causal, need_weights=False)[0]
         x = x + self.drop(attended)
         return x + self.mlp(self.norm2(x))
 
@@ -75,6 +83,12 @@ class BeliefTransformer(nn.Module):
         self.policy = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, width),
                                     nn.ReLU())
         self.loc, self.log_std = nn.Linear(width, action_size), nn.Linear(width, action_size)
+        self.apply(_initialise)
+
+    def head_parameters(self) -> list[nn.Parameter]:
+        """The policy head's parameters: all the KL term trains (the rest is the belief's
+        encoder and decoder, trained by reconstruction alone)."""
+        return [*self.policy.parameters(), *self.loc.parameters(), *self.log_std.parameters()]
 
     def tokens(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         batch = actions.shape[:-2]
@@ -87,18 +101,34 @@ class BeliefTransformer(nn.Module):
             x = block(x)
         return self.out_norm(x).reshape(*batch, self.length, -1)
 
-    def forward(self, state: torch.Tensor, actions: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        tokens = self.tokens(state, actions)
+    def head(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The pre-tanh Gaussian (loc, scale) of each token's action."""
         hidden = self.policy(tokens)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (
             torch.tanh(self.log_std(hidden)) + 1)
-        return self.decoder(tokens), self.loc(hidden), log_std.exp()
+        return self.loc(hidden), log_std.exp()
+
+    def forward(self, state: torch.Tensor, actions: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        tokens = self.tokens(state, actions)
+        return self.decoder(tokens), *self.head(tokens)
+
+
+def _initialise(module: nn.Module) -> None:
+    """VDPO's initialisation: N(0, 0.02) weights, zero biases, unit layer norms."""
+    if isinstance(module, nn.Linear | nn.Embedding):
+        nn.init.normal_(module.weight, mean=0.0, std=0.02)
+        if isinstance(module, nn.Linear) and module.bias is not None:
+            nn.init.zeros_(module.bias)
+    elif isinstance(module, nn.LayerNorm):
+        nn.init.ones_(module.weight)
+        nn.init.zeros_(module.bias)
 
 
 class DelayedBeliefPolicy(TensorDictModuleBase):
     """Acts with the last token of a :class:`BeliefTransformer`: a' = low + (high - low)
-    (tanh(u) + 1) / 2, u ~ N(loc, scale) (the squashed loc in deterministic mode).
+    (tanh(u) + 1) / 2, u ~ N(loc, scale) under ``ExplorationType.RANDOM``; the squashed loc
+    otherwise, outside any exploration context included (as TorchRL's actors).
 
     Reads only what the delayed agent observes: ``state_key`` (s_{t-Δ}) and ``history_key``
     (a_{t-Δ}, ..., a_{t-1}).
@@ -115,8 +145,7 @@ class DelayedBeliefPolicy(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         state, history = (tensordict.get(k) for k in self.in_keys)
-        mode = exploration_type()
-        deterministic = mode is not None and mode != ExplorationType.RANDOM
+        deterministic = not samples()  # TorchRL's default outside a context: the mode
         training = self.belief.training
         if deterministic:  # evaluation: no dropout either
             self.belief.eval()

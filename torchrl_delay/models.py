@@ -96,12 +96,21 @@ def make_value(state_key: NestedKey, in_features: int,
                          out_keys=["state_value"])
 
 
+def samples(default: ExplorationType = ExplorationType.DETERMINISTIC) -> bool:
+    """Whether a policy draws a random action now: under ``ExplorationType.RANDOM``, or
+    outside any exploration context when its default is RANDOM (TorchRL's probabilistic
+    modules default to DETERMINISTIC: the mode)."""
+    mode = exploration_type()
+    return (default if mode is None else mode) == ExplorationType.RANDOM
+
+
 class FastTanhActor(TensorDictModuleBase):
     """The policy of a :func:`make_actor` actor, acting without a distribution object.
 
     Same parameters (shared, not copied), same actions as the ``ProbabilisticActor``: a
     reparameterised tanh-Gaussian sample under ``ExplorationType.RANDOM`` (the collector's
-    mode), the squashed location under ``DETERMINISTIC``. Building TorchRL's
+    mode), the squashed location under ``DETERMINISTIC`` and, as TorchRL's actor, outside
+    any exploration context (its ``default_interaction_type``). Building TorchRL's
     ``TanhNormal`` for every environment step cost about as much as the step itself.
     """
 
@@ -117,10 +126,9 @@ class FastTanhActor(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         inputs = tensordict.get(self.in_keys[0])
-        mode = exploration_type()
-        if mode is not None and mode != ExplorationType.RANDOM:  # mode, median, mean, det.
-            action = self._head.mode(inputs)
-        else:
+        if samples(self.actor.default_interaction_type):
             action, _ = self._head.sample(inputs)
+        else:  # mode, median, mean, deterministic
+            action = self._head.mode(inputs)
         tensordict.set(self.out_keys[0], action)
         return tensordict

@@ -9,9 +9,12 @@ behaviour cloning of the reference:
     L_rec = mean_i ‖ŝ_i − s_{t-Δ+i+1}‖² / S                   (the belief: reconstruct the states)
     L_KL  = mean_i mean_dims KL(π_δ(· | x_t)_i ‖ π_ref(· | s_{t-Δ+i+1}))
 
-over the Δ tokens i, both Gaussians before the tanh, the reference's without gradient. The
-true states s_{t-Δ+1..t} come from TorchRL's ``CatFrames`` over ``true_observation``
-(``true_state_window``); the agent acts with the delayed policy only.
+over the Δ tokens i, both Gaussians before the tanh, the reference's without gradient. As
+in the authors' ``VDPO.py``, the KL term trains the policy head alone: it reads the tokens
+without gradient, so the encoder is the belief's, learned from L_rec only, and a KL burst
+leaves the reconstruction untouched. The true states s_{t-Δ+1..t} come from TorchRL's
+``CatFrames`` over ``true_observation`` (``true_state_window``); the agent acts with the
+delayed policy only.
 """
 
 from __future__ import annotations
@@ -97,7 +100,9 @@ class VDPOBeliefLoss(LossModule):
         keys = self.tensor_keys
         state = tensordict.get(keys.state)
         history = tensordict.get(keys.history).to(state.dtype)
-        reconstructed, loc, scale = self.belief(state, history)
+        tokens = self.belief.tokens(state, history)
+        reconstructed = self.belief.decoder(tokens)
+        loc, scale = self.belief.head(tokens.detach())  # the KL trains the head only
         true_states = tensordict.get(keys.true_states).unflatten(
             -1, (self.belief.length, state.shape[-1]))
         squared = (reconstructed - true_states).pow(2).mean(-1)
