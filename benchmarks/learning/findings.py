@@ -536,3 +536,23 @@ def remaining_findings(jobs: list, results_root: Path) -> dict[str, Any]:
             "experiments": {name: {"runs": len(hours), "core_hours": sum(hours)}
                             for name, hours in per_experiment.items()},
             "runs": [str(job.run_dir.relative_to(job.runs_root)) for job in jobs]}
+
+
+# --- re-measured cells ------------------------------------------------------------------------
+
+def superseded_findings(old_cells: dict, cells: dict) -> list[dict[str, Any]]:
+    """Each cell measured again after a change to its agent: the superseded runs' final
+    return and AUC (mean, std) beside the current ones, and how far each mean moved. A cell
+    not re-measured yet has ``new`` None."""
+    rows = []
+    for key in sorted(old_cells):
+        old, new = old_cells[key], cells.get(key)
+        row = {"env": key[0], "algo": key[1], "delay": key[2], "frames": key[3],
+               "old": {"seeds": old.seeds, "final": old.final(), "auc": old.auc()},
+               "new": None, "moved": None}
+        if new is not None:
+            row["new"] = {"seeds": new.seeds, "final": new.final(), "auc": new.auc()}
+            row["moved"] = {"final": new.final()[0] - old.final()[0],
+                            "auc": new.auc()[0] - old.auc()[0]}
+        rows.append(row)
+    return rows

@@ -437,3 +437,21 @@ def remaining(found: dict[str, Any], suite: str) -> list[str]:
     lines += [f"| `{name}` | {e['runs']} | {e['core_hours']:.1f} |"
               for name, e in found["experiments"].items()]
     return [*lines, "", *(f"- `{run}`" for run in found["runs"]), ""]
+
+
+def superseded(found: list[dict[str, Any]], reason: str) -> list[str]:
+    """The cells measured again after a change to their agent: before, after, moved."""
+    lines = [reason, "",
+             "| cell | seeds | final before | final now | moved | AUC before | AUC now | moved |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for row in found:
+        old, new, moved = row["old"], row["new"], row["moved"]
+        name = f"{label(row['algo'])}, {row['env']}, {row['delay']}, {row['frames'] // 1000}k"
+        seeds = len(old["seeds"]) if new is None else f"{len(old['seeds'])} / {len(new['seeds'])}"
+        now = ("not re-measured yet",) * 2 if new is None else \
+            (pm(new["final"], len(new["seeds"])), pm(new["auc"], len(new["seeds"])))
+        shift = ("",) * 2 if moved is None else (f"{moved['final']:+.1f}", f"{moved['auc']:+.1f}")
+        lines.append(f"| {name} | {seeds} | {pm(old['final'], len(old['seeds']))} | {now[0]} | "
+                     f"{shift[0]} | {pm(old['auc'], len(old['seeds']))} | {now[1]} | "
+                     f"{shift[1]} |")
+    return [*lines, ""]

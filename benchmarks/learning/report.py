@@ -105,6 +105,9 @@ def compute(suite: str) -> tuple[dict, dict, list]:
         "cost": findings.cost_findings(cells),
         "remaining": findings.remaining_findings(findings.missing_jobs(suite, results_root),
                                                  results_root),
+        "superseded": [findings.superseded_findings(cells_of(load_results(RESULTS / s["root"])),
+                                                    cells)
+                       for s in spec.get("superseded", [])],
     }
     return found, cells, records
 
@@ -157,6 +160,8 @@ def main() -> int:
     for table in findings.tables_of(spec):
         lines += render.table(table, found["tables"][table.slug], spec["seeds"])
         plot_table(table, cells, plots / f"{table.slug}.png")
+    for entry, rows in zip(spec.get("superseded", []), found["superseded"], strict=True):
+        lines += ["### Cells measured again", "", *render.superseded(rows, entry["reason"])]
     across = render.across_delays(found["dcac_across_delays"], "dcac")
     if across:
         lines += ["### Across Δmax", "", *across, ""]

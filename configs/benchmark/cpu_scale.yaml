@@ -96,3 +96,15 @@ report:
     process: {mu: 1.0, sigma: 0.75, cap: 30}
     quantiles: [0.9, 0.95, 0.99]
     experiments: [bench_quantile_cap_inverted_pendulum, bench_quantile_inverted_pendulum]
+  # Cells measured again after a change to their agent; the earlier runs are kept under
+  # benchmarks/results/learning/<root>/runs and shown beside the current ones.
+  superseded:
+    - root: superseded/dcac_on_time_terminal
+      reason: >-
+        DC/AC's cells were measured again after two changes. Its target now stops before a
+        terminal step that the resampled actions could have changed (the earlier runs used
+        the behaviour policy's fall, and the rewards flushed with it, in the target), and a
+        training segment's cut is stored as a truncation, so that no replayed sub-trajectory
+        joins two episodes. HalfCheetah-v5 has no terminal steps: only the second change
+        reaches it, through the sub-trajectories that began within Δmax - 1 steps of a
+        segment's end (about 4 in 5000 starts).
