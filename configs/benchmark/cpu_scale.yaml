@@ -105,6 +105,6 @@ report:
         terminal step that the resampled actions could have changed (the earlier runs used
         the behaviour policy's fall, and the rewards flushed with it, in the target), and a
         training segment's cut is stored as a truncation, so that no replayed sub-trajectory
-        joins two episodes. HalfCheetah-v5 has no terminal steps: only the second change
-        reaches it, through the sub-trajectories that began within Δmax - 1 steps of a
-        segment's end (about 4 in 5000 starts).
+        joins two episodes. HalfCheetah-v5 has no terminal steps, so only the second change
+        could reach its DC/AC cell, through the sub-trajectories that began within Δmax - 1
+        steps of a segment's end (about 4 in 5000 starts): that cell keeps its earlier runs.
