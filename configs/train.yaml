@@ -12,12 +12,17 @@ defaults:
   - delay: uniform
   - _self_
   - experiment: quick
+  - override hydra/job_logging: stdout
 
+# Hydra writes nothing into a run folder: a refused or skipped run must leave the folder
+# of the run it names as it was. The recipe itself writes the run's .hydra/config.yaml and
+# overrides.yaml (and run_dir is where each run's files go) once the run is its own.
 hydra:
   run:
-    dir: ${run_dir}
-  sweep:               # multirun: the same folders, so a re-run skips finished runs
+    dir: .
+  sweep:               # a multirun's jobs: run_dir as above, so a re-run skips finished runs
     dir: ${runs_root}
-    subdir: ${algo.name}/${env.name}/${delay.name}/seed${seed}
+    subdir: .
+  output_subdir: null
   job:
     chdir: false

@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from pathlib import Path
 
+from torchrl_delay.training.config import ConfigError
 from torchrl_delay.training.evaluation import evaluate_saved_policy
 
 
@@ -22,9 +24,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--video", type=Path, default=None, help="MP4 of the first episode")
     args = parser.parse_args(argv)
+    if not args.run_dir.is_dir():
+        parser.error(f"run_dir: {args.run_dir}: no such folder")
     if not (args.run_dir / "policy.pt").exists():
         parser.error(f"run_dir: {args.run_dir} has no policy.pt (not a finished learning run)")
-    returns = evaluate_saved_policy(args.run_dir, args.episodes, args.seed, args.video)
+    try:
+        returns = evaluate_saved_policy(args.run_dir, args.episodes, args.seed, args.video)
+    except (ConfigError, ValueError) as error:  # a damaged or foreign file: one line
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
     result = {
         "run_dir": str(args.run_dir), "episodes": args.episodes, "returns": returns,
         "mean": statistics.fmean(returns), "std": statistics.pstdev(returns),

@@ -39,8 +39,6 @@ temperature_loss: ${variants.${variant}.temperature_loss}
 update_order: ${variants.${variant}.update_order}
 
 hydra:
-  sweep:
-    subdir: ${variant}/${algo.name}/${env.name}/${delay.name}/seed${seed}
   sweeper:
     params:
       seed: 0,1,2

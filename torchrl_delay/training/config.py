@@ -402,12 +402,29 @@ class TrainConfig:
                   "integers >= 0 (those seeds in one process)")
         if not self.hidden or min(self.hidden) <= 0:
             _fail("hidden", self.hidden, "a non-empty list of positive integers")
+        if self.batch_size > self.buffer_size:
+            _fail("batch_size", self.batch_size, f"at most buffer_size ({self.buffer_size}): "
+                  "a batch is drawn from the stored transitions")
+        self._check_delay_fits_episode()
         package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
         if package is not None and importlib.util.find_spec(package) is None:
             raise ConfigError(
                 f"logger: {self.logger!r} needs the {package} package, which is not installed "
                 f"(pip install -e .[{package}]); or use logger=csv"
             )
+
+
+    def _check_delay_fits_episode(self) -> None:
+        """A delayed agent learns only from steps t >= Δmax of an episode (x_t needs
+        s_{t-Δmax}): a Δmax of the episode's length or more leaves none, and its queues
+        (Δmax states of x_t, whose size grows with Δmax) would be sized for nothing."""
+        if self.algo.view == "none" or self.delay.kind == "none":
+            return
+        delta = int(self.delay.process().max_delay)
+        if delta >= self.env.max_episode_steps:
+            _fail("delay", f"{self.delay.name} (Δmax {delta})",
+                  f"Δmax below env.max_episode_steps ({self.env.max_episode_steps}): the "
+                  "agent learns from the steps t >= Δmax of an episode, and this leaves none")
 
 
 def resolve_device(name: str) -> torch.device:

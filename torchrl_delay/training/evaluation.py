@@ -7,26 +7,42 @@ evaluation curve) and ``summary.json`` (written last, when the run finished).
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from torchrl_delay._torchrl import render
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.config import complete, validate
 from torchrl_delay.training.loop import evaluate
+from torchrl_delay.training.records import RecordError, config_differences, read_json, read_torch
 
 __all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
 
 
 def load_policy(run_dir: Path, render: bool = False):
-    """(config, env, policy) of a finished run; the env has the run's delay process."""
+    """(config, env, policy) of a finished run; the env has the run's delay process.
+
+    The policy file must belong to the folder: its config is compared with ``config.json``
+    (where there is one) and a policy trained on something else is refused, naming the keys.
+    """
     run_dir = Path(run_dir)
-    saved = torch.load(run_dir / "policy.pt", weights_only=False, map_location="cpu")
+    if not run_dir.is_dir():
+        raise RecordError(f"run_dir: {run_dir}: no such folder")
+    saved = read_torch(run_dir / "policy.pt", "policy file", "train the run again (its "
+                       "checkpoint, if kept, is not a policy file) or restore it from a copy")
+    if not isinstance(saved, dict) or "config" not in saved:
+        raise RecordError(f"{run_dir / 'policy.pt'}: not a policy file of this library (no "
+                          "config inside)")
+    if (run_dir / "config.json").exists():
+        differences = [d for d in config_differences(read_json(run_dir / "config.json"),
+                                                     saved["config"]) if d[0] != "device"]
+        if differences:
+            listed = "; ".join(f"{k}: {old!r} in config.json, {new!r} in policy.pt"
+                               for k, old, new in differences)
+            raise RecordError(f"{run_dir / 'policy.pt'}: trained on another config than the "
+                              f"folder's ({listed}); it was copied from another run")
     cfg = complete(saved["config"])  # evaluated on the CPU, wherever it trained
     cfg["device"] = "cpu"
     algo = validate(cfg)
@@ -79,7 +95,7 @@ def read_runs(run_dirs: Iterable[Path]) -> list[dict[str, Any]]:
     runs = []
     for root in run_dirs:
         for summary_path in sorted(Path(root).rglob("summary.json")):
-            summary = json.loads(summary_path.read_text())
+            summary = read_json(summary_path)
             if summary.get("finished"):
                 runs.append({**summary, "run_dir": str(summary_path.parent)})
     return runs

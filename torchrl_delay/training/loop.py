@@ -19,7 +19,6 @@ slower (``benchmarks/train_throughput.py``). The pieces are TorchRL's all the sa
 from __future__ import annotations
 
 import hashlib
-import json
 import subprocess
 import sys
 import time
@@ -47,10 +46,10 @@ from torchrl_delay.training.checkpoint import (
     atomic_save,
     atomic_write_json,
     buffer_state,
-    load,
     restore_buffer,
 )
 from torchrl_delay.training.config import ConfigError, max_delay_of, resolve_device, validate
+from torchrl_delay.training.records import check_same_run, environment, read_json, read_torch
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.transforms import SeededTransform
 
@@ -180,6 +179,7 @@ class Run:
         return {
             "frames": self.frames, "updates": self.updates, "episodes": self.episodes,
             "evaluations": self.evaluations, "wall_clock": self.wall_clock,
+            "config": dict(self.cfg),  # what this checkpoint trains (a resume compares to it)
             "loss": None if self.learner is None else self.learner.state_dict(),
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
@@ -264,7 +264,7 @@ class Run:
         return {**critic, **actor}
 
 
-def train(cfg: Mapping) -> dict[str, Any]:
+def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Trains (or resumes, or skips a finished run); returns the run's summary.
 
     Holds the run folder's lock throughout (:mod:`torchrl_delay.training.run_lock`): a
@@ -275,11 +275,12 @@ def train(cfg: Mapping) -> dict[str, Any]:
     validate(cfg)  # a rejected config writes nothing, not even the lock file
     run_dir = Path(cfg["run_dir"])
     with hold_run_lock(run_dir):
-        return _train_holding_lock(cfg, run_dir)
+        return _train_holding_lock(cfg, run_dir, extra_files)
 
 
-def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
-    opened = open_run(cfg)
+def _train_holding_lock(cfg: Mapping, run_dir: Path,
+                        extra_files: Mapping[str, str] | None) -> dict[str, Any]:
+    opened = open_run(cfg, extra_files)
     if not isinstance(opened, Run):
         return opened
     run = opened
@@ -295,15 +296,25 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path) -> dict[str, Any]:
     return finish_run(run)
 
 
-def open_run(cfg: Mapping) -> Run | dict[str, Any]:
+def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
+             ) -> Run | dict[str, Any]:
     """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
-    finished run (there is nothing to do). The caller holds the run folder's lock."""
+    finished run (there is nothing to do). The caller holds the run folder's lock.
+
+    A run folder that holds a run already is compared with ``cfg`` first
+    (:func:`~torchrl_delay.training.records.check_same_run`): a request that would train
+    something else is refused, naming each differing key, before anything is written.
+    ``extra_files`` (name -> text, e.g. the recipe's Hydra config) are written into the
+    folder only once the run is this process's to train."""
     validate(cfg)  # before anything is set or written
     run_dir = Path(cfg["run_dir"])
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
-        summary = json.loads(summary_path.read_text())
+        summary = read_json(summary_path)
         if summary.get("finished"):
+            recorded = read_json(run_dir / "config.json")
+            check_same_run(recorded, cfg, run_dir=run_dir, frames=summary["frames"],
+                           finished=True)
             print(f"{run_dir}: finished already ({summary['frames']} frames); nothing to do")
             return summary
     if checkpoint_path.exists() and not cfg["resume"]:
@@ -311,11 +322,24 @@ def open_run(cfg: Mapping) -> Run | dict[str, Any]:
             f"resume: false, but {checkpoint_path} exists; pass resume=true to go on from it "
             "or choose another run_dir"
         )
+    state = None
+    if checkpoint_path.exists():
+        state = read_torch(checkpoint_path, "checkpoint", "delete it to train the run from "
+                           "the start, or restore it from a copy")
+        recorded = state.get("config") or read_json(run_dir / "config.json")
+        note = check_same_run(recorded, cfg, run_dir=run_dir, frames=state["frames"],
+                              finished=False)
+        if note:
+            print(note)
     torch.set_num_threads(int(cfg["threads"]))
     run = Run(cfg)
-    atomic_write_json({**cfg, "git_commit": _git_commit()}, run_dir / "config.json")
-    if checkpoint_path.exists():
-        run.load_state_dict(load(checkpoint_path))
+    atomic_write_json({**cfg, "git_commit": _git_commit(), "environment": environment()},
+                      run_dir / "config.json")
+    for name, text in (extra_files or {}).items():
+        (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
+        (run_dir / name).write_text(text)
+    if state is not None:
+        run.load_state_dict(state)
         _drop_csv_rows_after(run_dir / "logs", run.frames)
         atomic_write_json(run.evaluations, run_dir / "evaluations.json")
         print(f"{run_dir}: resumed at {run.frames} frames")
@@ -461,4 +485,5 @@ def _summary(run: Run, cfg: Mapping) -> dict[str, Any]:
         "final_eval_std": None if last is None else last["std"],
         "evaluations": run.evaluations, "replay": run.writer.counts(), **delay_counts,
         "wall_clock_s": run.wall_clock, "git_commit": _git_commit(),
+        "environment": environment(),
     }

@@ -68,15 +68,18 @@ def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[di
             for seed in seeds]
 
 
-def train_seeds(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
+def train_seeds(cfgs: Sequence[Mapping],
+                extra_files: Sequence[Mapping[str, str] | None] | None = None
+                ) -> list[dict[str, Any]]:
     """Trains the runs of ``cfgs`` (one experiment, one config per seed) in one process;
     returns their summaries, in order. Refuses configs that differ beyond the seed, and
-    agents whose losses cannot be stacked, before anything is built."""
+    agents whose losses cannot be stacked, before anything is built. ``extra_files``: per
+    config, the files :func:`~torchrl_delay.training.loop.open_run` adds to its folder."""
     _check(cfgs)
     with ExitStack() as locks:
         for cfg in cfgs:
             locks.enter_context(hold_run_lock(Path(cfg["run_dir"])))
-        return _train_holding_locks(cfgs)
+        return _train_holding_locks(cfgs, extra_files or [None] * len(cfgs))
 
 
 def _check(cfgs: Sequence[Mapping]) -> None:
@@ -105,8 +108,9 @@ def _check(cfgs: Sequence[Mapping]) -> None:
             "(recipes/train.py -m seed=0,1,2)")
 
 
-def _train_holding_locks(cfgs: Sequence[Mapping]) -> list[dict[str, Any]]:
-    opened = [open_run(cfg) for cfg in cfgs]
+def _train_holding_locks(cfgs: Sequence[Mapping],
+                         extra_files: Sequence[Mapping[str, str] | None]) -> list[dict[str, Any]]:
+    opened = [open_run(cfg, files) for cfg, files in zip(cfgs, extra_files, strict=True)]
     runs = [run for run in opened if isinstance(run, Run)]
     for run in runs:
         run.take_own_rng()

@@ -17,6 +17,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from torchrl_delay.training.config import ConfigError
+
 __all__ = ["LOCK_NAME", "RunInUseError", "hold_run_lock", "run_lock_holder"]
 
 LOCK_NAME = "run.lock"
@@ -49,7 +51,11 @@ def _holder_pid(path: Path) -> str:
 def hold_run_lock(run_dir: Path) -> Iterator[None]:
     """Holds ``run_dir``'s lock for the ``with`` block; raises :class:`RunInUseError`."""
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:  # a read-only parent, or a file where a folder should be
+        raise ConfigError(f"run_dir: cannot create {run_dir} ({error.strerror}: "
+                          f"{error.filename}); choose a writable runs_root or run_dir") from None
     path = run_dir / LOCK_NAME
     with open(path, "a+") as handle:
         # a few tries: :func:`run_lock_holder`'s probe holds the lock for an instant
