@@ -556,3 +556,53 @@ def superseded_findings(old_cells: dict, cells: dict) -> list[dict[str, Any]]:
                             "auc": new.auc()[0] - old.auc()[0]}
         rows.append(row)
     return rows
+
+
+# --- the versions the runs were measured on --------------------------------------------------
+
+LOCK = REPO / "requirements.lock"
+#: torch is installed before the lock, pinned in scripts/setup.sh
+TORCH_PIN = "2.13.0"
+
+
+def locked_versions(path: Path = LOCK) -> dict[str, str]:
+    """The versions of :data:`torchrl_delay.training.records.VERSIONED` that the lock pins."""
+    from torchrl_delay.training.records import VERSIONED
+
+    pins = {"torch": TORCH_PIN}
+    for line in path.read_text().splitlines():
+        name, _, version = line.partition("==")
+        name = name.split("[")[0].strip().lower()  # gymnasium[mujoco]==...
+        if version and name in VERSIONED:
+            pins[name] = version.split()[0].rstrip("\\").strip()
+    return pins
+
+
+def version_findings(records: list[dict], pins: dict[str, str]) -> dict[str, Any]:
+    """Runs on the lock's versions, runs on others (which packages), runs that recorded
+    none (measured before result files held versions)."""
+    def versions(record):
+        environment = record["summary"].get("environment")
+        return None if environment is None else environment["versions"]
+
+    on_lock, unrecorded, differing = 0, 0, {}
+    for record in records:
+        found = versions(record)
+        if found is None:
+            unrecorded += 1
+            continue
+        found = {**found, "torch": found["torch"].split("+")[0]}
+        off = {name: found.get(name) for name in pins if found.get(name) != pins[name]}
+        if off:
+            for name, version in off.items():
+                differing.setdefault(f"{name} {version}", []).append(result_key(record))
+        else:
+            on_lock += 1
+    return {"lock": pins, "on_lock": on_lock, "unrecorded": unrecorded,
+            "differing": differing}
+
+
+def result_key(record: dict) -> str:
+    config = record["config"]
+    return (f"{config['algo']['name']}/{config['env']['name']}/{config['delay']['name']}/"
+            f"seed{config['seed']}")

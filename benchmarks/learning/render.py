@@ -455,3 +455,17 @@ def superseded(found: list[dict[str, Any]], reason: str) -> list[str]:
                      f"{shift[0]} | {pm(old['auc'], len(old['seeds']))} | {now[1]} | "
                      f"{shift[1]} |")
     return [*lines, ""]
+
+
+def versions(found: dict[str, Any]) -> list[str]:
+    """Which versions the runs were measured on, against ``requirements.lock``."""
+    lock = ", ".join(f"{name} {version}" for name, version in found["lock"].items())
+    lines = ["### Versions", "",
+             f"The lock (`requirements.lock`, torch from `scripts/setup.sh`): {lock}. "
+             f"{found['on_lock']} runs were measured on exactly these; {found['unrecorded']} "
+             "recorded no versions (their result files predate the record: torch 2.13.0, "
+             "the other libraries within `pyproject.toml`'s ranges at the time).", ""]
+    for version, runs in sorted(found["differing"].items()):
+        lines.append(f"- on {version}, not the lock's: {len(runs)} runs ({', '.join(runs[:5])}"
+                     f"{', ...' if len(runs) > 5 else ''})")
+    return [*lines, ""]

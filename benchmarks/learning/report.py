@@ -105,6 +105,7 @@ def compute(suite: str) -> tuple[dict, dict, list]:
         "cost": findings.cost_findings(cells),
         "remaining": findings.remaining_findings(findings.missing_jobs(suite, results_root),
                                                  results_root),
+        "versions": findings.version_findings(records, findings.locked_versions()),
         "superseded": [findings.superseded_findings(cells_of(load_results(RESULTS / s["root"])),
                                                     cells)
                        for s in spec.get("superseded", [])],
@@ -169,7 +170,8 @@ def main() -> int:
     plot_fig3(found["fig3"], spec["fig3"], plots / "fig3.png")
     lines += [*render.quantile(found["quantile"], spec["quantile"]),
               *render.wall_clock(found["wall_clock"]), *render.cost(found["cost"]),
-              *render.remaining(found["remaining"], args.suite), *speed_sections()]
+              *render.remaining(found["remaining"], args.suite),
+              *render.versions(found["versions"]), *speed_sections()]
     (REPO / "BENCHMARKS.json").write_text(json.dumps(found, indent=1) + "\n")
     (REPO / "BENCHMARKS.md").write_text("\n".join(lines).rstrip() + "\n")
     print(f"wrote BENCHMARKS.md and BENCHMARKS.json ({found['runs']} runs, "
