@@ -8,6 +8,7 @@ import math
 import pytest
 import torch
 
+from torchrl_delay import DelayedObservation
 from torchrl_delay.delays import (
     ConstantDelay,
     CorrelatedDelay,
@@ -223,3 +224,43 @@ def test_an_empirical_delay_from_counts_is_their_normalised_histogram():
     for counts in ([0, 0], [1, -1]):
         with pytest.raises(ValueError, match="counts must be >= 0 with a positive total"):
             EmpiricalDelay.from_counts(counts)
+
+
+# --- messages for a user's mistakes ----------------------------------------------------------
+
+def test_numpy_integers_are_integers():
+    import numpy as np
+
+    assert UniformDelay(np.int64(0), np.int64(5)).max_delay == 5
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: DelayedObservation(UniformDelay(0, 2), "latest", info="bogus"),
+     r"got \['bogus'\]"),
+    (lambda: TraceDelay([float("inf")]),
+     r"delays must be finite whole numbers of steps; got \[inf\]"),
+    (lambda: EmpiricalDelay([float("nan")] * 10000),
+     r"got 10000 that are not, such as \[nan, nan, nan\]$"),
+    (lambda: EmpiricalDelay(["a"]),
+     r"pmf must be a sequence of probabilities \(numbers\); got \['a'\]"),
+    (lambda: DelayedObservation(UniformDelay(0, 2), "latest", seed=1.5),
+     r"seed must be None or an integer; got 1.5"),
+    (lambda: DelayedObservation(UniformDelay(0, 2), "latest", noop_action=float("nan")),
+     r"noop_action must be finite; got nan"),
+])
+def test_a_bad_argument_is_one_short_message_naming_it(make, message):
+    with pytest.raises(ValueError, match=message) as caught:
+        make()
+    assert len(str(caught.value)) < 300
+
+
+def test_a_trace_csv_skips_blank_lines_and_names_a_column_out_of_range(tmp_path):
+    path = tmp_path / "trace.csv"
+    path.write_text("ticks,ms\n1,10\n\n2,20\n   \n")
+    assert TraceDelay.from_csv(path, column="ticks").trace.tolist() == [1, 2]
+    with pytest.raises(ValueError, match=r"column: got 5; allowed: a header name or an index "
+                                         r"in 0..1"):
+        TraceDelay.from_csv(path, column=5)
+    (tmp_path / "bad.csv").write_text("ticks\n1\n\nx\n")
+    with pytest.raises(ValueError, match=r"line 4: not a number"):
+        TraceDelay.from_csv(tmp_path / "bad.csv", column="ticks")

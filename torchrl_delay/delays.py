@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,7 +45,7 @@ def check_non_negative_int(value: object, name: str) -> int:
     Booleans and floats (even integral ones such as ``5.0``) are refused: a delay bound is a
     number of steps, and a float usually means a unit mix-up (seconds for steps).
     """
-    if isinstance(value, bool) or not isinstance(value, int):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):  # numpy ints too
         if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_floating_point():
             value = int(value)
         else:
@@ -74,6 +75,12 @@ def _check_positive_finite(value: object, name: str) -> float:
     ):
         raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
     return float(value)
+
+
+def _short(value: object, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a message names a value, not a dump)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 class DelayProcess(ABC):
@@ -132,11 +139,17 @@ class PmfDelay(DelayProcess):
     """A memoryless process given by its pmf over {0, ..., max_delay}; samples by inverse CDF."""
 
     def __init__(self, pmf: Sequence[float] | torch.Tensor, *, name: str = "pmf"):
-        pmf = torch.as_tensor(pmf, dtype=torch.float64).flatten().clone()
+        try:
+            pmf = torch.as_tensor(pmf, dtype=torch.float64).flatten().clone()
+        except (TypeError, ValueError, RuntimeError):
+            raise ValueError(f"{name} must be a sequence of probabilities (numbers); got "
+                             f"{_short(pmf)}") from None
         if pmf.numel() == 0:
             raise ValueError(f"{name} must hold at least one probability; got an empty pmf")
-        if not torch.isfinite(pmf).all() or (pmf < 0).any():
-            raise ValueError(f"{name} entries must be finite and >= 0; got {pmf.tolist()}")
+        bad = ~torch.isfinite(pmf) | (pmf < 0)
+        if bad.any():
+            raise ValueError(f"{name} entries must be finite and >= 0; got {int(bad.sum())} "
+                             f"that are not, such as {pmf[bad][:3].tolist()}")
         total = float(pmf.sum())
         if abs(total - 1.0) > _PMF_TOLERANCE:
             raise ValueError(
@@ -271,13 +284,20 @@ class TraceDelay(DelayProcess):
     """
 
     def __init__(self, delays: Sequence[int] | torch.Tensor, max_delay: int | None = None):
-        trace = torch.as_tensor(delays)
+        try:
+            trace = torch.as_tensor(delays)
+        except (TypeError, ValueError, RuntimeError):
+            raise ValueError(f"delays must be a 1-D sequence of integers; got "
+                             f"{_short(delays)}") from None
         if trace.ndim != 1 or trace.numel() == 0:
             raise ValueError(
                 "delays must be a non-empty 1-D sequence of integers; "
                 f"got shape {tuple(trace.shape)}"
             )
         if trace.is_floating_point():
+            if not torch.isfinite(trace).all():
+                raise ValueError("delays must be finite whole numbers of steps; got "
+                                 f"{trace[~torch.isfinite(trace)][:3].tolist()}")
             if not torch.equal(trace, trace.round()):
                 raise ValueError(
                     "delays must be whole numbers of steps; got non-integer values such as "
@@ -305,25 +325,32 @@ class TraceDelay(DelayProcess):
     def from_csv(
         cls, path: str | Path, column: str | int = 0, max_delay: int | None = None
     ) -> TraceDelay:
-        """Reads one column (by header name or index) of integer delays from a CSV file."""
+        """Reads one column (by header name or index) of integer delays from a CSV file;
+        blank lines are skipped."""
         with open(path, newline="") as file:
-            rows = list(csv.reader(file))
-        if not rows:
+            lines = [(number, row) for number, row in enumerate(csv.reader(file), start=1)
+                     if any(cell.strip() for cell in row)]
+        if not lines:
             raise ValueError(f"path {str(path)!r} holds no rows")
-        header, body = rows[0], rows[1:]
+        header, body = lines[0][1], lines[1:]
         if isinstance(column, str):
             if column not in header:
                 raise ValueError(f"column {column!r} is not in the CSV header {header}")
             index = header.index(column)
         else:
             index = column
+            if isinstance(index, bool) or not isinstance(index, numbers.Integral) \
+                    or not 0 <= index < len(header):
+                raise ValueError(f"column: got {column!r}; allowed: a header name or an index "
+                                 f"in 0..{len(header) - 1} ({str(path)!r} has {len(header)} "
+                                 "columns)")
             try:
                 float(header[index])
-                body = rows  # no header line
+                body = lines  # no header line
             except ValueError:
                 pass
         values = []
-        for line_number, row in enumerate(body, start=2 if body is not rows else 1):
+        for line_number, row in body:
             try:
                 values.append(float(row[index]))
             except (ValueError, IndexError) as error:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import numbers
 from typing import Any
 
 import torch
@@ -59,6 +60,17 @@ def action_bounds(action_spec, action_shape: torch.Size, device):
     return low, high
 
 
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """``seed`` as an int, or None (a draw from torch's global generator); refuses floats
+    and booleans, naming ``name``."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise ValueError(f"{name} must be None or an integer; got {seed!r} of type "
+                         f"{type(seed).__name__}")
+    return int(seed)
+
+
 def default_action(action_spec, action_shape: torch.Size, device, value, name: str) -> torch.Tensor:
     """``value`` broadcast to one action, or zeros clipped into the bounds when it is None."""
     if value is None:
@@ -68,6 +80,8 @@ def default_action(action_spec, action_shape: torch.Size, device, value, name: s
             action = torch.maximum(torch.minimum(action, high), low)
         return action
     action = torch.as_tensor(value, dtype=action_spec.dtype, device=device)
+    if action.is_floating_point() and not torch.isfinite(action).all():
+        raise ValueError(f"{name} must be finite; got {value!r}")
     try:
         return action.expand(action_shape).clone()
     except RuntimeError as error:
@@ -222,7 +236,7 @@ class SeededTransform(Transform):
     def set_seed(self, seed: int) -> None:
         """Reseeds the transform's generator (takes effect immediately, and supersedes the
         generator of a loaded state not applied yet)."""
-        self._seed = int(seed)
+        self._seed = check_seed(seed)
         if self._generator is not None:
             self._generator.manual_seed(self._seed)
         if self._restored is not None:

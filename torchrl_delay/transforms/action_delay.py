@@ -25,6 +25,7 @@ from torchrl_delay.delays import DelayProcess
 from torchrl_delay.transforms._common import (
     SeededTransform,
     action_history_spec,
+    check_seed,
     default_action,
     reset_rows_mask,
     seeded_generator,
@@ -69,7 +70,7 @@ class DelayedAction(SeededTransform):
         self.initial_action = initial_action
         self.pending_key = pending_key
         self.applied_key = applied_key
-        self._seed = seed
+        self._seed = check_seed(seed)
         self._generator: torch.Generator | None = None
         self._ready = False
         self._arrival_rule = LatestRule()

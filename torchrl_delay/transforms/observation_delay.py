@@ -49,6 +49,7 @@ from torchrl.data import Composite
 from torchrl_delay.delays import DelayProcess, check_non_negative_int
 from torchrl_delay.transforms._common import (
     SeededTransform,
+    check_seed,
     reset_rows_mask,
     seeded_generator,
 )
@@ -200,12 +201,16 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
         self.history_length = self.rule.history_length(delay.max_delay)
         self.window = self.rule.window(delay.max_delay)
         self.warmup_action = warmup_action
+        if noop_action is not None and not torch.isfinite(
+                torch.as_tensor(noop_action, dtype=torch.float64)).all():
+            raise ValueError(f"noop_action must be finite; got {noop_action!r}")
         self.noop_action = noop_action
         self.true_keys = [_prefixed(true_prefix, k) for k in self.in_keys]
         if info is None:
             can_be_late = isinstance(self.rule, ConservativeRule) and self.rule.check_arrivals
             info = (*DEFAULT_INFO, "late_count") if can_be_late else DEFAULT_INFO
-        info = INFO_ENTRIES if info == "all" else tuple(info)
+        info = INFO_ENTRIES if info == "all" else (info,) if isinstance(info, str) \
+            else tuple(info)
         unknown = [name for name in info if name not in INFO_ENTRIES]
         if unknown:
             raise ValueError(f"info entries must be among {INFO_ENTRIES} or 'all'; got {unknown}")
@@ -225,7 +230,7 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
             and not any(name in self.info for name in FEEDBACK_ENTRIES)
         )
         self.augmented_key = augmented_key
-        self._seed = seed
+        self._seed = check_seed(seed)
         self.label = label
         self._generator: torch.Generator | None = None
         self._ready = False
