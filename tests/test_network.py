@@ -179,8 +179,9 @@ def test_the_link_equals_the_transform_on_random_delay_patterns(trace, rule, see
 
 
 def test_duplicated_datagrams_are_counted_and_change_nothing():
-    """Duplicated states (the proxy's ``duplicate``) and stale statuses (an old tick's clock
-    message sent again) leave every output as the transform's."""
+    """Duplicated states (the proxy's ``duplicate``), stale statuses (an old tick's clock
+    message, as from the link) and the same sent from a foreign socket leave every output as
+    the transform's."""
     steps = 80
     expected = roll(simulated("conservative", seed=4), steps)
     link, env = stepped_link("conservative", seed=4, duplicate=0.5)
@@ -188,7 +189,9 @@ def test_duplicated_datagrams_are_counted_and_change_nothing():
     original = env._advance
 
     def advance_after_a_stale_status(executed):
-        stale.sendto(encode(Datagram(Kind.STATUS, 0, 0, 0, 0.0, Flag.RESET)), env.address)
+        old = Datagram(Kind.STATUS, 0, 0, 0, 0.0, Flag.RESET)
+        env._inbox.append(old)  # as if the link had delivered it
+        stale.sendto(encode(old), env.address)  # from another source: refused
         return original(executed)
 
     env._advance = advance_after_a_stale_status
@@ -203,6 +206,7 @@ def test_duplicated_datagrams_are_counted_and_change_nothing():
     assert env.counts["duplicates"] > 0
     assert summaries["proxy"]["duplicated"] >= env.counts["duplicates"]
     assert env.counts["stale_statuses"] >= steps - 10  # all but those of episode 0's start
+    assert env.counts["malformed"] >= steps - 10  # the foreign copies
 
 
 # --------------------------------------------------------------------------- conservation

@@ -9,9 +9,19 @@
 - :mod:`~torchrl_delay.network.protocol`: the datagrams.
 """
 
-from torchrl_delay.network.link_env import LINK_INFO, LINK_RULES, LinkDown, LinkEnv
-from torchrl_delay.network.plant import Plant, PlantConfig
-from torchrl_delay.network.proxy import DelayProxy, ProxyConfig, parse_delay
 
-__all__ = ["LINK_INFO", "LINK_RULES", "DelayProxy", "LinkDown", "LinkEnv", "Plant",
-           "PlantConfig", "ProxyConfig", "parse_delay"]
+from importlib import import_module
+
+#: each public name and its module, imported on first use: ``python -m
+#: torchrl_delay.network.plant`` must not find its module imported already (runpy warns)
+_EXPORTS = {"LINK_INFO": "link_env", "LINK_RULES": "link_env", "LinkDown": "link_env",
+            "LinkEnv": "link_env", "Plant": "plant", "PlantConfig": "plant",
+            "DelayProxy": "proxy", "ProxyConfig": "proxy", "parse_delay": "proxy"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)

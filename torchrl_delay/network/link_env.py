@@ -42,6 +42,7 @@ part in is decided (used, late or skipped), unused at an episode end, or pending
 from __future__ import annotations
 
 import gc
+import math
 import socket
 import time
 from collections import deque
@@ -64,7 +65,15 @@ from torchrl_delay.network.protocol import (
     decode,
     encode,
 )
-from torchrl_delay.network.sockets import LOOPBACK, Address, bind_udp, receive, send
+from torchrl_delay.network.sockets import (
+    LOOPBACK,
+    Address,
+    bind_udp,
+    parse_address,
+    receive,
+    resolve,
+    send,
+)
 from torchrl_delay.transforms._common import seeded_generator
 from torchrl_delay.transforms._queue import NEVER, ArrivalQueue
 from torchrl_delay.transforms._view import AgentViewMixin
@@ -163,7 +172,9 @@ class LinkEnv(AgentViewMixin, EnvBase):
         unknown = [name for name in info if name not in LINK_INFO]
         if unknown:
             raise ValueError(f"info: {unknown} are not link entries; allowed: {LINK_INFO}")
-        self.link, self.clock, self.period = link, clock, period
+        if grace is not None and not grace > 0:
+            raise ValueError(f"grace: got {grace!r}; allowed: seconds > 0 (or None)")
+        self.link, self.clock, self.period = parse_address(link, "link"), clock, period
         self.grace = (period / 2 if clock == "realtime" else 2.0) if grace is None else grace
         self.dead_after = dead_after
         self.rule = make_rule(rule, max_delay, late=late)
@@ -197,6 +208,10 @@ class LinkEnv(AgentViewMixin, EnvBase):
 
         self.sock: socket.socket = bind_udp(host, port, "agent")
         self.address: Address = self.sock.getsockname()[:2]
+        self.peer = resolve(self.link)  # every datagram comes from there
+        #: the most ticks the plant's clock can move between two statuses: all it can tick
+        #: in dead_after, and a window more; a datagram further ahead is not the plant's
+        self.max_tick_jump = math.ceil(self.dead_after / self.period) + self.window + 1
         self._inbox: list[Datagram] = []
         self._batch_shape, self._n_envs, self._flat_batch = torch.Size([]), 1, False
         self._action_shape = torch.Size(action_space.shape)
@@ -226,11 +241,25 @@ class LinkEnv(AgentViewMixin, EnvBase):
                                         values=values)), self.link)
 
     def _read(self, timeout: float) -> None:
-        for payload, _ in receive(self.sock, timeout):
+        for payload, source in receive(self.sock, timeout):
             try:
-                self._inbox.append(decode(payload))
+                message = decode(payload)
             except MalformedDatagram:
                 self.counts["malformed"] += 1
+                continue
+            if resolve(source) != self.peer or not self._plausible(message):
+                self.counts["malformed"] += 1
+                continue
+            self._inbox.append(message)
+
+    def _plausible(self, message: Datagram) -> bool:
+        """A datagram whose tick or episode lies beyond what the plant can have reached
+        since its last status is forged or corrupt: it must not move the clock."""
+        last = self.last_status
+        if last is None:
+            return True
+        jump = self.max_tick_jump
+        return message.tick <= last.tick + jump and message.episode <= last.episode + jump
 
     def _until_status(self, accept, deadline: float) -> tuple[list[Datagram], Datagram | None]:
         """Datagrams up to the first ``STATUS`` that ``accept`` takes (in the order they came),

@@ -24,6 +24,7 @@ import json
 import math
 import signal
 import statistics
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,19 +33,23 @@ import gymnasium as gym
 import numpy as np
 
 from torchrl_delay.network.protocol import Datagram, Flag, Kind, MalformedDatagram, decode, encode
-from torchrl_delay.network.sockets import LOOPBACK, Address, bind_udp, receive, send
+from torchrl_delay.network.sockets import (
+    LOOPBACK,
+    Address,
+    bind_udp,
+    parse_address,
+    receive,
+    resolve,
+    send,
+)
 
 __all__ = ["CLOCKS", "Plant", "PlantConfig", "main", "parse_address"]
 
 CLOCKS = ("realtime", "stepped")
 
 
-def parse_address(text: str, what: str) -> Address:
-    """``HOST:PORT`` (``[::1]:PORT`` for IPv6) as a (host, port) pair."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit():
-        raise ValueError(f"{what}: got {text!r}; allowed: HOST:PORT, e.g. 127.0.0.1:5600")
-    return host.strip("[]"), int(port)
+#: the most ticks one ``TICK`` may move the stepped clock on (the agent asks for the next)
+MAX_TICK_STEP = 64
 
 
 @dataclass
@@ -70,6 +75,19 @@ class PlantConfig:
         for name in ("max_ticks", "max_seconds", "idle_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: > 0")
+        if isinstance(self.to, str):  # the command line's --to
+            self.to = parse_address(self.to, "--to")
+        if self.summary is not None:
+            check_writable(Path(self.summary), "summary")
+
+
+def check_writable(path: Path, what: str) -> None:
+    """Creates ``path`` (empty) now, so that an output that cannot be written is found at
+    start, not at exit with the run's record lost."""
+    try:
+        path.open("a").close()
+    except OSError as error:
+        raise ValueError(f"{what}: cannot write {path} ({error.strerror})") from None
 
 
 @dataclass
@@ -81,7 +99,7 @@ class PlantCounts:
     actions_received: int = 0
     actions_applied: int = 0  # ticks whose action was the agent's (not the no-op)
     stale_actions: int = 0  # actions of an earlier episode, or older than the one applied
-    malformed: int = 0
+    malformed: int = 0  # unparsable, from another source, or with implausible fields
     lateness: list[float] = field(default_factory=list)  # s each tick started after its due time
 
     def summary(self, period: float) -> dict:
@@ -132,28 +150,42 @@ class Plant:
     def _absorb(self, timeout: float) -> int | None:
         """Reads what arrived; returns the largest ``TICK`` target among it (stepped mode)."""
         target = None
-        for payload, _ in receive(self.sock, timeout):
+        for payload, source in receive(self.sock, timeout):
             try:
                 message = decode(payload)
             except MalformedDatagram:
                 self.counts.malformed += 1
                 continue
+            if resolve(source) != resolve(self.config.to):  # only the peer it sends to
+                self.counts.malformed += 1
+                continue
             if message.kind is Kind.ACTION:
                 self.counts.actions_received += 1
+                if not self._plausible_action(message):
+                    self.counts.malformed += 1
+                    continue
                 if message.episode != self.episode or message.step <= self.action_step:
                     self.counts.stale_actions += 1
-                    continue
-                if message.values is None or message.values.shape != self.noop.shape:
-                    self.counts.malformed += 1
                     continue
                 self.action, self.action_step = message.values, message.step
             elif message.kind is Kind.RESET:
                 self.reset_requested |= message.episode == self.episode
             elif message.kind is Kind.TICK:
+                if not self.tick < message.tick <= self.tick + MAX_TICK_STEP:
+                    # an old tick moves nothing; one far ahead is not the agent's next
+                    self.counts.malformed += message.tick > self.tick + MAX_TICK_STEP
+                    continue
                 target = message.tick if target is None else max(target, message.tick)
             else:
                 self.counts.malformed += 1  # a plant receives no states
         return target
+
+    def _plausible_action(self, message: Datagram) -> bool:
+        """The agent chose it at a step it has seen (at most the plant's next), with finite
+        values of the action's shape."""
+        values = message.values
+        return (values is not None and values.shape == self.noop.shape
+                and bool(np.isfinite(values).all()) and message.step <= self.step_index + 1)
 
     # --------------------------------------------------------------- one tick
     def advance(self) -> None:
@@ -186,7 +218,15 @@ class Plant:
         self._emit(np.asarray(state, dtype=np.float64), float(reward), flags, applied)
 
     def run(self) -> dict:
-        """Ticks until a bound is reached; returns the summary."""
+        """Ticks until a bound is reached; returns the summary, written on every way out
+        (an exception included)."""
+        try:
+            self._tick_until_done()
+        finally:
+            summary = self._finish()
+        return summary
+
+    def _tick_until_done(self) -> None:
         config, began = self.config, time.monotonic()
         if config.clock == "realtime":
             self.advance()  # tick 0, at once
@@ -209,12 +249,18 @@ class Plant:
                     break
                 continue
             last_tick_message = time.monotonic()
-            while self.tick < min(target, config.max_ticks - 1):
+            while (self.tick < min(target, config.max_ticks - 1) and not self.stopping
+                   and time.monotonic() - began < config.max_seconds):
                 self.tick += 1
                 self.advance()
+
+    def _finish(self) -> dict:
+        config = self.config
         self.counts.ticks = self.tick + 1
-        send(self.sock, encode(Datagram(Kind.STATUS, self.episode, self.step_index, self.tick,
-                                        time.monotonic(), Flag.CLOSING)), config.to)
+        if self.episode >= 0:  # a plant that never ticked has no clock to close
+            send(self.sock, encode(Datagram(Kind.STATUS, self.episode, self.step_index,
+                                            self.tick, time.monotonic(), Flag.CLOSING)),
+                 config.to)
         summary = self.counts.summary(config.period)
         if config.summary is not None:
             Path(config.summary).write_text(json.dumps(summary, indent=2))
@@ -244,12 +290,17 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--idle-timeout", type=float, default=30.0)
     parser.add_argument("--summary", type=Path, default=None)
     args = parser.parse_args(argv)
-    plant = Plant(PlantConfig(
-        args.env, parse_address(args.to, "--to"), args.port, args.host, args.clock, args.period,
-        args.seed, args.max_episode_steps, args.max_ticks, args.max_seconds, args.idle_timeout,
-        args.summary))
-    # SIGTERM ends the run at the next tick, so the summary is still written
-    signal.signal(signal.SIGTERM, lambda *_: plant.stop())
+    try:
+        plant = Plant(PlantConfig(
+            args.env, args.to, args.port, args.host, args.clock, args.period, args.seed,
+            args.max_episode_steps, args.max_ticks, args.max_seconds, args.idle_timeout,
+            args.summary))
+    except ValueError as error:  # a bad argument or a port in use: one line
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    # SIGTERM and SIGINT end the run at the next tick, so the summary is still written
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: plant.stop())
     print(json.dumps({"ready": "plant", "port": plant.port}), flush=True)
     try:
         return plant.run()

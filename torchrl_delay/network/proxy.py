@@ -34,6 +34,7 @@ import heapq
 import itertools
 import json
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,9 +42,17 @@ from pathlib import Path
 import torch
 
 from torchrl_delay.delays import DelayProcess, TraceDelay
-from torchrl_delay.network.plant import CLOCKS, parse_address
+from torchrl_delay.network.plant import CLOCKS, check_writable
 from torchrl_delay.network.protocol import Kind, MalformedDatagram, decode
-from torchrl_delay.network.sockets import LOOPBACK, Address, bind_udp, receive, send
+from torchrl_delay.network.sockets import (
+    LOOPBACK,
+    Address,
+    bind_udp,
+    parse_address,
+    receive,
+    resolve,
+    send,
+)
 
 __all__ = ["UNITS", "DelayProxy", "ProxyConfig", "main", "parse_delay"]
 
@@ -51,8 +60,9 @@ UNITS = ("ticks", "ms")
 RECORD_COLUMNS = ("episode", "step", "tick", "drawn", "held_ms", "latency_ms", "ticks")
 
 
-def parse_delay(text: str | None) -> DelayProcess | None:
-    """``kind=uniform,low=0,high=5`` (the keys of ``configs/delay``) as a delay process."""
+def parse_delay(text: str | None, what: str = "delay") -> DelayProcess | None:
+    """``kind=uniform,low=0,high=5`` (the keys of ``configs/delay``) as a delay process;
+    ``what`` (e.g. ``--state-delay``) names the argument in every error."""
     if text is None or text in ("", "none"):
         return None
     from torchrl_delay.training.config import delay_process
@@ -61,14 +71,17 @@ def parse_delay(text: str | None) -> DelayProcess | None:
     for item in text.split(","):
         key, sep, value = item.partition("=")
         if not sep:
-            raise ValueError(f"delay: {item!r} in {text!r} is not KEY=VALUE; allowed: e.g. "
+            raise ValueError(f"{what}: {item!r} in {text!r} is not KEY=VALUE; allowed: e.g. "
                              "kind=uniform,low=0,high=5")
         try:
             values[key.strip()] = json.loads(value)
         except json.JSONDecodeError:
             values[key.strip()] = value.strip()
     values.setdefault("name", values.get("kind", "delay"))
-    return delay_process(values)
+    try:
+        return delay_process(values)
+    except ValueError as error:  # the schema's message, with the argument it came from
+        raise ValueError(f"{what}: {error}") from None
 
 
 @dataclass
@@ -104,6 +117,16 @@ class ProxyConfig:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: 0 <= p < 1")
         if not self.period > 0:
             raise ValueError(f"period: got {self.period!r}; allowed: seconds > 0")
+        for name in ("max_seconds", "idle_timeout"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: seconds > 0")
+        if isinstance(self.plant, str):  # the command line's addresses
+            self.plant = parse_address(self.plant, "--plant")
+        if isinstance(self.agent, str):
+            self.agent = parse_address(self.agent, "--agent")
+        for name in ("record", "summary"):  # found unwritable now, not at exit
+            if getattr(self, name) is not None:
+                check_writable(Path(getattr(self, name)), name)
 
 
 class _Channel:
@@ -202,6 +225,11 @@ class DelayProxy:
             self.counts["malformed"] += 1
             return
         stepped = self.config.clock == "stepped"
+        from_plant = message.kind in (Kind.STATE, Kind.STATUS)
+        expected = self.config.plant if from_plant else self.config.agent
+        if resolve(source) != resolve(expected):
+            self.counts["malformed"] += 1  # the plant's kinds from the plant, the rest from
+            return  # the agent: a datagram from anyone else is forged or lost its way
         if message.kind is Kind.STATE:
             self._hold_state(payload, message)
         elif message.kind is Kind.ACTION:
@@ -223,6 +251,15 @@ class DelayProxy:
                 self.counts["forward_failures"] += 1
 
     def run(self) -> dict:
+        """Relays until stopped, idle or out of time; the record and the summary are written
+        on every way out, an exception included."""
+        try:
+            self._relay()
+        finally:
+            summary = self.finish()
+        return summary
+
+    def _relay(self) -> None:
         config, began, last = self.config, time.monotonic(), time.monotonic()
         while not self.stopping and time.monotonic() - began < config.max_seconds:
             timeout = 0.05
@@ -240,7 +277,6 @@ class DelayProxy:
                 break
             if len(self.rows) >= 4096:
                 self.flush()
-        return self.finish()
 
     def flush(self) -> None:
         """Appends the recorded rows to ``record`` (header once)."""
@@ -248,7 +284,7 @@ class DelayProxy:
             self.rows.clear()
             return
         path = Path(self.config.record)
-        new = not path.exists()
+        new = not path.exists() or path.stat().st_size == 0
         with path.open("a", newline="") as file:
             writer = csv.DictWriter(file, fieldnames=RECORD_COLUMNS, extrasaction="ignore")
             if new:
@@ -298,15 +334,21 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.state_delay is not None and args.state_trace is not None:
         parser.error("--state-delay and --state-trace: give one of them")
-    state_delay = (TraceDelay.from_csv(args.state_trace, args.trace_column)
-                   if args.state_trace is not None else parse_delay(args.state_delay))
-    proxy = DelayProxy(ProxyConfig(
-        parse_address(args.plant, "--plant"), parse_address(args.agent, "--agent"), args.port,
-        args.host, state_delay, parse_delay(args.action_delay), args.unit, args.period,
-        args.clock, args.drop, args.action_drop, args.duplicate, args.seed, args.record,
-        args.summary, args.max_seconds, args.idle_timeout))
-    # SIGTERM ends the run at the next tick, so the summary is still written
-    signal.signal(signal.SIGTERM, lambda *_: proxy.stop())
+    try:
+        state_delay = (TraceDelay.from_csv(args.state_trace, args.trace_column)
+                       if args.state_trace is not None
+                       else parse_delay(args.state_delay, "--state-delay"))
+        proxy = DelayProxy(ProxyConfig(
+            args.plant, args.agent, args.port, args.host, state_delay,
+            parse_delay(args.action_delay, "--action-delay"), args.unit, args.period,
+            args.clock, args.drop, args.action_drop, args.duplicate, args.seed, args.record,
+            args.summary, args.max_seconds, args.idle_timeout))
+    except (ValueError, OSError) as error:  # a bad argument, a port in use: one line
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    # SIGTERM and SIGINT end the run within 50 ms, and the record and summary are written
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: proxy.stop())
     print(json.dumps({"ready": "proxy", "port": proxy.port}), flush=True)
     try:
         return proxy.run()

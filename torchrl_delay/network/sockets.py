@@ -3,17 +3,49 @@
 from __future__ import annotations
 
 import errno
+import functools
 import select
 import socket
 import time
 
-__all__ = ["LOOPBACK", "Address", "bind_udp", "free_port", "receive", "send"]
+__all__ = ["LOOPBACK", "Address", "bind_udp", "free_port", "parse_address", "receive",
+           "resolve", "send"]
 
 #: the default host of every endpoint; any other address must be given by the user
 LOOPBACK = "127.0.0.1"
 Address = tuple[str, int]
 #: receive buffer asked of the kernel: a burst of released states must not overflow it
 RECEIVE_BUFFER = 1 << 21
+
+
+def parse_address(text: object, what: str) -> Address:
+    """``HOST:PORT`` (``[::1]:PORT`` for IPv6), or a (host, port) pair, as a (host, port)
+    pair with a port in 1..65535; ``what`` names the argument in the error."""
+    if isinstance(text, tuple) and len(text) == 2:
+        host, port = text
+        if isinstance(host, str) and isinstance(port, int) and not isinstance(port, bool) \
+                and 1 <= port <= 65535:
+            return host, port
+        raise ValueError(f"{what}: got {text!r}; allowed: (host, port) with a port in 1..65535")
+    if not isinstance(text, str):
+        raise ValueError(f"{what}: got {text!r}; allowed: HOST:PORT or (host, port)")
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"{what}: got {text!r}; allowed: HOST:PORT with a port in 1..65535, "
+                         "e.g. 127.0.0.1:5600")
+    return host.strip("[]"), int(port)
+
+
+@functools.lru_cache(maxsize=256)
+def resolve(address: Address) -> Address:
+    """``address`` with its host as the IP a datagram from it carries (``localhost`` ->
+    ``127.0.0.1``), to compare with a datagram's source."""
+    host, port = address
+    try:
+        info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except OSError:
+        return address
+    return info[0][4][0], port
 
 
 def bind_udp(host: str, port: int, role: str) -> socket.socket:
