@@ -230,7 +230,7 @@ def test_seeds_of_one_cell_run_as_one_process_each_in_its_own_run_folder(tmp_pat
         [("sac", 0), ("sac", 1)], [("sac", 2)], [("random", 0)], [("random", 1)]]
     assert sweep.stack(jobs, 1) == [[job] for job in jobs]
     command = sweep._command(units[0])
-    assert command[-2:] == ["seed=0", "seeds=[0,1]"] and "seed=1" not in command
+    assert command[-1] == "seeds=[0,1]" and not any(o.startswith("seed=") for o in command)
     results = tmp_path / "results"
     assert sweep.run(jobs[:3], results, parallel=1, minutes=None, seeds_per_process=2) == 0
     assert "0 of 3 jobs done; 3 to run in 2 processes" in capsys.readouterr().out

@@ -346,8 +346,7 @@ def _command(unit: list[Job]) -> list[str]:
     overrides = unit[0].overrides
     if len(unit) > 1:
         seeds = ",".join(str(job.seed) for job in unit)
-        overrides = [*(o for o in overrides if not o.startswith("seed=")),
-                     f"seed={unit[0].seed}", f"seeds=[{seeds}]"]
+        overrides = [*(o for o in overrides if not o.startswith("seed=")), f"seeds=[{seeds}]"]
     return [sys.executable, str(REPO / "recipes" / "train.py"), *overrides]
 
 
