@@ -1,181 +1,618 @@
-"""Writes BENCHMARKS.md, BENCHMARKS.json and the plots from the committed result files.
+"""Writes BENCHMARKS.md, BENCHMARKS.json and the figures from the committed result files.
 
 ``python benchmarks/learning/report.py [--suite cpu_scale]``
 
-Reads ``benchmarks/results/learning/<suite>/runs/**.json`` (finished runs only, see
-``store.py``) and the suite file's ``report`` section (which cells make each table),
-computes every number and verdict as data (``findings.py``) into ``BENCHMARKS.json``,
-renders it (``render.py``) into ``BENCHMARKS.md`` at the repository's root, and draws the
-PNG plots. The speed benchmarks' Markdown tables (``benchmarks/results/*.md``) are
-included as they are.
+The suite file's ``report`` section says which cells make each table and which other suites
+and files are read beside them. Every number is computed here, as data, from the tidy
+tables of ``tidy.py`` with the statistics of ``stats.py``, into ``BENCHMARKS.json``; the
+prose is one template (``report.md.j2``) that fills the numbers in. The speed benchmarks'
+Markdown tables (``benchmarks/results/*.md``) are included as they are.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
+import statistics
 import sys
 from pathlib import Path
+from typing import Any
 
-import findings
-import render
-from aggregate import cells_of
-from findings import Table
-from sample_efficiency import rerun_section, sample_efficiency_section
-from store import REPO, RESULTS, load_results
+import jinja2
+import numpy as np
+import pandas as pd
+import stats
+import tidy
+from omegaconf import OmegaConf
+from store import REPO, RESULTS
+from suites import (
+    SuiteError,
+    job_kind,
+    measured_rates,
+    report_spec,
+    single_rate,
+    suite_jobs,
+    suite_path,
+)
 
-
-def _plot(path: Path, draw) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axis = plt.subplots(figsize=(6.4, 4.0))
-    draw(axis)
-    if axis.lines:
-        axis.legend(fontsize=7)
-    else:
-        axis.text(0.5, 0.5, "no finished runs yet", ha="center", transform=axis.transAxes)
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=100)
-    plt.close(figure)
-
-
-def plot_table(table: Table, cells: dict, path: Path) -> None:
-    """The block's learning curves: mean ± std over seeds of the evaluation return."""
-
-    def draw(axis) -> None:
-        for algo, delay in [("random", "none"), ("sac", "none"),
-                            *[(a, table.delay) for a in table.agents]]:
-            cell = cells.get((table.env, algo, delay, table.frames))
-            if cell is None:
-                continue
-            frames, mean, std = cell.curve()
-            # BPQL dashed: under Proposition 3.1 it lies exactly on conservative-BPQL
-            axis.plot(frames, mean, label=f"{render.label(algo)} (n={len(cell.runs)})",
-                      linestyle="--" if algo == "bpql" else "-")
-            axis.fill_between(frames, [m - s for m, s in zip(mean, std, strict=True)],
-                              [m + s for m, s in zip(mean, std, strict=True)], alpha=0.2)
-        axis.set_xlabel("environment steps")
-        axis.set_ylabel("evaluation return")
-        axis.set_title(table.title, fontsize=9)
-
-    _plot(path, draw)
+HERE = Path(__file__).resolve().parent
+PAPER = OmegaConf.to_container(OmegaConf.load(HERE / "paper.yaml"))
+NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
+LOCK = REPO / "requirements.lock"
+TORCH_PIN = "2.13.0"  # installed before the lock (scripts/setup.sh)
+#: the old rule, kept to say where the verdicts changed: two means apart when their gap
+#: exceeds twice the summed seed std (sample std, at least two seeds each)
+OLD_RULE = {"above": stats.BETTER, "below": stats.WORSE, "within": stats.NOT_TOLD_APART,
+            "too few seeds": stats.TOO_FEW_RUNS}
 
 
-def plot_fig3(found: dict, spec: dict, path: Path) -> None:
-    """Each agent's final return at each μ over its return at the first μ."""
+def label(agent: str) -> str:
+    name, _, variant = agent.partition(":")
+    return PAPER["labels"].get(name, name) + (f" [{variant}]" if variant else "")
 
-    def draw(axis):
-        for agent in spec["agents"]:
-            points = [(row["rate"], row[agent]["normalized"]) for row in found["rows"].values()
-                      if row[agent]["normalized"] is not None]
+
+def select(runs: pd.DataFrame, **keys: Any) -> pd.DataFrame:
+    mask = np.ones(len(runs), bool)
+    for key, value in keys.items():
+        mask &= (runs[key] == value).to_numpy()
+    return runs[mask].sort_values("seed")
+
+
+def old_rule(x: pd.Series, y: pd.Series) -> str:
+    if min(len(x), len(y)) < 2:
+        return "too few seeds"
+    gap, spread = x.mean() - y.mean(), 2 * (x.std() + y.std())
+    return "above" if gap > spread else "below" if -gap > spread else "within"
+
+
+def compare(x: pd.DataFrame, y: pd.DataFrame, measures: tuple[str, ...]) -> dict | None:
+    """P(X > Y) on each measure, its verdict and the old rule's, where both have runs."""
+    if x.empty or y.empty:
+        return None
+    found = {}
+    for measure in measures:
+        found[measure] = stats.improvement(x[measure].to_numpy(), y[measure].to_numpy())
+        found[measure]["old_rule"] = old_rule(x[measure], y[measure])
+        found[measure]["changed"] = OLD_RULE[found[measure]["old_rule"]] != \
+            found[measure]["verdict"]
+    return found
+
+
+def curve(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int | None = None) -> dict:
+    """The IQM learning curve of a cell's runs with its 95 % CI band, over the evaluations
+    every run holds."""
+    rows = evaluations[evaluations["file"].isin(set(cell["file"]))]
+    if until is not None:
+        rows = rows[rows["frames"] <= until]
+    table = rows.pivot_table(index="file", columns="frames", values="return").dropna(axis=1)
+    return {"frames": [int(f) for f in table.columns], **stats.curve(table.to_numpy())}
+
+
+def identity(a: pd.DataFrame, b: pd.DataFrame) -> dict:
+    """Proposition 3.1 run by run: at each shared seed, are the evaluation returns (every
+    episode of every evaluation) equal?"""
+    a, b = a.set_index("seed"), b.set_index("seed")
+    shared = sorted(set(a.index) & set(b.index))
+    differ = [int(s) for s in shared if a.loc[s, "returns"] != b.loc[s, "returns"]]
+    return {"shared": len(shared), "identical": len(shared) - len(differ), "differ": differ,
+            "simulated": [int(s) for s in a.index[a["arrivals_simulated"]]]}
+
+
+def cell_row(agent: str, cell: pd.DataFrame, references: dict | None, paper: dict) -> dict:
+    row = {"agent": agent, "label": label(agent), "seeds": [int(s) for s in cell["seed"]],
+           "final": stats.interval(cell["final"]), "auc": stats.interval(cell["auc"]),
+           "written": None if cell.empty else float(cell["written"].mean()),
+           "paper_final": paper.get(agent, [None, None])[0],
+           "paper_normalized": paper.get(agent, [None, None])[1]}
+    if references is not None and not cell.empty:
+        for measure in ("final", "auc"):
+            low, high = references["random"][measure], references["sac"][measure]
+            row[f"normalized_{measure}"] = stats.interval((cell[measure] - low) / (high - low))
+    return row
+
+
+def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, spec: dict,
+                  figures: Path) -> dict:
+    where = {"env": table["env"], "total_frames": table["frames"]}
+    cells = {a: select(runs, agent=a, delay="none", **where) for a in ("random", "sac")}
+    cells |= {a: select(runs, agent=a, delay=table["delay"], **where) for a in table["agents"]}
+    references = None
+    if not (cells["random"].empty or cells["sac"].empty):
+        references = {a: {m: cells[a][m].mean() for m in ("final", "auc")}
+                      for a in ("random", "sac")}
+    paper = PAPER["figures"].get(table["env"], {}).get(table["max_delay"], {})
+    paper = {a: paper.get(PAPER["quoted_as"].get(a, a), [None, None]) for a in cells}
+    rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
+    comparisons = []
+    for x, y in spec["comparisons"]:
+        for other in ([a for a in table["agents"] if a != x] if y == "each" else [y]):
+            if x in cells and other in cells:
+                found = compare(cells[x], cells[other], ("final", "auc"))
+                if found is not None:
+                    comparisons.append({"x": label(x), "y": label(other), **found})
+    found = {"title": table["title"], "slug": table["slug"], "rows": rows,
+             "comparisons": comparisons, "max_delay": table["max_delay"],
+             "missing": [label(a) for a, c in cells.items() if c.empty],
+             "commands": [f"python recipes/train.py -m experiment={e}"
+                          for e in table["experiments"]]}
+    if not (cells["conservative_bpql"].empty or cells.get("bpql", pd.DataFrame()).empty):
+        found["identity"] = identity(cells["conservative_bpql"], cells["bpql"])
+    written = found["rows"][2]["written"]
+    if written is not None and written < 0.5:  # the delay warm-up ate most steps
+        lengths = json.loads(NOOP_EPISODES.read_text())[table["env"]]
+        found["warmup"] = {"written": written, "noop_median": statistics.median(lengths),
+                           "noop_min": min(lengths), "noop_max": max(lengths),
+                           "noop_episodes": len(lengths),
+                           "within": sum(n <= table["max_delay"] for n in lengths) / len(lengths)}
+    found["figure"] = figures / f"{table['slug']}.png"
+    plot_curves(found["figure"], table["title"], {
+        label(a): curve(c, evaluations) for a, c in cells.items() if not c.empty})
+    return found
+
+
+def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dict | None:
+    """Performance profiles of the normalized final score over Table 1's tasks, for the
+    agents with runs on every task (each task cut to the seeds all its agents share)."""
+    matrices: dict[str, list[np.ndarray]] = {}
+    agents = set.intersection(*[set(t["agents"]) for t in tables]) if tables else set()
+    for table in tables:
+        where = {"env": table["env"], "total_frames": table["frames"]}
+        low = select(runs, agent="random", delay="none", **where)["final"].mean()
+        high = select(runs, agent="sac", delay="none", **where)["final"].mean()
+        for agent in agents:
+            cell = select(runs, agent=agent, delay=table["delay"], **where)
+            matrices.setdefault(agent, []).append(((cell["final"] - low) / (high - low))
+                                                  .to_numpy())
+    matrices = {a: m for a, m in matrices.items() if all(len(v) for v in m)}
+    if not matrices:
+        return None
+    n = min(len(v) for m in matrices.values() for v in m)
+    scores = {label(a): np.stack([v[:n] for v in m], axis=1) for a, m in sorted(matrices.items())}
+    taus = np.linspace(-0.1, 1.2, 66)
+    profiles, cis = stats.profile(scores, taus)
+    plot_profiles(figure, taus, profiles, cis)
+    return {"agents": list(scores), "tasks": [t["title"] for t in tables], "runs_per_task": n,
+            "figure": figure,
+            "above_half": {a: float(np.interp(0.5, taus, profiles[a])) for a in scores}}
+
+
+def early_return_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
+                         figure: Path) -> dict | None:
+    """Our conservative-BPQL beside the authors' BPQL code (the anchors file)."""
+    ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
+                  delay=spec["delay"])
+    anchor = json.loads((REPO / spec["anchor"]).read_text())
+    theirs = pd.DataFrame([{"seed": r["seed"], **{m: f(
+        [e["frames"] for e in r["evaluations"]], [e["mean"] for e in r["evaluations"]])
+        for m, f in (("early", tidy.early_return), ("auc", lambda f, v: tidy.area_under_curve(
+            f, v, spec["until"])))}} for r in anchor["runs"]])
+    if ours.empty:
+        return None
+    ours = ours.assign(auc=[tidy.area_under_curve(*_curve_of(f, evaluations), spec["until"])
+                            for f in ours["file"]])
+    anchor_curves = pd.DataFrame([{"file": f"anchor{r['seed']}", "frames": e["frames"],
+                                   "return": e["mean"]} for r in anchor["runs"]
+                                  for e in r["evaluations"]])
+    curves = {label(spec["agent"]): curve(ours, evaluations),
+              label("bpql_authors"): curve(pd.DataFrame({"file": anchor_curves["file"]
+                                                         .unique()}), anchor_curves)}
+    plot_curves(figure, "early return: ours against the authors' code", curves)
+    return {"ours": {m: stats.interval(ours[m]) for m in ("early", "auc")},
+            "theirs": {m: stats.interval(theirs[m]) for m in ("early", "auc")},
+            "ours_by_seed": dict(zip(ours["seed"].astype(int), ours["early"], strict=True)),
+            "theirs_by_seed": dict(zip(theirs["seed"].astype(int), theirs["early"],
+                                       strict=True)),
+            "improvement": compare(ours, theirs, ("early", "auc")), "what": anchor["what"],
+            "command": anchor["command"], "until": spec["until"], "figure": figure,
+            "anchor": spec["anchor"], "versions": sorted(ours["versions"].unique())}
+
+
+def _curve_of(file: str, evaluations: pd.DataFrame) -> tuple[list, list]:
+    rows = evaluations[evaluations["file"] == file]
+    return rows["frames"].tolist(), rows["return"].tolist()
+
+
+def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
+                     evaluations: pd.DataFrame, figure: Path) -> dict:
+    """BPQL's code's choices, one variant a row, each against the Table 4 choices."""
+    frames = spec["frames"]
+    cells = {v: select(runs, suite=spec["suite"], agent=f"bpql:{v}") for v in spec["variants"]}
+    baseline = next(iter(spec["variants"]))
+    if cells[baseline].empty:  # read off Table 1's runs, cut at the ablation's budget
+        cells[baseline] = select(main, **spec["baseline"])
+    for variant, cell in cells.items():
+        cells[variant] = cell.assign(auc=[tidy.area_under_curve(*_curve_of(f, evaluations),
+                                                                frames) for f in cell["file"]])
+    rows = [{"variant": v, "label": spec["variants"][v], "seeds": c["seed"].tolist(),
+             "early": stats.interval(c["early"]), "auc": stats.interval(c["auc"]),
+             "early_by_seed": c["early"].round(0).tolist(),
+             "against_baseline": None if v == baseline else compare(c, cells[baseline],
+                                                                     ("early", "auc"))}
+            for v, c in cells.items() if not c.empty]
+    plot_curves(figure, "BPQL's code's choices (constant delay 5)", {
+        spec["variants"][v]: curve(c, evaluations, frames) for v, c in cells.items()
+        if not c.empty})
+    return {"rows": rows, "frames": frames, "figure": figure}
+
+
+def rerun_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
+                  main: pd.DataFrame) -> dict:
+    """Table 1's cells on the library's defaults against the same cells on Table 4's
+    choices, at the seeds both hold."""
+    table = next(t for t in tables if t["slug"] == spec["table"])
+    rows = []
+    for agent in ["sac", *table["agents"]]:
+        where = {"agent": agent, "env": table["env"], "total_frames": table["frames"],
+                 "delay": "none" if agent == "sac" else table["delay"]}
+        new = select(runs, suite=spec["suite"], **where)
+        old = select(main, **where)
+        old = old[old["seed"].isin(set(new["seed"]))]
+        if new.empty:
+            continue
+        rows.append({"label": label(agent), "seeds": new["seed"].tolist(),
+                     **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc", "early")
+                        for w, c in (("new", new), ("old", old))},
+                     "new_against_old": compare(new, old, ("final", "auc", "early"))})
+    new = {a: select(runs, suite=spec["suite"], agent=a, env=table["env"])
+           for a in ("conservative_bpql", "bpql")}
+    return {"rows": rows, "identity": None if any(c.empty for c in new.values())
+            else identity(new["conservative_bpql"], new["bpql"])}
+
+
+def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
+    """Figure 3: final returns under Poisson(μ) delays, each agent over its first μ's."""
+    from torchrl_delay.delays import TruncatedPoissonDelay
+
+    cap = spec["max_delay"]
+
+    def cell(agent: str, delay: str) -> pd.DataFrame:
+        return select(runs, agent=agent, env=spec["env"], delay=delay,
+                      total_frames=spec["frames"])
+
+    cells = {(a, r): cell(a, f"poisson{float(r)}-max{cap}") for a in spec["agents"]
+             for r in spec["rates"]}
+    first = spec["rates"][0]
+    rows = [{"rate": r, "truncated_mean": TruncatedPoissonDelay(r, cap).mean,
+             **{a: {"label": label(a), "final": stats.interval(cells[a, r]["final"]),
+                    "ratio": (cells[a, r]["final"].mean() / cells[a, first]["final"].mean())
+                    if not (cells[a, r].empty or cells[a, first].empty) else None,
+                    "against_first": None if r == first else compare(
+                        cells[a, r], cells[a, first], ("final",))}
+                for a in spec["agents"]}} for r in spec["rates"]]
+    conservative = spec["agents"][0]
+    same = [identity(cells[conservative, first], cells[conservative, r])
+            for r in spec["rates"][1:]]
+    same.append(identity(cells[conservative, first], cell(conservative, spec["table1_delay"])))
+    plot_lines(figure, f"Poisson rate μ (Δmax = {cap})",
+               f"final return / final return at μ = {first:g}",
+               {label(a): ([row["rate"] for row in rows], [row[a]["ratio"] for row in rows])
+                for a in spec["agents"]})
+    return {"rows": rows, "agents": [label(a) for a in spec["agents"]],
+            "agent_keys": spec["agents"],
+            "identity": {"compared": sum(s["shared"] for s in same),
+                         "identical": sum(s["identical"] for s in same)},
+            "figure": figure, "command": f"python recipes/train.py -m experiment="
+                                         f"{spec['experiment']}"}
+
+
+def quantile_section(spec: dict, runs: pd.DataFrame) -> dict:
+    """Appendix A.2: pseudo-maxima at quantiles of a long-tailed delay against the cap."""
+    from torchrl_delay.delays import LogNormalDelay
+
+    process = LogNormalDelay(**spec["process"])
+    variants = [("cap", "conservative_bpql", process.max_delay)] + [
+        (q, f"conservative_bpql_q{q}", process.quantile(q)) for q in spec["quantiles"]]
+    cells = {a: select(runs, agent=a, env=spec["env"], delay=spec["delay"],
+                       total_frames=spec["frames"]) for _, a, _ in variants}
+    cap = cells["conservative_bpql"]
+    rows = []
+    for quantile, agent, delta in variants:
+        cell = cells[agent]
+        decisions = cell["frames"] * cell["written"]
+        rows.append({"quantile": quantile, "delta": int(delta), "seeds": cell["seed"].tolist(),
+                     "label": "the cap" if quantile == "cap" else f"{quantile} quantile",
+                     "final": stats.interval(cell["final"]), "auc": stats.interval(cell["auc"]),
+                     "late": float((cell["late_states"] / decisions.clip(lower=1)).mean())
+                     if not cell.empty else None,
+                     "written": float(cell["written"].mean()) if not cell.empty else None,
+                     "against_cap": None if agent == "conservative_bpql" else compare(
+                         cell, cap, ("auc",))})
+    return {"rows": rows, "process": spec["process"],
+            "commands": [f"python recipes/train.py -m experiment={e}"
+                         for e in spec["experiments"]]}
+
+
+def superseded_section(entry: dict, runs: pd.DataFrame, main: pd.DataFrame) -> dict:
+    """Cells measured again after a change to their agent: before and now."""
+    old = runs[runs["suite"] == entry["root"]]
+    rows = []
+    for key, before in old.groupby(["agent", "env", "delay", "total_frames"]):
+        now = select(main, **dict(zip(
+            ("agent", "env", "delay", "total_frames"), key, strict=True)))
+        rows.append({"cell": f"{label(key[0])}, {key[1]}, {key[2]}, {key[3] // 1000}k",
+                     "seeds": f"{len(before)} / {len(now)}",
+                     **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc")
+                        for w, c in (("before", before), ("now", now))},
+                     "now_against_before": compare(now, before, ("final", "auc"))})
+    return {"reason": " ".join(entry["reason"].split()), "rows": rows}
+
+
+def ran_together(a: dict | None, b: dict | None) -> bool:
+    """Whether two runs ran side by side, each beside the other alone, from their first step
+    (the sweep's ``queue`` entries)."""
+    return bool(a and b and a.get("beside") == [b["job"]] and b.get("beside") == [a["job"]]
+                and a["started_at_frames"] == 0 and b["started_at_frames"] == 0)
+
+
+def wall_clock_section(tables: list[dict], runs: pd.DataFrame) -> dict:
+    """Figure 5: conservative-BPQL's wall clock over BPQL's, for the pairs that ran
+    together (one machine, one moment)."""
+    pairs = []
+    for table in tables:
+        where = {"env": table["env"], "delay": table["delay"], "total_frames": table["frames"]}
+        a = select(runs, agent="bpql", **where).set_index("seed")
+        b = select(runs, agent="conservative_bpql", **where).set_index("seed")
+        for seed in sorted(set(a.index) & set(b.index)):
+            pairs.append({"env": table["env"], "delay": table["delay"], "seed": int(seed),
+                          "bpql_s": a.loc[seed, "wall_clock_s"],
+                          "conservative_s": b.loc[seed, "wall_clock_s"],
+                          "ratio": b.loc[seed, "wall_clock_s"] / a.loc[seed, "wall_clock_s"],
+                          "together": ran_together(a.loc[seed, "queue"], b.loc[seed, "queue"])})
+    together = [p["ratio"] for p in pairs if p["together"]]
+    return {"pairs": pairs, "together": together and {
+        "median": statistics.median(together), "min": min(together), "max": max(together),
+        "pairs": len(together)}}
+
+
+def cost_section(runs: pd.DataFrame, protocol: dict) -> dict:
+    """Measured speeds per kind and env, and the paper's protocol at the SAC family's."""
+    learning = runs[(runs["loss"] != "none") & (runs["process_seeds"] == 1)]
+    learning = learning.assign(kind=learning["loss"].map(job_kind),
+                               rate=learning["frames"] / learning["wall_clock_s"])
+    speeds = learning.groupby(["kind", "env"])["rate"].agg(["median", "min", "max", "count"])
+    found = {"speeds": speeds.reset_index().to_dict("records")}
+    sac = speeds.loc["learning"]["median"] if "learning" in speeds.index else None
+    if sac is not None:
+        count = protocol["tasks"] * (protocol["delayed_agents"] * protocol["max_delays"]
+                                     + protocol["references"]) * protocol["seeds"]
+        hours = 1e6 / sac.min() / 3600
+        found["protocol"] = {**protocol, "runs": count, "rate": sac.min(), "hours": hours,
+                             "days_on_two_cores": count * hours / 2 / 24}
+    return found
+
+
+def remaining_section(suite: str | Path, results: Path) -> dict:
+    """The suite's runs without a result file, costed at the committed runs' speeds."""
+    results_root = results / suite_path(suite).stem
+    rates = measured_rates(results_root)
+    left: dict[str, list[float]] = {}
+    for job in suite_jobs(suite):
+        if not (results_root / "runs" / job.run_dir.relative_to(job.runs_root)).with_suffix(
+                ".json").exists():
+            left.setdefault(job.experiment, []).append(
+                job.frames / single_rate(job.env_id, job.kind, rates) / 3600)
+    return {"core_hours": sum(map(sum, left.values())),
+            "experiments": [{"name": n, "runs": len(h), "core_hours": sum(h)}
+                            for n, h in left.items()]}
+
+
+def locked_versions(path: Path = LOCK) -> str:
+    """The lock's versions of the packages result files record, as ``tidy`` writes them."""
+    pins = {"torch": TORCH_PIN}
+    for line in path.read_text().splitlines():
+        name, _, version = line.partition("==")
+        if version and name.strip().lower() in tidy.VERSIONED:
+            pins[name.strip().lower()] = version.split()[0].rstrip("\\").strip()
+    return ", ".join(f"{n} {pins[n]}" for n in tidy.VERSIONED if n in pins)
+
+
+def versions_section(runs: pd.DataFrame) -> dict:
+    lock = locked_versions()
+    counts = runs["versions"].value_counts().to_dict()
+    return {"lock": lock, "on_lock": counts.pop(lock, 0),
+            "unrecorded": counts.pop("not recorded", 0), "others": counts,
+            "cpus": runs["cpu"].fillna("not recorded").value_counts().to_dict()}
+
+
+SECTIONS = {"early_return": "Sample efficiency against the authors' code",
+            "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
+            "fig3": "Figure 3", "quantile": "Quantile cut-off",
+            "superseded": "Cells measured again"}
+MEASURES = {"final": "final return", "auc": "AUC", "early": "early return"}
+
+
+def changed_verdicts(found: Any, where: tuple[str, ...] = ()) -> list[dict]:
+    """Every comparison whose verdict differs from the old rule's, with where it is."""
+    if isinstance(found, list):
+        return [c for item in found for c in changed_verdicts(item, where)]
+    if not isinstance(found, dict):
+        return []
+    if "verdict" in found:
+        return [{"where": " · ".join(where), **{k: found[k] for k in (
+            "old_rule", "verdict", "p", "ci", "n")}}] if found.get("changed") else []
+    names = [str(found[k]) for k in ("title", "label", "cell") if k in found]
+    if "rate" in found:
+        names.append(f"μ = {found['rate']:g}")
+    if "x" in found:
+        names.append(f"{found['x']} against {found['y']}")
+    changed = []
+    for key, value in found.items():
+        measure = isinstance(value, dict) and "verdict" in value
+        step = (MEASURES.get(key, key),) if measure else (SECTIONS[key],) \
+            if key in SECTIONS else ()
+        changed += changed_verdicts(value, (*where, *names, *step))
+    return changed
+
+
+def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
+          output: Path = REPO) -> dict:
+    """Computes every section, writes ``BENCHMARKS.json`` and ``BENCHMARKS.md`` into
+    ``output`` and the figures under ``results/<suite>/plots``; returns the findings.
+    ``suite``: a suite's name or its file's path."""
+    spec, remaining = report_spec(suite), remaining_section(suite, results)
+    suite = suite_path(suite).stem
+    roots = {suite: results / suite}
+    for key in ("early_return", "ablation", "rerun"):
+        if key in spec:
+            roots[spec[key]["suite"]] = results / spec[key]["suite"]
+    roots |= {s["root"]: results / s["root"] for s in spec.get("superseded", [])}
+    runs, evaluations, problems = tidy.load(roots)
+    figures = results / suite / "plots"
+    main = runs[runs["suite"] == suite]
+    found: dict[str, Any] = {"suite": suite, "runs": len(main), "seeds": spec["seeds"],
+                             "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
+                             "min_runs": stats.MIN_RUNS,
+                             "problems": [vars(p) for p in problems]}
+    found["tables"] = [table_section(t, main, evaluations, spec, figures)
+                       for t in spec["tables"]]
+    found["profile"] = profile_section(spec["tables"], main, figures / "profile.png")
+    if "early_return" in spec:
+        found["early_return"] = early_return_section(spec["early_return"], runs, evaluations,
+                                                     figures / "early_return.png")
+    if "ablation" in spec:
+        found["ablation"] = ablation_section(spec["ablation"], runs, main, evaluations,
+                                             figures / "ablation.png")
+    if "rerun" in spec:
+        found["rerun"] = rerun_section(spec["rerun"], spec["tables"], runs, main)
+    if "fig3" in spec:
+        found["fig3"] = fig3_section(spec["fig3"], main, figures / "fig3.png")
+    if "quantile" in spec:
+        found["quantile"] = quantile_section(spec["quantile"], main)
+    found["superseded"] = [superseded_section(s, runs, main)
+                           for s in spec.get("superseded", [])]
+    found["wall_clock"] = wall_clock_section(spec["tables"], main)
+    found["cost"] = cost_section(main, spec["protocol"]) if "protocol" in spec else None
+    found["remaining"] = remaining
+    found["versions"] = versions_section(runs)
+    found["changed"] = changed_verdicts({k: found[k] for k in ("tables", *SECTIONS)
+                                         if k in found})
+    found["speed"] = [{"path": str(p.relative_to(REPO)), "text": _relinked(p, output)}
+                      for p in sorted((REPO / "benchmarks" / "results").glob("*.md"))]
+    found = json.loads(json.dumps(found, default=lambda v: _jsonable(v, output)))
+    output.mkdir(parents=True, exist_ok=True)
+    (output / "BENCHMARKS.json").write_text(json.dumps(found, indent=1) + "\n")
+    render(found, output)
+    return found
+
+
+def render(found: dict, output: Path = REPO) -> None:
+    """Fills the template with the findings into ``output/BENCHMARKS.md``."""
+    environment = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE),
+                                     undefined=jinja2.StrictUndefined, trim_blocks=True,
+                                     lstrip_blocks=True, keep_trailing_newline=True)
+    environment.filters.update(num=_num, ival=_ival, pi=_pi, label=label)
+    (output / "BENCHMARKS.md").write_text(environment.get_template("report.md.j2").render(f=found))
+
+
+def _relinked(path: Path, output: Path) -> str:
+    """A speed benchmark's Markdown (its links are from the repository's root), with its
+    image links made relative to ``output``."""
+    return re.sub(r"(!\[[^\]]*\]\()([^)]+)\)",
+                  lambda m: f"{m[1]}{Path(os.path.relpath(REPO / m[2], output)).as_posix()})",
+                  path.read_text().strip())
+
+
+def _jsonable(value: Any, output: Path) -> Any:
+    if isinstance(value, Path):  # a figure: its link from the report's folder
+        return Path(os.path.relpath(value, output)).as_posix()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {value!r}")
+
+
+def _num(value: float | None, digits: int = 1) -> str:
+    return "–" if value is None or value != value else f"{value:,.{digits}f}".replace(",", " ")
+
+
+def _ival(found: dict | None, key: str = "iqm", digits: int = 1) -> str:
+    """``IQM [low, high]`` of an interval (``key`` "mean" for the mean)."""
+    if found is None:
+        return "–"
+    low, high = found[f"{key}_ci"]
+    if found["n"] == 1:
+        return f"{_num(found[key], digits)} (1 run)"
+    return f"{_num(found[key], digits)} [{_num(low, digits)}, {_num(high, digits)}]"
+
+
+def _pi(found: dict | None) -> str:
+    """``P = 0.83 [0.61, 1.00], better`` of a probability of improvement."""
+    if found is None:
+        return "–"
+    return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}], {found['verdict']}"
+
+
+def plot_curves(path: Path, title: str, curves: dict[str, dict]) -> None:
+    """IQM learning curves with their 95 % CI bands."""
+    with _axes(path, "environment steps", "evaluation return (IQM, 95 % CI)") as axis:
+        for name, found in curves.items():
+            if found["frames"]:
+                axis.plot(found["frames"], found["iqm"], label=name)
+                axis.fill_between(found["frames"], found["low"], found["high"], alpha=0.2)
+        axis.set_title(title, fontsize=9)
+
+
+def plot_lines(path: Path, xlabel: str, ylabel: str, lines: dict[str, tuple]) -> None:
+    with _axes(path, xlabel, ylabel) as axis:
+        for name, (x, y) in lines.items():
+            points = [(a, b) for a, b in zip(x, y, strict=True) if b is not None]
             if points:
-                axis.plot(*zip(*points, strict=True), marker="o", label=render.label(agent))
-        axis.set_xlabel(f"Poisson rate μ (Δmax = {spec['max_delay']})")
-        axis.set_ylabel(f"final return / final return at μ = {spec['rates'][0]:g}")
-
-    _plot(path, draw)
+                axis.plot(*zip(*points, strict=True), marker="o", label=name)
 
 
-def speed_sections() -> list[str]:
-    lines = ["## Speed benchmarks", "",
-             "Generated by their own scripts (`benchmarks/*.py`); included as they are.", ""]
-    for path in sorted((REPO / "benchmarks" / "results").glob("*.md")):
-        lines += [f"### `{path.relative_to(REPO)}`", "", path.read_text().strip(), ""]
-    return lines
+def plot_profiles(path: Path, taus: np.ndarray, profiles: dict, cis: dict) -> None:
+    with _axes(path, "normalized score τ", "fraction of runs with score > τ") as axis:
+        for name, profile in profiles.items():
+            axis.plot(taus, profile, label=name)
+            axis.fill_between(taus, cis[name][0], cis[name][1], alpha=0.2)
 
 
-def compute(suite: str) -> tuple[dict, dict, list]:
-    """(every finding of the report, the cells, the records): data, no prose."""
-    spec = findings.report_spec(suite)
-    results_root = RESULTS / suite
-    records = load_results(results_root)
-    cells = cells_of(records)
-    tables = findings.tables_of(spec)
-    found = {
-        "suite": suite, "runs": len(records),
-        "tables": {t.slug: findings.table_findings(t, cells, spec["seeds"]) for t in tables},
-        "fig3": findings.fig3_findings(cells, spec["fig3"]),
-        "quantile": findings.quantile_findings(cells, spec["quantile"]),
-        "dcac_across_delays": findings.across_delays(cells, tables, "dcac"),
-        "wall_clock": findings.wall_clock_findings(cells, tables),
-        "cost": findings.cost_findings(cells),
-        "remaining": findings.remaining_findings(findings.missing_jobs(suite, results_root),
-                                                 results_root),
-        "versions": findings.version_findings(records, findings.locked_versions()),
-        "superseded": [findings.superseded_findings(cells_of(load_results(RESULTS / s["root"])),
-                                                    cells)
-                       for s in spec.get("superseded", [])],
-    }
-    return found, cells, records
+class _axes:
+    """A figure's one axis, saved to ``path`` on leaving (a note where nothing was drawn)."""
+
+    def __init__(self, path: Path, xlabel: str, ylabel: str) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        self.path, self.plt = path, plt
+        self.figure, self.axis = plt.subplots(figsize=(6.4, 4.0))
+        self.axis.set_xlabel(xlabel)
+        self.axis.set_ylabel(ylabel)
+
+    def __enter__(self):
+        return self.axis
+
+    def __exit__(self, *exc) -> None:
+        if self.axis.lines:
+            self.axis.legend(fontsize=7)
+        else:
+            self.axis.text(0.5, 0.5, "no finished runs yet", ha="center",
+                           transform=self.axis.transAxes)
+        self.figure.tight_layout()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.figure.savefig(self.path, dpi=100)
+        self.plt.close(self.figure)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--suite", default="cpu_scale")
+    parser.add_argument("--suite", default="cpu_scale",
+                        help="configs/benchmark/<suite>.yaml, or a suite file's path")
+    parser.add_argument("--render", action="store_true",
+                        help="only fill the template from the committed BENCHMARKS.json")
     args = parser.parse_args()
-    suites = sorted(p.stem for p in (REPO / "configs" / "benchmark").glob("*.yaml")
-                    if "report" in p.read_text())
-    if args.suite not in suites:
-        parser.error(f"--suite: got {args.suite!r}; allowed: {', '.join(suites)} (the suites "
-                     "with a report section)")
-    found, cells, records = compute(args.suite)
-    spec = findings.report_spec(args.suite)
-    plots = RESULTS / args.suite / "plots"
-    ablation_root = RESULTS / "sample_efficiency"
-    ablation_lines, found["sample_efficiency"] = sample_efficiency_section(
-        load_results(ablation_root), records, ablation_root / "plots" / "variants.png")
-    rerun_lines, found["defaults_rerun"] = rerun_section(
-        load_results(RESULTS / "defaults_rerun"), records)
-    experiments = sorted({e.split()[0] for t in spec["tables"] for e in t["experiments"]}
-                         | {spec["fig3"]["experiment"], *spec["quantile"]["experiments"]})
-    lines = [
-        "# Benchmarks", "",
-        "Generated by `python benchmarks/learning/report.py` from the committed result files "
-        "under `benchmarks/results/learning/`; do not edit by hand. Every number and verdict "
-        "below is also in `BENCHMARKS.json`, as data.", "",
-        "## Learning at CPU scale (issues 4 and 6)", "",
-        f"{found['runs']} runs finished; {len(found['remaining']['runs'])} of the suite's runs "
-        "are not done yet (listed at the end). Each number below is computed from the result "
-        "files alone. **These are 100k-step (HalfCheetah) and 30k-step (InvertedPendulum) "
-        f"figures, against the paper's 1M steps**, with {spec['seeds']} seeds against its 5; "
-        "the paper's numbers are quoted for reference, from its -v3/-v2 tasks.", "",
-        "Run it: `python benchmarks/learning/sweep.py` (resumable; `--list` shows what is "
-        "done), then `python benchmarks/learning/report.py`. One block alone, as a Hydra "
-        "multirun: `python recipes/train.py -m experiment=bench_table1_half_cheetah "
-        "hydra/launcher=local` (and " + ", ".join(f"`{e}`" for e in experiments
-                                                  if e != "bench_table1_half_cheetah") + ").",
-        "",
-        "Final return: the mean over 5 deterministic evaluation episodes at the last "
-        "evaluation; mean ± sample std over seeds. AUC: the time average of the evaluation "
-        "curve (trapezoid rule over the evaluations every 5000 steps). Normalized: "
-        "(J - J_random) / (J_delay-free - J_random), the paper's Section 4.4 score, from the "
-        "mean final returns. Normalized AUC: the same formula on the mean AUCs (ours, not the "
-        f"paper's). Two means are told apart when they lie more than {render.SPREAD_WORDS} "
-        "apart.", "",
-        *ablation_lines, *rerun_lines,
-    ]
-    for table in findings.tables_of(spec):
-        lines += render.table(table, found["tables"][table.slug], spec["seeds"])
-        plot_table(table, cells, plots / f"{table.slug}.png")
-    for entry, rows in zip(spec.get("superseded", []), found["superseded"], strict=True):
-        lines += ["### Cells measured again", "", *render.superseded(rows, entry["reason"])]
-    across = render.across_delays(found["dcac_across_delays"], "dcac")
-    if across:
-        lines += ["### Across Δmax", "", *across, ""]
-    lines += render.fig3(found["fig3"], spec["fig3"])
-    plot_fig3(found["fig3"], spec["fig3"], plots / "fig3.png")
-    lines += [*render.quantile(found["quantile"], spec["quantile"]),
-              *render.wall_clock(found["wall_clock"]), *render.cost(found["cost"]),
-              *render.remaining(found["remaining"], args.suite),
-              *render.versions(found["versions"]), *speed_sections()]
-    (REPO / "BENCHMARKS.json").write_text(json.dumps(found, indent=1) + "\n")
-    (REPO / "BENCHMARKS.md").write_text("\n".join(lines).rstrip() + "\n")
+    if args.render:
+        render(json.loads((REPO / "BENCHMARKS.json").read_text()))
+        return 0
+    try:
+        found = build(args.suite)
+    except SuiteError as error:
+        parser.error(f"--suite: {error}")
     print(f"wrote BENCHMARKS.md and BENCHMARKS.json ({found['runs']} runs, "
-          f"{len(found['remaining']['runs'])} missing)")
+          f"{len(found['problems'])} problems)")
     return 0
 
 

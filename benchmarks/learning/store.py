@@ -89,7 +89,9 @@ def export_run(run_dir: Path, destination: Path, experiment: str,
     return record
 
 
-def load_results(results_root: Path) -> list[dict[str, Any]]:
-    """Every result file under ``results_root/runs`` (finished runs only, by construction)."""
-    return [json.loads(path.read_text())
-            for path in sorted((Path(results_root) / "runs").rglob("*.json"))]
+def load_results(results_root: Path, with_paths: bool = False) -> list:
+    """Every result file under ``results_root/runs`` (finished runs only, by construction);
+    with ``with_paths``, as (path, record) pairs."""
+    paths = sorted((Path(results_root) / "runs").rglob("*.json"))
+    records = [json.loads(path.read_text()) for path in paths]
+    return list(zip(paths, records, strict=True)) if with_paths else records

@@ -1,42 +1,65 @@
-# The CPU-scale learning benchmark (issues 4 and 6), in the order benchmarks/learning/sweep.py
-# runs it. Each block is a list of Hydra multirun experiments (configs/experiment/*.yaml);
-# within a block the jobs run seed by seed, so the first seed of every cell finishes
-# before the second seed of any. An entry may take part of a multirun
-# ({experiment: name, only: {key: [values]}}); a job listed twice runs in its first block.
-# Each experiment also runs alone with
+# The CPU-scale learning benchmark, in the order benchmarks/learning/sweep.py runs it. Each
+# block is a list of Hydra multirun experiments (configs/experiment/*.yaml), run one after
+# the other; an entry may take part of a multirun ({experiment: name, only: {key: [values]}})
+# and a job listed twice runs in its first block. Each experiment also runs alone with
 #   python recipes/train.py -m experiment=<name> hydra/launcher=local
-#
-# Order (session 5): issue 6's required cells (InvertedPendulum, 24 runs, about 6.5 core-h)
-# come before the rest of issue 4's (about 20 core-h), shortest first, so that one issue can
-# close sooner; both finish at the same time either way. The Table 1 InvertedPendulum cells
-# at Δmax 5 and the delay-free references come with them, since issue 6's rows are read
-# against those.
 blocks:
-  # issue 4, Table 1 HalfCheetah, seeds 0 and 1 (done or in flight when the order changed)
   - - {experiment: bench_table1_half_cheetah, only: {seed: [0, 1]}}
     - {experiment: bench_reference_half_cheetah, only: {seed: [0, 1]}}
-  # issue 4, Table 1 InvertedPendulum at Δmax 5, and its references: issue 6's baselines
   - - {experiment: bench_table1_inverted_pendulum, only: {delay.high: 5}}
     - bench_reference_inverted_pendulum
-  - [bench_other_agents_inverted_pendulum]                                    # issue 6
-  - [bench_quantile_cap_inverted_pendulum, bench_quantile_inverted_pendulum]  # issue 6, A.2
-  - [bench_table1_half_cheetah, bench_reference_half_cheetah]     # issue 4, Table 1: seed 2
-  - [bench_table1_inverted_pendulum]                    # issue 4, Table 1: Δmax 10 and 20
-  - [bench_fig3_inverted_pendulum]                                            # issue 4, Figure 3
-  - [bench_other_agents_half_cheetah]                                         # issue 6
-  - [bench_dcac_inverted_pendulum]                          # issue 18, Table 1's DC/AC rows
-  - [bench_dcac_target_inverted_pendulum]                   # issue 18, the authors' recursion
+  - [bench_other_agents_inverted_pendulum]
+  - [bench_quantile_cap_inverted_pendulum, bench_quantile_inverted_pendulum]   # Appendix A.2
+  - [bench_table1_half_cheetah, bench_reference_half_cheetah]
+  - [bench_table1_inverted_pendulum]
+  - [bench_fig3_inverted_pendulum]                                             # Figure 3
+  - [bench_other_agents_half_cheetah]
+  - [bench_dcac_inverted_pendulum]
+  - [bench_dcac_target_inverted_pendulum]                 # DC/AC with its code's target
   - [bench_dcac_half_cheetah]
-  - [bench_vdpo_inverted_pendulum]                          # issue 18, Table 3 (VDPO)
+  - [bench_vdpo_inverted_pendulum]                        # Table 3 (VDPO)
   - [bench_vdpo_half_cheetah]
-# Jobs that differ only in an algo of one group start together, one per core, so that each
-# runs beside the other alone: Figure 5 compares BPQL's wall-clock with conservative-BPQL's
-# (issue 4: "same machine, same run"). Each pair is queued where its last job (BPQL) was.
-together: [[conservative_bpql, bpql]]
 # What benchmarks/learning/report.py reads from the finished runs: which cells make each table
-# (by env, step budget and delay config name), Figure 3's rates and the quantile experiment.
+# (by env, step budget and delay config name), the comparisons, Figure 3's rates, the
+# quantile experiment and the other suites it sets beside these.
 report:
   seeds: 3                  # per cell (the paper's protocol has 5)
+  # The comparisons the paper makes, within each table, where both cells hold runs: P(X > Y)
+  # on the final return and on the AUC. `each` stands for every other agent of the table.
+  comparisons:
+    - [conservative_bpql, each]
+    - [bpql, conservative_bpql]
+    - [dcac_rlrd, dcac]
+  # The early-return question: our conservative-BPQL (uniform {1..Δmax} delays, so a
+  # constant delay Δmax under the conservative agent) beside the authors' BPQL code at the
+  # same constant delay, on the mean of the evaluations at 25k..40k and the AUC to 40k.
+  early_return:
+    suite: early_return
+    agent: conservative_bpql
+    env: HalfCheetah-v5
+    delay: uniform1-5
+    until: 40000
+    anchor: benchmarks/results/learning/anchors/bpql_authors_halfcheetah_delay5.json
+  # BPQL's code's choices one at a time (constant delay 5, 60k steps). The variant `today`
+  # (the paper's Table 4 choices) is read off Table 1's BPQL runs (`baseline`), cut at 60k.
+  ablation:
+    suite: sample_efficiency
+    frames: 60000
+    baseline: {agent: bpql, env: HalfCheetah-v5, delay: uniform1-5, total_frames: 100000}
+    variants:
+      today: "Table 4's choices (default init, α₀ 0.2, log-α loss, joint step)"
+      orthogonal: orthogonal init
+      temperature: "α₀ = 1 and the α loss (BPQL's code's temperature)"
+      orthogonal_temperature: orthogonal init + BPQL's code's temperature
+      authors: all of BPQL's code's choices (+ critic step first)
+  # Table 1's HalfCheetah cells again on the library's defaults (train.yaml), beside the
+  # same cells on Table 4's choices, at the seeds both hold.
+  rerun:
+    suite: defaults_rerun
+    table: table1_half_cheetah
+  # The paper's full protocol, for its cost at the measured speed: its tasks, delayed agents
+  # and Δmax values, the delay-free and random references, and its seeds.
+  protocol: {tasks: 6, delayed_agents: 5, max_delays: 3, references: 2, seeds: 5}
   tables:
     - title: "Table 1 at CPU scale: HalfCheetah-v5, uniform delays {1..5}, 100k steps"
       slug: table1_half_cheetah

@@ -1,0 +1,203 @@
+"""A suite file (``configs/benchmark/<suite>.yaml``) read as jobs, and what each job costs.
+
+A suite lists ``blocks`` of Hydra multirun experiments (``configs/experiment/<name>.yaml``);
+an entry may take part of a multirun (``{experiment: name, only: {key: [values]}}``), and a
+job listed twice belongs to its first block. Its ``report`` section says what
+``report.py`` makes of the finished runs. A job's cost is its frames over the speed the
+finished runs of its kind measured (``store.load_results``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+from store import REPO, load_results
+
+CONFIGS = REPO / "configs"
+#: steps/s assumed for a kind before any of its runs has finished
+DEFAULT_RATE = {"learning": 35.0, "random": 1500.0}
+#: each agent's update cost against BPQL's, side by side (benchmarks/update_cost.py)
+UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
+#: losses whose update costs another order than the SAC family's: a kind of their own
+OWN_KINDS = ("dcac", "vdpo")
+
+__all__ = ["Job", "SuiteError", "expand", "job_kind", "load_suite", "measured_rates",
+           "report_spec", "single_rate", "suite_jobs", "suite_names", "suite_path"]
+
+
+class SuiteError(ValueError):
+    """A suite file entry that cannot be expanded; the message names the entry."""
+
+
+@dataclass
+class Job:
+    """One run of a suite: its experiment, its overrides and where it writes."""
+
+    experiment: str
+    overrides: list[str]
+    run_dir: Path
+    runs_root: Path
+    frames: int
+    env_id: str
+    kind: str  # "random", "learning" (the SAC family) or a loss of OWN_KINDS
+    seed: int
+    block: int = 0
+
+    @property
+    def name(self) -> str:
+        return " ".join(self.overrides)
+
+
+def job_kind(loss: str) -> str:
+    """``"random"``, ``"learning"`` (the SAC family) or a loss of :data:`OWN_KINDS`."""
+    return "random" if loss == "none" else loss if loss in OWN_KINDS else "learning"
+
+
+def suite_names() -> list[str]:
+    return sorted(p.stem for p in (CONFIGS / "benchmark").glob("*.yaml"))
+
+
+def _compose(overrides: list[str], hydra_config: bool = False):
+    from hydra import compose, initialize_config_dir
+
+    import torchrl_delay.training.config  # noqa: F401 (registers the config schemas)
+
+    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
+        return compose("train", overrides=overrides, return_hydra_config=hydra_config)
+
+
+def expand(experiment: str) -> list[list[str]]:
+    """The override lists of an experiment's multirun, in Hydra's basic-sweeper order (the
+    cartesian product of ``hydra.sweeper.params``, first key slowest)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    cfg = _compose([f"experiment={experiment}"], hydra_config=True)
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params) or {}
+    parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
+    choices = [[f"{o.get_key_element()}={value}" for value in o.sweep_string_iterator()]
+               if o.is_sweep_override()
+               else [f"{o.get_key_element()}={o.get_value_element_as_str()}"]
+               for o in parsed]
+    return [[f"experiment={experiment}", *combo] for combo in itertools.product(*choices)]
+
+
+def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) -> Job:
+    cfg = _compose([*overrides, *extra])
+    return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
+               runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
+               env_id=cfg.env.id, kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
+               block=block)
+
+
+def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
+    """A block entry: an experiment's name, or ``{experiment: name, only: {key: values}}``."""
+    if isinstance(entry, str):
+        return entry, {}
+    entry = OmegaConf.to_container(entry) if OmegaConf.is_config(entry) else entry
+    if not isinstance(entry, dict) or "experiment" not in entry or set(entry) - {
+            "experiment", "only"}:
+        raise SuiteError(f"{where}: got {entry!r}; allowed: an experiment name, or a mapping "
+                         "with 'experiment' and optionally 'only' ({key: value or [values]})")
+    only = {key: [str(v) for v in (values if isinstance(values, list) else [values])]
+            for key, values in (entry.get("only") or {}).items()}
+    return entry["experiment"], only
+
+
+def entry_jobs(entry, block: int, where: str, extra: list[str] = ()
+               ) -> tuple[str, dict[str, list[str]], list[Job]]:
+    """An entry's experiment, its ``only`` selection and the jobs it selects (with the
+    ``extra`` overrides every job of the sweep gets)."""
+    name, only = _entry(entry, where)
+    combos = expand(name)
+    keys = {item.split("=", 1)[0] for combo in combos for item in combo}
+    unknown = sorted(set(only) - keys)
+    if unknown:
+        raise SuiteError(f"{where}: only: {', '.join(unknown)} is not swept or set by {name}; "
+                         f"allowed: {', '.join(sorted(keys - {'experiment'}))}")
+    chosen = [c for c in combos if all(dict(i.split("=", 1) for i in c)[key] in values
+                                       for key, values in only.items())]
+    if not chosen:
+        raise SuiteError(f"{where}: only: {only} selects no job of {name}")
+    return name, only, [_job(name, combo, block, list(extra)) for combo in chosen]
+
+
+def suite_path(suite: str | Path) -> Path:
+    """A suite's file: ``configs/benchmark/<suite>.yaml``, or a path to a YAML file."""
+    path = Path(suite)
+    if path.suffix in (".yaml", ".yml"):
+        return path
+    if suite not in suite_names():
+        raise SuiteError(f"got {suite!r}; allowed: {', '.join(suite_names())} "
+                         "(configs/benchmark/*.yaml) or a path to a suite file")
+    return CONFIGS / "benchmark" / f"{suite}.yaml"
+
+
+def load_suite(path: Path, extra: list[str] = ()
+               ) -> list[tuple[str, dict[str, list[str]], list[Job]]]:
+    """The suite's entries in order, each as (experiment, only, its jobs not listed
+    earlier); ``extra``: overrides for every job."""
+    suite = OmegaConf.load(path)
+    unknown = sorted(set(suite) - {"blocks", "report"})
+    if unknown:
+        raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
+                         "blocks, report (what report.py reads)")
+    entries, seen = [], set()
+    for index, block in enumerate(suite.blocks):
+        for entry in block:
+            name, only, jobs = entry_jobs(entry, index, f"{path.name}, block {index}", extra)
+            entries.append((name, only, [j for j in jobs if j.run_dir not in seen]))
+            seen.update(job.run_dir for job in jobs)
+    return entries
+
+
+def suite_jobs(suite: str | Path) -> list[Job]:
+    """Every job of a suite, in the order the sweep runs them."""
+    return [job for _, _, jobs in load_suite(suite_path(suite)) for job in jobs]
+
+
+def report_spec(suite: str | Path) -> dict[str, Any]:
+    """The suite file's ``report`` section."""
+    path = suite_path(suite)
+    spec = OmegaConf.to_container(OmegaConf.load(path)).get("report")
+    if spec is None:
+        raise SuiteError(f"{path.name} has no report section")
+    return spec
+
+
+def measured_rates(results_root: Path) -> dict[tuple[str, str, int], float]:
+    """Median steps/s of each seed of the finished runs, per (env id, kind, seeds in its
+    process): a seed stacked K at a time counts its process's wall clock."""
+    rates: dict[tuple[str, str, int], list[float]] = {}
+    for record in load_results(results_root):
+        summary = record["summary"]
+        key = (summary["env"], job_kind(record["config"]["algo"]["loss"]),
+               len(summary.get("process_seeds") or [0]))
+        if summary["wall_clock_s"] > 0:
+            rates.setdefault(key, []).append(summary["frames"] / summary["wall_clock_s"])
+    return {key: statistics.median(values) for key, values in rates.items()}
+
+
+def update_cost_ratio(kind: str, path: Path = UPDATE_COSTS) -> float:
+    """How many SAC-family updates one update of ``kind`` costs, as measured; 1 for the SAC
+    family or where nothing is measured."""
+    if kind in ("learning", "random") or not path.exists():
+        return 1.0
+    rows = [r for r in json.loads(path.read_text())["rows"] if r["loss"] == kind]
+    return statistics.median(r["ratio_to_bpql"] for r in rows) if rows else 1.0
+
+
+def single_rate(env_id: str, kind: str, rates: dict[tuple[str, str, int], float]) -> float:
+    """Steps/s of one seed of ``kind`` on ``env_id`` in a process of its own: measured where
+    such a run has finished, else the SAC family's over the measured update-cost ratio."""
+    measured = rates.get((env_id, kind, 1))
+    if measured is not None:
+        return measured
+    if kind == "random":
+        return DEFAULT_RATE["random"]
+    return rates.get((env_id, "learning", 1), DEFAULT_RATE["learning"]) / update_cost_ratio(kind)

@@ -1,0 +1,168 @@
+"""The learning benchmark's results as tidy tables: one row per run, one per evaluation.
+
+Every table and figure of the report is computed from these two pandas frames, built from
+the committed result files (``store.py``) alone:
+
+* ``runs``: one row per finished run: ``suite``, ``file``, ``experiment``, ``agent`` (the
+  algo's name, and the variant where an experiment names one), ``env``, ``delay`` (the delay
+  config's name), ``max_delay``, ``seed``, ``total_frames``, ``final`` (the mean return of the
+  last evaluation), ``auc`` (the curve's time average), ``early`` (the mean of the
+  evaluations at 25k..40k steps), ``versions``, the machine's ``cpu`` and the run's
+  counters (``wall_clock_s``, ``written``, ``late_states``, ``frozen_steps``, ...).
+* ``evaluations``: one row per (run, evaluation): the run's keys, ``frames`` and ``return``.
+
+A result file that cannot be trusted is not averaged in; :func:`load` returns it as a
+*problem* (which file, what is wrong): evaluations missing from its grid, or a seed that
+several files of one cell hold (all of them are left out: none can be told to be the right
+one); a cell whose runs recorded different package versions is kept and named.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from store import REPO, load_results
+
+#: the early-return window (steps): the first evaluations where BPQL's curve rises
+EARLY = (25_000, 40_000)
+#: the keys that name a cell: its runs differ in their seed only
+CELL = ["suite", "agent", "env", "delay", "total_frames"]
+VERSIONED = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "numpy")
+
+__all__ = ["CELL", "EARLY", "Problem", "area_under_curve", "early_return", "evaluation_frame",
+           "load", "run_rows"]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A result file left out of (or flagged in) the tables, and why."""
+
+    file: str
+    what: str
+
+
+def area_under_curve(frames: Sequence[float], values: Sequence[float],
+                     until: float | None = None) -> float:
+    """The time average of an evaluation curve over its evaluated frames (trapezoid rule),
+    up to ``until`` frames where given: in return units, comparable to a return."""
+    frames, values = np.asarray(frames, float), np.asarray(values, float)
+    keep = frames <= until if until is not None else np.ones_like(frames, bool)
+    frames, values = frames[keep], values[keep]
+    if frames.size == 0:
+        raise ValueError("frames: no evaluation in range; a curve needs one")
+    if frames.size == 1:
+        return float(values[0])
+    return float(np.trapezoid(values, frames) / (frames[-1] - frames[0]))
+
+
+def early_return(frames: Sequence[float], values: Sequence[float],
+                 window: tuple[int, int] = EARLY) -> float:
+    """The mean of the evaluations within ``window`` (inclusive); NaN where none lies there."""
+    frames, values = np.asarray(frames, float), np.asarray(values, float)
+    inside = (frames >= window[0]) & (frames <= window[1])
+    return float(values[inside].mean()) if inside.any() else float("nan")
+
+
+def _versions(summary: dict[str, Any]) -> str:
+    environment = summary.get("environment")
+    if environment is None:
+        return "not recorded"
+    versions = environment["versions"]
+    return ", ".join(f"{name} {versions[name].split('+')[0]}" for name in VERSIONED
+                     if name in versions)
+
+
+def _agent(config: dict[str, Any]) -> str:
+    variant = config.get("variant")
+    return config["algo"]["name"] if variant is None else f"{config['algo']['name']}:{variant}"
+
+
+def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[dict]]:
+    """A result record's run row and its evaluation rows."""
+    config, summary = record["config"], record["summary"]
+    evaluations = summary["evaluations"]
+    frames = [e["frames"] for e in evaluations]
+    values = [e["mean"] for e in evaluations]
+    replay = summary.get("replay") or {}
+    run = {
+        "suite": suite, "file": file, "experiment": record.get("experiment"),
+        "agent": _agent(config), "algo": config["algo"]["name"],
+        "loss": config["algo"].get("loss", "sac"), "env": config["env"]["id"],
+        "delay": config["delay"]["name"], "max_delay": summary.get("max_delay"),
+        "seed": int(summary["seed"]), "total_frames": int(config["total_frames"]),
+        "frames": int(summary["frames"]),
+        "final": float(values[-1]) if values else float("nan"),
+        "auc": area_under_curve(frames, values) if values else float("nan"),
+        "early": early_return(frames, values),
+        "wall_clock_s": float(summary["wall_clock_s"]),
+        "written": (1 - replay["excluded"] / summary["frames"]) if replay else float("nan"),
+        "late_states": summary.get("late_states", 0),
+        "frozen_steps": summary.get("frozen_steps", 0),
+        "arrivals_simulated": bool(summary.get("arrivals_simulated", False)),
+        "process_seeds": len(summary.get("process_seeds") or [0]),
+        "versions": _versions(summary),
+        "cpu": (summary.get("environment") or {}).get("cpu")
+               or record.get("machine", {}).get("cpu_model"),
+        "commit": (config.get("git_commit") or "")[:7],
+        "queue": record.get("queue"),
+        "returns": tuple(tuple(e["returns"]) for e in evaluations),
+        "expected_evaluations": list(range(config["eval_every"], config["total_frames"] + 1,
+                                           config["eval_every"])),
+        "evaluated": frames,
+    }
+    rows = [{**{k: run[k] for k in (*CELL, "seed", "file", "versions")},
+             "frames": f, "return": v} for f, v in zip(frames, values, strict=True)]
+    return run, rows
+
+
+def _check(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[Problem]]:
+    """The runs that can be averaged, and a problem for each that cannot or is flagged."""
+    problems: list[Problem] = []
+    incomplete = runs.apply(lambda r: r["evaluated"] != r["expected_evaluations"], axis=1)
+    for _, run in runs[incomplete].iterrows():
+        missing = sorted(set(run["expected_evaluations"]) - set(run["evaluated"]))
+        problems.append(Problem(run["file"], f"evaluations missing at {missing[:4]} frames"
+                                f"{' ...' if len(missing) > 4 else ''} (has "
+                                f"{len(run['evaluated'])} of "
+                                f"{len(run['expected_evaluations'])}): left out"))
+    runs = runs[~incomplete]
+    duplicated = runs.duplicated([*CELL, "seed"], keep=False)  # which one is right? neither
+    for _, twins in runs[duplicated].groupby([*CELL, "seed"]):
+        problems.append(Problem(", ".join(twins["file"]), f"seed {twins['seed'].iloc[0]} "
+                                f"again, {len(twins)} files for one run: all left out"))
+    runs = runs[~duplicated]
+    recorded = runs[runs["versions"] != "not recorded"]
+    for key, cell in recorded.groupby(CELL):
+        if cell["versions"].nunique() > 1:
+            for versions, files in cell.groupby("versions")["file"]:
+                problems.append(Problem(", ".join(files), f"cell {'/'.join(map(str, key))} "
+                                        f"mixes versions; these ran on {versions}"))
+    return runs.reset_index(drop=True), problems
+
+
+def load(roots: dict[str, Path]) -> tuple[pd.DataFrame, pd.DataFrame, list[Problem]]:
+    """(runs, evaluations, problems) of the result files under each suite's root."""
+    run_list, evaluation_list = [], []
+    for suite, root in roots.items():
+        for path, record in load_results(root, with_paths=True):
+            shown = path.relative_to(REPO) if path.is_relative_to(REPO) else path
+            run, rows = run_rows(record, suite, str(shown))
+            run_list.append(run)
+            evaluation_list.extend(rows)
+    runs = pd.DataFrame(run_list, columns=None if run_list else [*CELL, "seed", "file"])
+    if runs.empty:
+        return runs, pd.DataFrame(columns=[*CELL, "seed", "frames", "return"]), []
+    runs, problems = _check(runs)
+    evaluations = evaluation_frame(evaluation_list, runs["file"])
+    return runs, evaluations, problems
+
+
+def evaluation_frame(rows: Iterable[dict], files: Iterable[str]) -> pd.DataFrame:
+    """The evaluation rows of the kept runs' files."""
+    frame = pd.DataFrame(list(rows))
+    return frame[frame["file"].isin(set(files))].reset_index(drop=True)
