@@ -252,6 +252,39 @@ def test_a_flawed_result_file_is_named_in_the_report(tmp_path, quick_bootstrap):
     assert "evaluations missing at [10000]" in text
 
 
+def test_the_early_return_is_set_beside_the_authors_curves(tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    anchor = tmp_path / "anchor.json"
+    their = {3: [0, 0, 0, 0, 100, 100, 100, 100, 500], 4: [0, 0, 0, 0, 200, 200, 200, 200]}
+    anchor.write_text(json.dumps({"what": "their code", "command": "python main.py", "runs": [
+        {"seed": seed, "evaluations": [{"frames": 5000 * (i + 1), "mean": v}
+                                       for i, v in enumerate(curve)]}
+        for seed, curve in their.items()]}))
+    suite.write_text(SUITE + f"""  early_return:
+    suite: early
+    agent: conservative_bpql
+    env: HalfCheetah-v5
+    delay: uniform1-5
+    until: 40000
+    anchor: {anchor}
+""")
+    for seed in range(3):  # 12 evaluations to 60k: 300 + seed from 25k on
+        curve = [0.0] * 4 + [300.0 + seed] * 8
+        _write(results / "early", _record("conservative_bpql", seed, curve,
+                                          env="HalfCheetah-v5"))
+    found = report.build(suite, results, tmp_path / "out")["early_return"]
+    assert found["ours"]["early"]["iqm"] == pytest.approx(301.0)
+    assert found["theirs"]["early"]["mean"] == pytest.approx(150.0)
+    # AUC to 40k: zeros to 20k, a ramp to 25k, then flat: (2.5 k + 15 k) x level / 35 k
+    assert found["theirs"]["auc"]["mean"] == pytest.approx(np.mean([100, 200]) * 17.5 / 35)
+    assert found["ours"]["auc"]["iqm"] == pytest.approx(301.0 * 17.5 / 35)
+    assert found["improvement"]["early"]["p"] == 1.0
+    assert found["improvement"]["early"]["n"] == [3, 2]
+    assert found["improvement"]["early"]["verdict"] == stats.TOO_FEW_RUNS
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "## Sample efficiency against the authors' BPQL code" in text
+
+
 def test_runs_that_ran_side_by_side_are_the_only_wall_clock_pairs():
     a = {"job": "a", "beside": ["b"], "started_at_frames": 0}
     b = {"job": "b", "beside": ["a"], "started_at_frames": 0}

@@ -178,40 +178,35 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
             "above_half": {a: float(np.interp(0.5, taus, profiles[a])) for a in scores}}
 
 
+def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) -> pd.DataFrame:
+    """The cell with each run's AUC taken to ``until`` frames."""
+    curves = evaluations.groupby("file")
+    return cell.assign(auc=[tidy.area_under_curve(curves.get_group(f)["frames"],
+                                                  curves.get_group(f)["return"], until)
+                            for f in cell["file"]])
+
+
 def early_return_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
                          figure: Path) -> dict | None:
     """Our conservative-BPQL beside the authors' BPQL code (the anchors file)."""
     ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
                   delay=spec["delay"])
-    anchor = json.loads((REPO / spec["anchor"]).read_text())
-    theirs = pd.DataFrame([{"seed": r["seed"], **{m: f(
-        [e["frames"] for e in r["evaluations"]], [e["mean"] for e in r["evaluations"]])
-        for m, f in (("early", tidy.early_return), ("auc", lambda f, v: tidy.area_under_curve(
-            f, v, spec["until"])))}} for r in anchor["runs"]])
     if ours.empty:
         return None
-    ours = ours.assign(auc=[tidy.area_under_curve(*_curve_of(f, evaluations), spec["until"])
-                            for f in ours["file"]])
-    anchor_curves = pd.DataFrame([{"file": f"anchor{r['seed']}", "frames": e["frames"],
-                                   "return": e["mean"]} for r in anchor["runs"]
-                                  for e in r["evaluations"]])
-    curves = {label(spec["agent"]): curve(ours, evaluations),
-              label("bpql_authors"): curve(pd.DataFrame({"file": anchor_curves["file"]
-                                                         .unique()}), anchor_curves)}
-    plot_curves(figure, "early return: ours against the authors' code", curves)
-    return {"ours": {m: stats.interval(ours[m]) for m in ("early", "auc")},
-            "theirs": {m: stats.interval(theirs[m]) for m in ("early", "auc")},
-            "ours_by_seed": dict(zip(ours["seed"].astype(int), ours["early"], strict=True)),
-            "theirs_by_seed": dict(zip(theirs["seed"].astype(int), theirs["early"],
-                                       strict=True)),
+    anchor = json.loads((REPO / spec["anchor"]).read_text())
+    theirs, their_curves = tidy.anchor_frames(anchor, spec["anchor"])
+    ours = with_auc_until(ours, evaluations, spec["until"])
+    theirs = with_auc_until(theirs, their_curves, spec["until"])
+    plot_curves(figure, "ours against the authors' code", {
+        label(spec["agent"]): curve(ours, evaluations),
+        label("bpql_authors"): curve(theirs, their_curves)})
+    return {**{name: {m: stats.interval(c[m]) for m in ("early", "auc")}
+               for name, c in (("ours", ours), ("theirs", theirs))},
+            **{f"{name}_by_seed": dict(zip(c["seed"], c["early"], strict=True))
+               for name, c in (("ours", ours), ("theirs", theirs))},
             "improvement": compare(ours, theirs, ("early", "auc")), "what": anchor["what"],
             "command": anchor["command"], "until": spec["until"], "figure": figure,
             "anchor": spec["anchor"], "versions": sorted(ours["versions"].unique())}
-
-
-def _curve_of(file: str, evaluations: pd.DataFrame) -> tuple[list, list]:
-    rows = evaluations[evaluations["file"] == file]
-    return rows["frames"].tolist(), rows["return"].tolist()
 
 
 def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
@@ -222,9 +217,7 @@ def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
     baseline = next(iter(spec["variants"]))
     if cells[baseline].empty:  # read off Table 1's runs, cut at the ablation's budget
         cells[baseline] = select(main, **spec["baseline"])
-    for variant, cell in cells.items():
-        cells[variant] = cell.assign(auc=[tidy.area_under_curve(*_curve_of(f, evaluations),
-                                                                frames) for f in cell["file"]])
+    cells = {v: with_auc_until(c, evaluations, frames) for v, c in cells.items()}
     rows = [{"variant": v, "label": spec["variants"][v], "seeds": c["seed"].tolist(),
              "early": stats.interval(c["early"]), "auc": stats.interval(c["auc"]),
              "early_by_seed": c["early"].round(0).tolist(),

@@ -40,29 +40,14 @@ def finished_summary(run_dir: Path) -> dict[str, Any] | None:
     return summary if summary.get("finished") else None
 
 
-def _read_first(path: str, prefix: str = "") -> str | None:
-    """The first line of a file starting with ``prefix`` (its value after a colon), or None."""
-    try:
-        lines = Path(path).read_text().splitlines()
-    except OSError:
-        return None
-    for line in lines:
-        if line.startswith(prefix):
-            return (line.split(":", 1)[1] if prefix else line).strip()
-    return None
-
-
 def _machine() -> dict[str, Any]:
-    """What the run ran on. ``boot_id`` (Linux) tells one machine's boot from another's: the
-    sessions' virtual machines share a hostname and a CPU name but not their speed, so
-    wall-clock times compare only within one boot."""
-    return {
-        "hostname": platform.node(), "processor": platform.processor() or platform.machine(),
-        "cpu_model": _read_first("/proc/cpuinfo", "model name"),
-        "boot_id": _read_first("/proc/sys/kernel/random/boot_id"),
-        "cpu_count": os.cpu_count(), "python": platform.python_version(),
-        "torch": torch.__version__,
-    }
+    """What the run was exported on (the run's own summary records its CPU and versions)."""
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text()
+                .splitlines() if line.startswith("model name")), None) \
+        if Path("/proc/cpuinfo").exists() else None
+    return {"processor": platform.processor() or platform.machine(), "cpu_model": cpu,
+            "cpu_count": os.cpu_count(), "python": platform.python_version(),
+            "torch": torch.__version__}
 
 
 def export_run(run_dir: Path, destination: Path, experiment: str,

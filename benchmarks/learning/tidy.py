@@ -34,8 +34,8 @@ EARLY = (25_000, 40_000)
 CELL = ["suite", "agent", "env", "delay", "total_frames"]
 VERSIONED = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "numpy")
 
-__all__ = ["CELL", "EARLY", "Problem", "area_under_curve", "early_return", "evaluation_frame",
-           "load", "run_rows"]
+__all__ = ["CELL", "EARLY", "Problem", "anchor_frames", "area_under_curve", "early_return",
+           "evaluation_frame", "load", "run_rows"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +118,21 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
     rows = [{**{k: run[k] for k in (*CELL, "seed", "file", "versions")},
              "frames": f, "return": v} for f, v in zip(frames, values, strict=True)]
     return run, rows
+
+
+def anchor_frames(anchor: dict[str, Any], file: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(runs, evaluations) of an anchors file: evaluation curves of another code base, one
+    per seed, ``{"runs": [{"seed", "evaluations": [{"frames", "mean"}]}]}``."""
+    runs, rows = [], []
+    for run in anchor["runs"]:
+        frames = [e["frames"] for e in run["evaluations"]]
+        values = [e["mean"] for e in run["evaluations"]]
+        name = f"{file}#seed{run['seed']}"
+        runs.append({"file": name, "seed": int(run["seed"]), "final": float(values[-1]),
+                     "early": early_return(frames, values)})
+        rows += [{"file": name, "frames": f, "return": v} for f, v in zip(frames, values,
+                                                                           strict=True)]
+    return pd.DataFrame(runs), pd.DataFrame(rows)
 
 
 def _check(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[Problem]]:
