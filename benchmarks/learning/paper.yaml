@@ -21,6 +21,20 @@ figures:
     20: {normal_sac: [24.3, null], conservative_bpql: [566.9, 0.58], bpql: [608.7, 0.58],
          delayed_sac: [933.5, null], state_augmentation_mlp: [24.3, null], dcac: [4.1, null],
          conservative_vdpo: [19.4, null]}
+  Hopper-v5:
+    5: {random: [18.6, null], sac: [2435.2, null], normal_sac: [89.2, null],
+        dcac: [1931.6, null], delayed_sac: [2200.4, null], state_augmentation_mlp: [1946.1, null],
+        conservative_bpql: [2174.1, 0.89], bpql: [2136.3, 0.88]}
+    10: {normal_sac: [28.1, null], dcac: [1262.4, null], delayed_sac: [1878.5, null],
+         state_augmentation_mlp: [1286.7, null], conservative_bpql: [2300.9, 0.94],
+         bpql: [2129.2, 0.88]}
+  Walker2d-v5:
+    5: {random: [1.9, null], sac: [3305.5, null], normal_sac: [44.7, null],
+        dcac: [2079.3, null], delayed_sac: [1910.1, null], state_augmentation_mlp: [2144.8, null],
+        conservative_bpql: [2843.2, 0.85], bpql: [2577.4, 0.74]}
+    10: {normal_sac: [40.9, null], dcac: [1492.5, null], delayed_sac: [1264.6, null],
+         state_augmentation_mlp: [1148.3, null], conservative_bpql: [2122.3, 0.64],
+         bpql: [2331.6, 0.70]}
 # How the report names each agent.
 labels:
   random: random policy

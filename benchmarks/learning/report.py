@@ -386,9 +386,9 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
                 ".json").exists():
             left.setdefault(job.experiment, []).append(
                 job.frames / single_rate(job.env_id, job.kind, rates) / 3600)
-    return {"core_hours": sum(map(sum, left.values())),
-            "experiments": [{"name": n, "runs": len(h), "core_hours": sum(h)}
-                            for n, h in left.items()]}
+    return {"suite": suite_path(suite).stem, "core_hours": sum(map(sum, left.values())),
+            "experiments": [{"name": n, "runs": len(h), "core_hours": sum(h),
+                             "suite": suite_path(suite).stem} for n, h in left.items()]}
 
 
 def locked_versions(path: Path = LOCK) -> str:
@@ -444,9 +444,11 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     """Computes every section, writes ``BENCHMARKS.json`` and ``BENCHMARKS.md`` into
     ``output`` and the figures under ``results/<suite>/plots``; returns the findings.
     ``suite``: a suite's name or its file's path."""
-    spec, remaining = report_spec(suite), remaining_section(suite, results)
+    spec = report_spec(suite)
+    others = sorted({t["suite"] for t in spec["tables"] if "suite" in t})
+    remaining = [remaining_section(s, results) for s in [suite, *others]]
     suite = suite_path(suite).stem
-    roots = {suite: results / suite}
+    roots = {s: results / s for s in [suite, *others]}
     for key in ("early_return", "ablation", "rerun"):
         if key in spec:
             roots[spec[key]["suite"]] = results / spec[key]["suite"]
@@ -458,9 +460,10 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
                              "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
                              "min_runs": stats.MIN_RUNS,
                              "problems": [vars(p) for p in problems]}
-    found["tables"] = [table_section(t, main, evaluations, spec, figures)
-                       for t in spec["tables"]]
-    found["profile"] = profile_section(spec["tables"], main, figures / "profile.png")
+    found["tables"] = [table_section(t, runs[runs["suite"] == t.get("suite", suite)],
+                                     evaluations, spec, figures) for t in spec["tables"]]
+    table1 = [t for t in spec["tables"] if "suite" not in t]
+    found["profile"] = profile_section(table1, main, figures / "profile.png")
     if "early_return" in spec:
         found["early_return"] = early_return_section(spec["early_return"], runs, evaluations,
                                                      figures / "early_return.png")
@@ -475,9 +478,11 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
         found["quantile"] = quantile_section(spec["quantile"], main)
     found["superseded"] = [superseded_section(s, runs, main)
                            for s in spec.get("superseded", [])]
-    found["wall_clock"] = wall_clock_section(spec["tables"], main)
+    found["wall_clock"] = wall_clock_section(table1, main)
     found["cost"] = cost_section(main, spec["protocol"]) if "protocol" in spec else None
-    found["remaining"] = remaining
+    found["remaining"] = {"core_hours": sum(r["core_hours"] for r in remaining),
+                          "experiments": [e for r in remaining for e in r["experiments"]],
+                          "suites": [r["suite"] for r in remaining if r["experiments"]]}
     found["versions"] = versions_section(runs)
     found["changed"] = changed_verdicts({k: found[k] for k in ("tables", *SECTIONS)
                                          if k in found})

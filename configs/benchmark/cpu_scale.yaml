@@ -104,6 +104,44 @@ report:
       delay: uniform1-20
       agents: [conservative_bpql, bpql, conservative_sac, normal_sac]
       experiments: [bench_table1_inverted_pendulum delay.high=20, bench_reference_inverted_pendulum]
+    # Tasks that fall (a suite of their own: python benchmarks/learning/sweep.py --suite falls
+    # --seeds-per-process 5), on the library's defaults, 5 seeds
+    - title: "Table 1 at CPU scale: Hopper-v5, uniform delays {1..5}, 100k steps"
+      slug: table1_hopper_d5
+      suite: falls
+      env: Hopper-v5
+      frames: 100000
+      max_delay: 5
+      delay: uniform1-5
+      agents: [conservative_bpql, conservative_sac, normal_sac, dcac]
+      experiments: [bench_falls, bench_falls_reference, bench_falls_dcac]
+    - title: "Table 1 at CPU scale: Hopper-v5, uniform delays {1..10}, 100k steps"
+      slug: table1_hopper_d10
+      suite: falls
+      env: Hopper-v5
+      frames: 100000
+      max_delay: 10
+      delay: uniform1-10
+      agents: [conservative_bpql, conservative_sac, normal_sac, dcac]
+      experiments: [bench_falls, bench_falls_reference, bench_falls_dcac]
+    - title: "Table 1 at CPU scale: Walker2d-v5, uniform delays {1..5}, 100k steps"
+      slug: table1_walker2d_d5
+      suite: falls
+      env: Walker2d-v5
+      frames: 100000
+      max_delay: 5
+      delay: uniform1-5
+      agents: [conservative_bpql, conservative_sac, normal_sac, dcac]
+      experiments: [bench_falls, bench_falls_reference, bench_falls_dcac]
+    - title: "Table 1 at CPU scale: Walker2d-v5, uniform delays {1..10}, 100k steps"
+      slug: table1_walker2d_d10
+      suite: falls
+      env: Walker2d-v5
+      frames: 100000
+      max_delay: 10
+      delay: uniform1-10
+      agents: [conservative_bpql, conservative_sac, normal_sac, dcac]
+      experiments: [bench_falls, bench_falls_reference, bench_falls_dcac]
   fig3:
     env: InvertedPendulum-v5
     frames: 30000
