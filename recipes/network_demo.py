@@ -96,8 +96,10 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
     if delay.get("kind") != "none":
         proxy += ["--state-delay", delay_argument(delay)]
     with LocalLink([str(a) for a in plant], [str(a) for a in proxy]) as link:
+        # a full garbage collection and gc.freeze() before each episode: no collector pass
+        # inside one (LinkEnv's collect_garbage; this process is the demo's own)
         env = link_env_for(cfg, algo, link.link, period=period, port=link.agent_port,
-                           record_arrivals=True)
+                           record_arrivals=True, collect_garbage=True)
         try:
             PAUSES.longest, PAUSES.recording = 0.0, True
             returns = evaluate(env, policy, episodes, seed, max_steps)

@@ -399,3 +399,21 @@ def test_a_view_a_link_cannot_give_is_refused_naming_the_key():
     cfg = composed("algo=freeze_bpql")
     with pytest.raises(ValueError, match=r"algo\.view: 'freeze'"):
         link_rule(cfg["delay"], validate(cfg))
+
+
+@pytest.mark.parametrize("collect_garbage", [False, True])
+def test_the_link_env_freezes_the_collector_only_when_asked(collect_garbage):
+    """gc.freeze() is process-wide: a library env leaves it alone unless told (the demo)."""
+    import gc
+
+    link = ThreadLink(PlantConfig(TASK, to=("", 0), clock="stepped", seed=0, idle_timeout=20))
+    env = LinkEnv(TASK, link.link, D, clock="stepped", port=link.agent_port, dead_after=10.0,
+                  collect_garbage=collect_garbage)
+    gc.unfreeze()
+    try:
+        env.reset()
+        assert (gc.get_freeze_count() > 0) == collect_garbage
+    finally:
+        gc.unfreeze()
+        env.close()
+        link.stop()

@@ -197,3 +197,40 @@ def test_a_link_given_as_text_is_parsed_and_bad_settings_are_refused():
         assert env.link == ("127.0.0.1", 5990)
     finally:
         env.close()
+
+
+def test_a_chatty_child_never_blocks_on_a_full_pipe(tmp_path):
+    """Far more than a pipe's 64 KiB on both streams after it is ready: it still runs to its
+    end, and the last lines are kept."""
+    from torchrl_delay.network.launch import start_child
+
+    done = tmp_path / "done"
+    script = ("import sys; print('{}', flush=True)\n"
+              "for i in range(4000):\n"
+              "    print('x' * 60, i); print('y' * 60, i, file=sys.stderr)\n"
+              f"open({str(done)!r}, 'w').close()\n")
+    process = start_child([sys.executable, "-c", script], "chatty", timeout=60)
+    assert process.wait(timeout=60) == 0 and done.exists()
+    deadline = time.monotonic() + 10
+    while not process.tail["stderr"] or "3999" not in process.tail["stderr"][-1]:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert "3999" in process.tail["stdout"][-1]
+
+
+def test_the_configs_are_built_from_every_option_of_their_command_lines():
+    """Each config field comes from the option of its name (no positional list to drift)."""
+    from torchrl_delay.network import plant, proxy
+
+    args = plant.arguments().parse_args(
+        ["--env", TASK, "--to", "127.0.0.1:5000", "--max-ticks", "77", "--seed", "3",
+         "--idle-timeout", "4.5", "--clock", "stepped"])
+    config = plant.PlantConfig.from_namespace(args, env_id=args.env)
+    assert (config.env_id, config.to, config.max_ticks, config.seed, config.idle_timeout,
+            config.clock) == (TASK, ("127.0.0.1", 5000), 77, 3, 4.5, "stepped")
+    args = proxy.arguments().parse_args(
+        ["--plant", "127.0.0.1:5000", "--agent", "127.0.0.1:5001", "--drop", "0.25",
+         "--duplicate", "0.125", "--max-seconds", "9", "--unit", "ms"])
+    config = proxy.ProxyConfig.from_namespace(args, state_delay=None, action_delay=None)
+    assert (config.agent, config.drop, config.duplicate, config.max_seconds, config.unit) == (
+        ("127.0.0.1", 5001), 0.25, 0.125, 9.0, "ms")

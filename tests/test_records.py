@@ -211,3 +211,26 @@ def test_every_run_folder_records_the_versions_and_the_cpu(finished):
     for name in ("config.json", "summary.json"):
         recorded = json.loads((finished / name).read_text())["environment"]
         assert recorded["versions"] == env["versions"] and recorded["cpu"] == env["cpu"]
+
+
+@pytest.mark.parametrize("write", ["json", "torch"])
+def test_atomic_writes_reach_the_disk_before_the_rename(tmp_path, monkeypatch, write):
+    """Both writers fsync the temporary file, then rename it over the target."""
+    import os
+
+    from torchrl_delay.training import checkpoint
+
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(checkpoint.os, "fsync",
+                        lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(checkpoint.os, "replace",
+                        lambda a, b: (events.append("replace"), real_replace(a, b))[1])
+    path = tmp_path / "out"
+    if write == "json":
+        checkpoint.atomic_write_json({"a": 1}, path)
+        assert json.loads(path.read_text()) == {"a": 1}
+    else:
+        checkpoint.atomic_save({"a": 1}, path)
+        assert checkpoint.load(path) == {"a": 1}
+    assert events == ["fsync", "replace"] and not (tmp_path / "out.tmp").exists()

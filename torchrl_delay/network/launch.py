@@ -10,6 +10,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -17,14 +18,26 @@ from torchrl_delay.network.plant import Plant, PlantConfig
 from torchrl_delay.network.proxy import DelayProxy, ProxyConfig
 from torchrl_delay.network.sockets import LOOPBACK, free_port
 
-__all__ = ["LocalLink", "ThreadLink", "spawn"]
+__all__ = ["LocalLink", "ThreadLink", "spawn", "start_child"]
+
+
+#: lines of each of a child's streams kept after it started (for an error report)
+TAIL_LINES = 200
 
 
 def spawn(module: str, args: Sequence[str], timeout: float = 120.0) -> subprocess.Popen:
     """``python -m torchrl_delay.network.<module> args``, once it has bound its socket."""
-    process = subprocess.Popen(
-        [sys.executable, "-m", f"torchrl_delay.network.{module}", *map(str, args)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return start_child([sys.executable, "-m", f"torchrl_delay.network.{module}",
+                        *map(str, args)], module, timeout)
+
+
+def start_child(command: Sequence[str], name: str, timeout: float) -> subprocess.Popen:
+    """Starts ``command``, waits for its first stdout line (a JSON object: it is ready), then
+    drains both of its pipes for as long as it lives, so that a chatty child never blocks on
+    a full pipe; the last :data:`TAIL_LINES` lines of each are on ``process.tail``."""
+    process = subprocess.Popen(list(command), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    process.tail = {"stdout": deque(maxlen=TAIL_LINES), "stderr": deque(maxlen=TAIL_LINES)}
     ready: list[str] = []
     reader = threading.Thread(target=lambda: ready.append(process.stdout.readline()),
                               daemon=True)
@@ -33,8 +46,18 @@ def spawn(module: str, args: Sequence[str], timeout: float = 120.0) -> subproces
     if not ready or not ready[0].startswith("{"):
         process.kill()
         error = process.stderr.read()[-2000:]
-        raise RuntimeError(f"{module} did not start within {timeout} s: {error}")
+        raise RuntimeError(f"{name} did not start within {timeout} s: {error}")
+    process.tail["stdout"].append(ready[0])
+    for stream in ("stdout", "stderr"):
+        threading.Thread(target=_drain, args=(getattr(process, stream), process.tail[stream]),
+                         daemon=True).start()
     return process
+
+
+def _drain(pipe, tail: deque) -> None:
+    for line in pipe:
+        tail.append(line)
+    pipe.close()
 
 
 @dataclass

@@ -75,7 +75,7 @@ from torchrl_delay.network.sockets import (
     send,
 )
 from torchrl_delay.transforms._common import seeded_generator
-from torchrl_delay.transforms._queue import NEVER, ArrivalQueue
+from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms._view import AgentViewMixin
 from torchrl_delay.transforms.observation_delay import WARMUP_ACTIONS
 from torchrl_delay.transforms.rules import ConservativeRule, NormalRule, RuleStep, make_rule
@@ -121,9 +121,10 @@ class LinkEnv(AgentViewMixin, EnvBase):
             that arrived, in :attr:`arrivals` (the measured delay histogram).
         collect_garbage: at every reset, run Python's full garbage collection and then
             ``gc.freeze()`` the survivors, so that no full pass stalls the control loop inside
-            an episode. Measured (``recipes/network_demo.py``): without it, a 170 ms full pass
-            fell inside an episode, the agent missed 8 ticks and the pole fell. It changes the
-            interpreter's collector for the whole process; pass ``False`` to leave it alone.
+            an episode. Measured (``recipes/network_demo.py``, which turns it on): without it,
+            a 170 ms full pass fell inside an episode, the agent missed 8 ticks and the pole
+            fell. Off by default: it changes the interpreter's collector for the whole
+            process, which a library env should not do unasked.
     """
 
     batch_locked = True
@@ -153,7 +154,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         info_prefix: str = "delay_",
         dtype: torch.dtype = torch.float32,
         record_arrivals: bool = False,
-        collect_garbage: bool = True,
+        collect_garbage: bool = False,
         seed: int | None = None,
     ):
         super().__init__(device="cpu", batch_size=torch.Size([]))
@@ -380,8 +381,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
                 executed = self._sent.get(applied, self._noop) if applied >= 0 else self._noop
                 executed = executed.reshape(1, *self._action_shape)
         queue.push_action(executed)
-        queue.tick = target
-        queue.arrival[target % self.window, 0] = NEVER  # s_target is generated now
+        queue.expect(target)  # s_target is generated now
         self._arrive(states)
         return status
 
@@ -429,12 +429,7 @@ class LinkEnv(AgentViewMixin, EnvBase):
         self.counts["episodes"] += 1
         self._sent.clear()
         everything = torch.ones(1, dtype=torch.bool)
-        queue.tick = status.tick - 1  # the old episode's states reach up to here
-        queue.begin_episodes(everything, first)
-        queue.start.fill_(status.tick)
-        queue.used = queue.decided = torch.full((1,), status.tick - 1, dtype=torch.long)
-        queue.tick = queue.latest_start = status.tick
-        queue.arrival[status.tick % self.window, 0] = NEVER
+        queue.restart(status.tick, first)  # the old episode's states reach up to tick - 1
         self._arrive(states)
         data = TensorDict({}, batch_size=[])
         data = self._emit(data, self._decide(everything))

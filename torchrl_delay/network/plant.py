@@ -26,8 +26,9 @@ import signal
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -66,6 +67,13 @@ class PlantConfig:
     max_seconds: float = 3600.0
     idle_timeout: float = 30.0
     summary: Path | None = None
+
+    @classmethod
+    def from_namespace(cls, args: argparse.Namespace, **given: Any) -> PlantConfig:
+        """The config of the command line's options: each field from the option of its name
+        (``--max-ticks`` for ``max_ticks``), ``given`` for the fields parsed otherwise."""
+        return cls(**{f.name: getattr(args, f.name) for f in fields(cls) if f.name not in given},
+                   **given)
 
     def __post_init__(self):
         if self.clock not in CLOCKS:
@@ -275,7 +283,8 @@ class Plant:
         self.env.close()
 
 
-def main(argv: list[str] | None = None) -> dict:
+def arguments() -> argparse.ArgumentParser:
+    """The command line's options."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", required=True, help="gymnasium id, e.g. InvertedPendulum-v5")
     parser.add_argument("--to", required=True, help="HOST:PORT of the proxy or the agent")
@@ -289,12 +298,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--max-seconds", type=float, default=3600.0)
     parser.add_argument("--idle-timeout", type=float, default=30.0)
     parser.add_argument("--summary", type=Path, default=None)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = arguments().parse_args(argv)
     try:
-        plant = Plant(PlantConfig(
-            args.env, args.to, args.port, args.host, args.clock, args.period, args.seed,
-            args.max_episode_steps, args.max_ticks, args.max_seconds, args.idle_timeout,
-            args.summary))
+        plant = Plant(PlantConfig.from_namespace(args, env_id=args.env))
     except ValueError as error:  # a bad argument or a port in use: one line
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

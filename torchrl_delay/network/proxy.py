@@ -36,8 +36,9 @@ import json
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -103,6 +104,13 @@ class ProxyConfig:
     summary: Path | None = None
     max_seconds: float = 3600.0
     idle_timeout: float = 30.0
+
+    @classmethod
+    def from_namespace(cls, args: argparse.Namespace, **given: Any) -> ProxyConfig:
+        """The config of the command line's options: each field from the option of its name
+        (``--max-ticks`` for ``max_ticks``), ``given`` for the fields parsed otherwise."""
+        return cls(**{f.name: getattr(args, f.name) for f in fields(cls) if f.name not in given},
+                   **given)
 
     def __post_init__(self):
         if self.unit not in UNITS:
@@ -309,7 +317,8 @@ class DelayProxy:
         self.sock.close()
 
 
-def main(argv: list[str] | None = None) -> dict:
+def arguments() -> argparse.ArgumentParser:
+    """The command line's options."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plant", required=True, help="HOST:PORT of the plant")
     parser.add_argument("--agent", required=True, help="HOST:PORT of the agent")
@@ -331,6 +340,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--summary", type=Path, default=None)
     parser.add_argument("--max-seconds", type=float, default=3600.0)
     parser.add_argument("--idle-timeout", type=float, default=30.0)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = arguments()
     args = parser.parse_args(argv)
     if args.state_delay is not None and args.state_trace is not None:
         parser.error("--state-delay and --state-trace: give one of them")
@@ -338,11 +352,9 @@ def main(argv: list[str] | None = None) -> dict:
         state_delay = (TraceDelay.from_csv(args.state_trace, args.trace_column)
                        if args.state_trace is not None
                        else parse_delay(args.state_delay, "--state-delay"))
-        proxy = DelayProxy(ProxyConfig(
-            args.plant, args.agent, args.port, args.host, state_delay,
-            parse_delay(args.action_delay, "--action-delay"), args.unit, args.period,
-            args.clock, args.drop, args.action_drop, args.duplicate, args.seed, args.record,
-            args.summary, args.max_seconds, args.idle_timeout))
+        proxy = DelayProxy(ProxyConfig.from_namespace(
+            args, state_delay=state_delay,
+            action_delay=parse_delay(args.action_delay, "--action-delay")))
     except (ValueError, OSError) as error:  # a bad argument, a port in use: one line
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import torch
 from tensordict import TensorDict
@@ -18,22 +19,27 @@ from torchrl.data import ReplayBuffer
 __all__ = ["atomic_save", "atomic_write_json", "buffer_state", "load", "restore_buffer"]
 
 
-def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to ``path`` through a temporary file and an atomic rename."""
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """``write`` into a temporary file beside ``path``, flushed to disk (fsync), then renamed
+    over ``path``: a crash leaves the old file or the new one, never half of either."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as handle:
-        torch.save(obj, handle)
+        write(handle)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(tmp, path)
 
 
+def atomic_save(obj: Any, path: Path) -> None:
+    """``torch.save`` to ``path`` atomically (:func:`_atomic_write`)."""
+    _atomic_write(path, lambda handle: torch.save(obj, handle))
+
+
 def atomic_write_json(obj: Any, path: Path) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    """``obj`` as indented JSON to ``path`` atomically (:func:`_atomic_write`)."""
+    text = json.dumps(obj, indent=2, default=str) + "\n"
+    _atomic_write(path, lambda handle: handle.write(text.encode()))
 
 
 def load(path: Path) -> dict[str, Any]:

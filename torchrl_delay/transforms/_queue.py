@@ -182,6 +182,25 @@ class ArrivalQueue:
         self.process_state = self.delay.reset_state(self.process_state, reset)
         return rows
 
+    # --------------------------------------------------------------- a clock from outside
+    def expect(self, tick: int) -> None:
+        """Moves the clock to ``tick`` on an outside clock (a live link's ticks): the state
+        of ``tick`` is being generated and has not arrived."""
+        self.tick = tick
+        self.arrival[tick % self.window] = NEVER
+
+    def restart(self, tick: int, first: bool) -> None:
+        """Every environment's episode begins at ``tick`` on an outside clock: the previous
+        episodes end at ``tick - 1`` (their counters as :meth:`begin_episodes` keeps them) and
+        nothing of the new one is used or decided yet."""
+        self.tick = tick - 1
+        self.begin_episodes(torch.ones(self.n_envs, dtype=torch.bool, device=self.start.device),
+                            first)
+        self.start = torch.full_like(self.start, tick)
+        self.used = self.decided = torch.full_like(self.start, tick - 1)
+        self.latest_start = tick
+        self.expect(tick)
+
     # --------------------------------------------------------------- deciding and reading
     def decide(self, rule: UsageRule, reset: torch.Tensor | None = None) -> RuleStep:
         """Runs the rule at this tick; at a partial reset, only for the ``reset`` rows.
