@@ -406,3 +406,53 @@ def test_a_delay_process_argument_it_refuses_fails_at_start_naming_the_delay(tmp
 
     assert max_delay_of(_cfg("delay=truncated_poisson", "delay.max_delay=7")["delay"]) == 7
     assert max_delay_of(_cfg("delay=none")["delay"]) == 0
+
+
+def _open_files_under(folder: Path) -> list[str]:
+    """This process's open file descriptors that point into ``folder``."""
+    found = []
+    for fd in Path("/proc/self/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith(str(folder)):
+            found.append(target)
+    return found
+
+
+@pytest.mark.parametrize("seeds", [None, [0, 1]])
+@pytest.mark.parametrize("fail", [False, True])
+def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_path,
+                                                              monkeypatch):
+    from torchrl_delay.training import loop, many_seeds, train_seeds
+
+    if not Path("/proc/self/fd").exists():
+        pytest.skip("needs /proc")
+    closed = []
+    real_close = Run.close
+    monkeypatch.setattr(Run, "close", lambda run: (closed.append(run.seed), real_close(run))[1])
+    if fail:  # an error after the first segment, with the logger's files open
+        segment = many_seeds.run_segment if seeds else loop.run_segment
+        calls = []
+
+        def failing(*args, **kwargs):
+            calls.append(1)
+            if len(calls) > 1:
+                raise RuntimeError("boom")
+            return segment(*args, **kwargs)
+
+        monkeypatch.setattr(many_seeds if seeds else loop, "run_segment", failing)
+    overrides = ["algo=sac", f"run_dir={tmp_path}/seed${{seed}}", *TINY]
+    if seeds:
+        cfgs = [_cfg(*overrides, f"seed={s}") for s in seeds]
+        call = lambda: train_seeds(cfgs)  # noqa: E731
+    else:
+        call = lambda: train(_cfg(*overrides))  # noqa: E731
+    if fail:
+        with pytest.raises(RuntimeError, match="boom"):
+            call()
+    else:
+        call()
+    assert sorted(closed) == (seeds or [0])
+    assert list(tmp_path.rglob("*.csv")) and not _open_files_under(tmp_path)

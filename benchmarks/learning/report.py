@@ -172,7 +172,9 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
     scores = {label(a): np.stack([v[:n] for v in m], axis=1) for a, m in sorted(matrices.items())}
     taus = np.linspace(-0.1, 1.2, 66)
     profiles, cis = stats.profile(scores, taus)
-    plot_profiles(figure, taus, profiles, cis)
+    plot(figure, "performance profiles", ("normalized score τ", "fraction of runs above τ"),
+         {a: {"x": taus, "y": profiles[a], "low": cis[a][0], "high": cis[a][1]}
+          for a in scores})
     return {"agents": list(scores), "tasks": [t["title"] for t in tables], "runs_per_task": n,
             "figure": figure,
             "above_half": {a: float(np.interp(0.5, taus, profiles[a])) for a in scores}}
@@ -278,10 +280,10 @@ def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
     same = [identity(cells[conservative, first], cells[conservative, r])
             for r in spec["rates"][1:]]
     same.append(identity(cells[conservative, first], cell(conservative, spec["table1_delay"])))
-    plot_lines(figure, f"Poisson rate μ (Δmax = {cap})",
-               f"final return / final return at μ = {first:g}",
-               {label(a): ([row["rate"] for row in rows], [row[a]["ratio"] for row in rows])
-                for a in spec["agents"]})
+    plot(figure, "Figure 3", (f"Poisson rate μ (Δmax = {cap})",
+                              f"final return / final return at μ = {first:g}"),
+         {label(a): {"x": spec["rates"], "y": [row[a]["ratio"] for row in rows]}
+          for a in spec["agents"]})
     return {"rows": rows, "agents": [label(a) for a in spec["agents"]],
             "agent_keys": spec["agents"],
             "identity": {"compared": sum(s["shared"] for s in same),
@@ -541,58 +543,39 @@ def _pi(found: dict | None) -> str:
     return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}], {found['verdict']}"
 
 
+def plot(path: Path, title: str, axes: tuple[str, str], lines: dict[str, dict]) -> None:
+    """One line per entry (``x``, ``y``, optionally a ``low``..``high`` band), saved to
+    ``path``; a note where nothing was drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6.4, 4.0))
+    for name, line in lines.items():
+        points = [(x, y) for x, y in zip(line["x"], line["y"], strict=True) if y is not None]
+        if points:
+            axis.plot(*zip(*points, strict=True), label=name, marker="o" if len(points) < 8
+                      else None)
+            if "low" in line:
+                axis.fill_between(line["x"], line["low"], line["high"], alpha=0.2)
+    if axis.lines:
+        axis.legend(fontsize=7)
+    else:
+        axis.text(0.5, 0.5, "no finished runs yet", ha="center", transform=axis.transAxes)
+    axis.set(xlabel=axes[0], ylabel=axes[1])
+    axis.set_title(title, fontsize=9)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
 def plot_curves(path: Path, title: str, curves: dict[str, dict]) -> None:
     """IQM learning curves with their 95 % CI bands."""
-    with _axes(path, "environment steps", "evaluation return (IQM, 95 % CI)") as axis:
-        for name, found in curves.items():
-            if found["frames"]:
-                axis.plot(found["frames"], found["iqm"], label=name)
-                axis.fill_between(found["frames"], found["low"], found["high"], alpha=0.2)
-        axis.set_title(title, fontsize=9)
-
-
-def plot_lines(path: Path, xlabel: str, ylabel: str, lines: dict[str, tuple]) -> None:
-    with _axes(path, xlabel, ylabel) as axis:
-        for name, (x, y) in lines.items():
-            points = [(a, b) for a, b in zip(x, y, strict=True) if b is not None]
-            if points:
-                axis.plot(*zip(*points, strict=True), marker="o", label=name)
-
-
-def plot_profiles(path: Path, taus: np.ndarray, profiles: dict, cis: dict) -> None:
-    with _axes(path, "normalized score τ", "fraction of runs with score > τ") as axis:
-        for name, profile in profiles.items():
-            axis.plot(taus, profile, label=name)
-            axis.fill_between(taus, cis[name][0], cis[name][1], alpha=0.2)
-
-
-class _axes:
-    """A figure's one axis, saved to ``path`` on leaving (a note where nothing was drawn)."""
-
-    def __init__(self, path: Path, xlabel: str, ylabel: str) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        self.path, self.plt = path, plt
-        self.figure, self.axis = plt.subplots(figsize=(6.4, 4.0))
-        self.axis.set_xlabel(xlabel)
-        self.axis.set_ylabel(ylabel)
-
-    def __enter__(self):
-        return self.axis
-
-    def __exit__(self, *exc) -> None:
-        if self.axis.lines:
-            self.axis.legend(fontsize=7)
-        else:
-            self.axis.text(0.5, 0.5, "no finished runs yet", ha="center",
-                           transform=self.axis.transAxes)
-        self.figure.tight_layout()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.figure.savefig(self.path, dpi=100)
-        self.plt.close(self.figure)
+    plot(path, title, ("environment steps", "evaluation return (IQM, 95 % CI)"),
+         {name: {"x": c["frames"], "y": c["iqm"], "low": c["low"], "high": c["high"]}
+          for name, c in curves.items()})
 
 
 def main() -> int:

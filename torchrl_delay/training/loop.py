@@ -111,6 +111,16 @@ def make_logger(cfg: Mapping, run_dir: Path):
                          if kind == "wandb" else {}))
 
 
+def close_logger(logger) -> None:
+    """Ends a TorchRL logger (``Logger.close``: flush, then its experiment's finish or
+    close) and closes the files a CSV logger keeps open."""
+    if logger is None:
+        return
+    logger.close()
+    for handle in getattr(logger.experiment, "files", {}).values():
+        handle.close()
+
+
 def _adam(groups: list[dict], lr: float) -> torch.optim.Adam:
     """One Adam over the actor, critic and temperature groups (Adam is per parameter, so
     this equals three optimisers), fused where the device supports it (7 % faster per
@@ -155,6 +165,12 @@ class Run:
         #: this run's torch RNG state while other runs of the process use the global one
         #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
         self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
+
+    def close(self) -> None:
+        """Closes the run's environments (its training and its evaluation env)."""
+        for env in (self.env, self.eval_env):
+            if not env.is_closed:
+                env.close()
 
     def take_own_rng(self) -> None:
         """From now on the run keeps its own RNG stream (see :meth:`own_rng`)."""
@@ -284,16 +300,19 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
     if not isinstance(opened, Run):
         return opened
     run = opened
-    logger = make_logger(cfg, run_dir)
-    progress = progress_bar(cfg, run.frames)
-    try:
+    logger = progress = None
+    try:  # the envs and the logger are closed however the run ends
+        logger = make_logger(cfg, run_dir)
+        progress = progress_bar(cfg, run.frames)
         while run.frames < cfg["total_frames"]:
             run_segment(run, cfg, logger, progress)
             save_checkpoint(run)
+        return finish_run(run)
     finally:
         if progress is not None:
             progress.close()
-    return finish_run(run)
+        close_logger(logger)
+        run.close()
 
 
 def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None

@@ -39,6 +39,7 @@ from torchrl_delay.training.config import ConfigError, validate
 from torchrl_delay.training.loop import (
     Run,
     after_batch,
+    close_logger,
     end_of_batch,
     finish_run,
     make_logger,
@@ -110,20 +111,26 @@ def _check(cfgs: Sequence[Mapping]) -> None:
 
 def _train_holding_locks(cfgs: Sequence[Mapping],
                          extra_files: Sequence[Mapping[str, str] | None]) -> list[dict[str, Any]]:
-    opened = [open_run(cfg, files) for cfg, files in zip(cfgs, extra_files, strict=True)]
-    runs = [run for run in opened if isinstance(run, Run)]
-    for run in runs:
-        run.take_own_rng()
-        why = seed_stack_refusal(run.loss)
-        if why is not None:
-            raise ConfigError(f"seeds: algo {run.cfg['algo']['name']!r}'s loss cannot be "
-                              f"stacked ({why}); run its seeds separately")
-    loggers = {id(run): make_logger(run.cfg, run.run_dir) for run in runs}
-    cfg = cfgs[0]
-    progress = progress_bar({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
-                                          f"x{len(runs)}"}},
-                         min((run.frames for run in runs), default=0))
-    try:
+    runs: list[Run] = []
+    loggers: dict[int, Any] = {}
+    progress = None
+    try:  # every opened run's envs and logger are closed however the process ends
+        opened = []
+        for cfg, files in zip(cfgs, extra_files, strict=True):
+            opened.append(open_run(cfg, files))
+            if isinstance(opened[-1], Run):
+                runs.append(opened[-1])
+        for run in runs:
+            run.take_own_rng()
+            why = seed_stack_refusal(run.loss)
+            if why is not None:
+                raise ConfigError(f"seeds: algo {run.cfg['algo']['name']!r}'s loss cannot be "
+                                  f"stacked ({why}); run its seeds separately")
+        loggers.update({id(run): make_logger(run.cfg, run.run_dir) for run in runs})
+        cfg = cfgs[0]
+        progress = progress_bar({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
+                                              f"x{len(runs)}"}},
+                                min((run.frames for run in runs), default=0))
         while True:
             behind = [run for run in runs if run.frames < run.cfg["total_frames"]]
             if not behind:
@@ -135,12 +142,15 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
                 save_checkpoint(run)
             if progress is not None:
                 progress.update(min(run.frames for run in runs) - progress.n)
+        seeds = [c["seed"] for c in cfgs]
+        finished = {id(run): finish_run(run, process_seeds=seeds) for run in runs}
+        return [finished.get(id(item), item) for item in opened]
     finally:
         if progress is not None:
             progress.close()
-    seeds = [c["seed"] for c in cfgs]
-    finished = {id(run): finish_run(run, process_seeds=seeds) for run in runs}
-    return [finished.get(id(item), item) for item in opened]
+        for run in runs:
+            close_logger(loggers.get(id(run)))
+            run.close()
 
 
 def run_segment(runs: list[Run], loggers: Mapping[int, Any]) -> None:
