@@ -456,3 +456,20 @@ def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_p
         call()
     assert sorted(closed) == (seeds or [0])
     assert list(tmp_path.rglob("*.csv")) and not _open_files_under(tmp_path)
+
+
+@pytest.mark.parametrize("algo", ["conservative_bpql", "sac", "dcac", "vdpo"])
+def test_every_loss_has_its_target_updater_before_its_targets_are_read(algo, tmp_path):
+    """TorchRL warns when target parameters are read with no updater associated; the cause
+    (initialising the targets before building the updater) is fixed, not the warning muted."""
+    import warnings
+
+    from torchrl_delay.training.loop import Run
+
+    cfg = _cfg(f"algo={algo}", f"run_dir={tmp_path}", "delay.low=1", *TINY)
+    validate(cfg)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="No target network updater")
+        run = Run(cfg)
+    assert run.updater is not None and run.updater.loss_module is run.loss
+    run.close()

@@ -20,7 +20,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import LossModule
+from torchrl.objectives import LossModule, SoftUpdate
 
 from torchrl_delay._torchrl import UniformStartSliceSampler
 from torchrl_delay.agents import (
@@ -171,12 +171,14 @@ class Learner:
         model_loss: delayed-SAC's :class:`~torchrl_delay.objectives.DynamicsLoss`, VDPO's
             :class:`~torchrl_delay.objectives.vdpo.VDPOBeliefLoss` (its delayed policy), or
             None.
+        updater: the loss's target-network updater (TorchRL's ``SoftUpdate``).
     """
 
     actor: ProbabilisticActor
     policy: TensorDictModuleBase
     loss: LossModule
     model_loss: LossModule | None = None
+    updater: SoftUpdate | None = None
 
     @property
     def _losses(self) -> dict[str, LossModule]:
@@ -262,8 +264,8 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
         value = make_value(algo.critic_key, _features(env, algo.critic_key), hidden).to(device)
         loss = DCACLoss(actor, value, layout, target=algo.dcac_target, gamma=cfg["gamma"],
                         **kwargs).to(device)
-        initialise_(loss, cfg["init"])
-        return Learner(actor, FastTanhActor(actor), loss)
+        updater = _initialised(loss, cfg)
+        return Learner(actor, FastTanhActor(actor), loss, updater=updater)
     if algo.loss == "vdpo":
         return _vdpo_learner(cfg, algo, env, kwargs)
     critic = make_qvalue([algo.critic_key], _features(env, algo.critic_key) + action_size,
@@ -275,10 +277,10 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
         loss = SACFamilyLoss(actor, critic, num_qvalue_nets=2, loss_function="l2",
                                   **kwargs)
     loss.to(device)
-    initialise_(loss, cfg["init"])  # after the loss: it stacks (and resamples) the critics
+    updater = _initialised(loss, cfg)  # after the loss: it stacks (and resamples) the critics
     loss.make_value_estimator(gamma=cfg["gamma"])
     if algo.loss != "delayed_sac":
-        return Learner(actor, FastTanhActor(actor), loss)
+        return Learner(actor, FastTanhActor(actor), loss, updater=updater)
     state_size = _features(env, algo.critic_key)
     model = DynamicsModel(state_size, action_size, hidden).to(device)
     model_loss = DynamicsLoss(model).to(device)
@@ -286,7 +288,16 @@ def make_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase) -> Learner:
     history = (_features(env, "augmented_state") - state_size) // action_size
     policy = PredictiveActor(actor, model, state_size, history,
                              age_key=None if algo.view == "conservative" else "state_age")
-    return Learner(actor, policy, loss, model_loss)
+    return Learner(actor, policy, loss, model_loss, updater)
+
+
+def _initialised(loss: LossModule, cfg: Mapping) -> SoftUpdate:
+    """The loss's target-network updater, associated before anything reads the target
+    parameters (TorchRL warns otherwise), then the initialisation ``cfg["init"]`` (which
+    copies the online parameters into the targets)."""
+    updater = SoftUpdate(loss, tau=cfg["tau"])
+    initialise_(loss, cfg["init"])
+    return updater
 
 
 def _vdpo_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase, kwargs: dict) -> Learner:
@@ -300,7 +311,7 @@ def _vdpo_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase, kwargs: dict) ->
         reference(env.fake_tensordict())
     loss = SACFamilyLoss(reference, critic, num_qvalue_nets=2, loss_function="l2",
                          **kwargs).to(device)
-    initialise_(loss, cfg["init"])
+    updater = _initialised(loss, cfg)
     loss.make_value_estimator(gamma=cfg["gamma"])
     (delayed,) = [t for t in transforms_of(env) if isinstance(t, DelayedObservation)]
     belief = BeliefTransformer(state_size, action_size, delayed.max_delay,
@@ -309,4 +320,4 @@ def _vdpo_learner(cfg: Mapping, algo: AlgoConfig, env: EnvBase, kwargs: dict) ->
     belief_loss = VDPOBeliefLoss(belief, reference, kl_every=algo.kl_every).to(device)
     policy = DelayedBeliefPolicy(belief, action_spec.space.low.to(device),
                                  action_spec.space.high.to(device))
-    return Learner(reference, policy, loss, belief_loss)
+    return Learner(reference, policy, loss, belief_loss, updater)

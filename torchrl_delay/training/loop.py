@@ -32,7 +32,6 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
-from torchrl.objectives import SoftUpdate
 
 from torchrl_delay.replay import CausalWriter
 from torchrl_delay.training.builders import (
@@ -152,7 +151,7 @@ class Run:
             self.loss = self.learner.loss
             self.policy = self.learner.policy  # shares the actor's parameters
             self.optimizer = _adam(self.learner.parameter_groups(), lr=cfg["lr"])
-            self.updater = SoftUpdate(self.loss, tau=cfg["tau"])
+            self.updater = self.learner.updater
             keys = self.learner.in_keys
         self.buffer = make_replay_buffer(cfg, self.algo, self.device)
         replay_delay = 0 if self.algo.view == "none" else max_delay_of(cfg["delay"])
