@@ -38,6 +38,7 @@ from torchrl.objectives import SACLoss
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
+from torchrl_delay.objectives.optim import fused_adam
 
 __all__ = ["SeedStack", "seed_stack_refusal"]
 
@@ -137,10 +138,7 @@ class SeedStack:
         self.log_alpha = torch.stack([loss.log_alpha.detach().clone() for loss in losses])
         for leaf in self._trained():
             leaf.requires_grad_(True)
-        try:  # fused where the device has it, as the train loop's per-seed Adam
-            self.optimizer = torch.optim.Adam(self._groups(), lr=lr, fused=True)
-        except RuntimeError:
-            self.optimizer = torch.optim.Adam(self._groups(), lr=lr)
+        self.optimizer = fused_adam(self._groups(), lr=lr)  # as the train loop's per seed
 
     # --- parameters ------------------------------------------------------------------
     def _groups(self) -> list[dict]:

@@ -33,6 +33,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
+from torchrl_delay.objectives.optim import fused_adam
 from torchrl_delay.replay import CausalWriter
 from torchrl_delay.training.builders import (
     make_env,
@@ -120,14 +121,10 @@ def close_logger(logger) -> None:
         handle.close()
 
 
-def _adam(groups: list[dict], lr: float) -> torch.optim.Adam:
-    """One Adam over the actor, critic and temperature groups (Adam is per parameter, so
-    this equals three optimisers), fused where the device supports it (7 % faster per
-    update on this CPU than the default loop over tensors)."""
-    try:
-        return torch.optim.Adam(groups, lr=lr, fused=True)
-    except RuntimeError:
-        return torch.optim.Adam(groups, lr=lr)
+#: the update's metrics a run logs, where its learner reports them
+LOGGED_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy", "loss_model",
+                  "model_error", "steps_used", "first_step_off_policy", "loss_reconstruction",
+                  "loss_kl", "reconstruction_error")
 
 
 class Run:
@@ -150,7 +147,7 @@ class Run:
             self.learner = make_learner(cfg, self.algo, self.env)
             self.loss = self.learner.loss
             self.policy = self.learner.policy  # shares the actor's parameters
-            self.optimizer = _adam(self.learner.parameter_groups(), lr=cfg["lr"])
+            self.optimizer = fused_adam(self.learner.parameter_groups(), lr=cfg["lr"])
             self.updater = self.learner.updater
             keys = self.learner.in_keys
         self.buffer = make_replay_buffer(cfg, self.algo, self.device)
@@ -249,9 +246,7 @@ class Run:
                     burst = self.learner.periodic_losses(self.buffer.sample())
                     self._step(burst)
                 losses = {**losses, **burst}
-            for key in ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
-                        "loss_model", "model_error", "steps_used", "first_step_off_policy",
-                        "loss_reconstruction", "loss_kl", "reconstruction_error"):
+            for key in LOGGED_METRICS:
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
         self.updates += count

@@ -37,6 +37,7 @@ from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, st
 from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
 from torchrl_delay.training.config import ConfigError, validate
 from torchrl_delay.training.loop import (
+    LOGGED_METRICS,
     Run,
     after_batch,
     close_logger,
@@ -57,7 +58,7 @@ __all__ = ["SEED_KEYS", "configs_for_seeds", "run_segment", "stacked_updates", "
 SEED_KEYS = ("seed", "run_dir")
 #: losses that cannot be stacked: no learner, or a model beside the critic
 #: the update's metrics each seed logs (what a single-seed run logs)
-LOGGED = ("loss_actor", "loss_qvalue", "alpha", "entropy")
+LOGGED = tuple(name for name in LOGGED_METRICS if name in METRICS)
 REFUSED_LOSSES = {"none": "it has no learner", "delayed_sac": "its dynamics model is not stacked",
                   "dcac": "its sub-trajectory update is not stacked",
                   "vdpo": "its delayed policy is not stacked"}
