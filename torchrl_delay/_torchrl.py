@@ -15,7 +15,8 @@ from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler, SliceSampler
 from torchrl.envs import EnvBase
 
-__all__ = ["UniformStartSliceSampler", "draws_like_random_sampler", "random_indices", "render",
+__all__ = ["UniformStartSliceSampler", "detached_critic_params", "draws_like_random_sampler",
+           "priority_weights", "random_indices", "reduce_loss", "render", "sac_temperature",
            "storage_leaves"]
 
 
@@ -68,3 +69,35 @@ def storage_leaves(buffer: ReplayBuffer, keys: Sequence[NestedKey]) -> list[torc
 def render(env: EnvBase):
     """A frame of the gymnasium environment under a (transformed) TorchRL ``GymEnv``."""
     return env.base_env._env.render()
+
+
+# --- LossModule and SACLoss internals the SAC-family losses read (torchrl 0.15) -------------
+# Besides these reads, the losses override three of TorchRL's subclass hooks, by their
+# private names: ``_set_in_keys``, ``_forward_value_estimator_keys`` (LossModule) and
+# ``_alpha_loss`` (SACLoss); the tests check that SACLoss still calls each. (The transforms
+# extend ``torch.nn.Module._apply`` to move their queues with ``.to()``, torch's own hook.)
+# Where a public API covers a read, it is used instead: ``LossModule.value_estimator``, and
+# ``TensorDict.lerp_`` for the seed stack's soft update.
+
+def sac_temperature(loss) -> torch.Tensor:
+    """α = exp(log α), clamped to the loss's bounds, without gradient (``SACLoss._alpha``)."""
+    return loss._alpha
+
+
+def detached_critic_params(loss):
+    """The critics' parameters without gradient, cached for one forward pass
+    (``SACLoss._cached_detached_qvalue_params``): what the actor's loss reads."""
+    return loss._cached_detached_qvalue_params
+
+
+def priority_weights(loss, tensordict) -> torch.Tensor | None:
+    """The replay's importance weights where the loss uses them, else None
+    (``LossModule._maybe_get_priority_weight``)."""
+    return loss._maybe_get_priority_weight(tensordict)
+
+
+def reduce_loss(loss, value: torch.Tensor, tensordict, weights: torch.Tensor | None
+                ) -> torch.Tensor:
+    """``value`` reduced as the loss's ``reduction`` says, weighted by ``weights`` and masked
+    as the batch says (``LossModule._reduce_loss``)."""
+    return loss._reduce_loss(value, tensordict=tensordict, weights=weights)

@@ -41,6 +41,12 @@ from torchrl.objectives import SACLoss
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import TD0Estimator
 
+from torchrl_delay._torchrl import (
+    detached_critic_params,
+    priority_weights,
+    reduce_loss,
+    sac_temperature,
+)
 from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
 from torchrl_delay.objectives.sac_family import SACFamilyMixin, check_temperature_loss
 
@@ -147,7 +153,7 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         """Whether :meth:`forward` runs the batched path (else SACLoss's generic one)."""
         return (
             self.fast and self._critics is not None and self._policy is not None
-            and isinstance(self._value_estimator, TD0Estimator)
+            and isinstance(self.value_estimator, TD0Estimator)
             and self.reduction in ("mean", "sum")
             and len(self.qvalue_network.in_keys) == 2
             and self.qvalue_network.in_keys[1] == self.tensor_keys.action
@@ -167,7 +173,7 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
             return super().qvalue_v2_loss(tensordict)
         keys = self.tensor_keys
         state_key = self.qvalue_network.in_keys[0]
-        alpha = self._alpha
+        alpha = sac_temperature(self)
         next_td = tensordict.get("next")
         with self.actor_network_params.to_module(self.actor_network), torch.no_grad():
             next_action, next_log_prob = self._policy.sample(next_td.get(keys.augmented_state))
@@ -182,10 +188,9 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
                           tensordict.get(keys.action))
         loss_qvalue = distance_loss(q, target.expand_as(q), loss_function=self.loss_function)
         loss_qvalue = loss_qvalue.squeeze(-1).sum(0)
-        weights = self._maybe_get_priority_weight(tensordict)
+        weights = priority_weights(self, tensordict)
         td_error = (q - target).abs().max(0).values.squeeze(-1).detach()
-        return self._reduce_loss(loss_qvalue, tensordict=tensordict, weights=weights), {
-            "td_error": td_error}
+        return reduce_loss(self, loss_qvalue, tensordict, weights), {"td_error": td_error}
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         """L_π (reduced) and log π of the sampled actions, on the fast path when it applies."""
@@ -194,11 +199,11 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         keys = self.tensor_keys
         with self.actor_network_params.to_module(self.actor_network):
             action, log_prob = self._policy.sample(tensordict.get(keys.augmented_state))
-        new_q = self._critics(self._cached_detached_qvalue_params,
+        new_q = self._critics(detached_critic_params(self),
                               tensordict.get(self.qvalue_network.in_keys[0]), action)
-        loss_actor = self._alpha * log_prob - new_q.min(0).values.squeeze(-1)
-        weights = self._maybe_get_priority_weight(tensordict)
-        return self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights), {
+        loss_actor = sac_temperature(self) * log_prob - new_q.min(0).values.squeeze(-1)
+        weights = priority_weights(self, tensordict)
+        return reduce_loss(self, loss_actor, tensordict, weights), {
             "log_prob": log_prob.detach()}
 
     def set_keys(self, **kwargs) -> None:

@@ -24,6 +24,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import SACLoss
 
+from torchrl_delay._torchrl import priority_weights, reduce_loss, sac_temperature
+
 __all__ = ["TEMPERATURE_LOSSES", "SACFamilyLoss", "SACFamilyMixin", "check_temperature_loss"]
 
 TEMPERATURE_LOSSES = ("log_alpha", "alpha")
@@ -58,11 +60,10 @@ class SACFamilyMixin:
         as it is now."""
         loss_actor, metadata = self.actor_loss(tensordict)
         log_prob = metadata["log_prob"]
-        weights = self._maybe_get_priority_weight(tensordict)
-        loss_alpha = self._reduce_loss(self._alpha_loss(log_prob), tensordict=tensordict,
-                                       weights=weights)
+        weights = priority_weights(self, tensordict)
+        loss_alpha = reduce_loss(self, self._alpha_loss(log_prob), tensordict, weights)
         return TensorDict({"loss_actor": loss_actor, "loss_alpha": loss_alpha,
-                           "alpha": self._alpha, "entropy": -log_prob.detach().mean()},
+                           "alpha": sac_temperature(self), "entropy": -log_prob.detach().mean()},
                           batch_size=[])
 
 

@@ -58,7 +58,7 @@ def seed_stack_refusal(loss: SACLoss) -> str | None:
          and loss.qvalue_network.in_keys[1] == loss.tensor_keys.action,
          "the critic is not an MLP over (state, action) (make_qvalue's)"),
         (policy is not None, "the actor is not a tanh-Gaussian MLP (make_actor's)"),
-        (isinstance(loss._value_estimator, TD0Estimator), "the value estimator is not TD(0)"),
+        (isinstance(loss.value_estimator, TD0Estimator), "the value estimator is not TD(0)"),
         (loss.loss_function == "l2", f"loss_function is {loss.loss_function!r}, not 'l2'"),
         (loss.reduction == "mean", f"reduction is {loss.reduction!r}, not 'mean'"),
         (loss.num_qvalue_nets == 2, "it does not have twin critics"),
@@ -267,6 +267,4 @@ class SeedStack:
 
     @torch.no_grad()
     def _soft_update(self) -> None:
-        targets = list(self.target_params.values(True, True))
-        sources = list(self.critic_params.values(True, True))
-        torch._foreach_lerp_(targets, sources, self.soft_weight)
+        self.target_params.lerp_(self.critic_params, self.soft_weight)
