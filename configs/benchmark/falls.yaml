@@ -4,6 +4,7 @@
 #   python benchmarks/learning/sweep.py --suite falls --seeds-per-process 5
 # The report (report.py, the cpu_scale suite's tables with `suite: falls`) reads them.
 blocks:
-  - [bench_falls_reference]
+  - - {experiment: bench_falls_reference, only: {algo: sac}}       # stacks its seeds
+    - {experiment: bench_falls_reference, only: {algo: random}}
   - [bench_falls]
   - [bench_falls_dcac]
