@@ -9,7 +9,7 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
   after a warm-up that fills the buffer; no evaluation or checkpoint inside the timing.
   Update order pinned to ``joint`` (the order these rows were first measured in).
 - ``recipe_sequential``: the same with ``update_order=sequential`` (critic step first,
-  the train default since issue 15).
+  the train default).
 - ``recipe_sacloss``: the same with ``BPQLLoss(fast=False)``, i.e. TorchRL's SACLoss
   forward, to show what the fast path buys.
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.

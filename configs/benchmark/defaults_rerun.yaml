@@ -1,5 +1,5 @@
-# Issue 15, step 4: the HalfCheetah Table 1 cells and the delay-free reference on the new
-# learner defaults. Conservative-BPQL (the issue's target) and delay-free SAC first, all
+# The HalfCheetah Table 1 cells and the delay-free reference on the new
+# learner defaults. Conservative-BPQL and delay-free SAC first, all
 # three seeds; then conservative-SAC, and BPQL at seed 2 alone (a single-seed process, so
 # that it can be set bitwise beside conservative-BPQL's seed 2, which simulated its arrivals);
 # then the rest. A block's seeds may share a process (--seeds-per-process).

@@ -1,5 +1,5 @@
 # @package _global_
-# Table 1's DC/AC row at CPU scale (issue 18): HalfCheetah-v5, uniform random delays on
+# Table 1's DC/AC row at CPU scale: HalfCheetah-v5, uniform random delays on
 # {1..5}, 100k steps, next to the cells of bench_table1_half_cheetah.
 #   python recipes/train.py -m experiment=bench_dcac_half_cheetah hydra/launcher=local
 defaults:

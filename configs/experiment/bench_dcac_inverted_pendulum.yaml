@@ -1,5 +1,5 @@
 # @package _global_
-# Table 1's DC/AC rows at CPU scale (issue 18): InvertedPendulum-v5, uniform random delays on
+# Table 1's DC/AC rows at CPU scale: InvertedPendulum-v5, uniform random delays on
 # {1..Δmax} with Δmax in {5, 10}, 30k steps, next to the cells of bench_table1_inverted_pendulum.
 #   python recipes/train.py -m experiment=bench_dcac_inverted_pendulum hydra/launcher=local
 defaults:

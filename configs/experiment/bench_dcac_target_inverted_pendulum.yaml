@@ -1,7 +1,7 @@
 # @package _global_
 # DC/AC with the authors' code's target recursion (algo.dcac_target=rlrd) beside its paper's
 # (bench_dcac_inverted_pendulum at Δmax 5): where their code and their paper disagree, both
-# measured (issue 18). InvertedPendulum-v5, uniform delays {1..5}, 30k steps.
+# measured. InvertedPendulum-v5, uniform delays {1..5}, 30k steps.
 #   python recipes/train.py -m experiment=bench_dcac_target_inverted_pendulum hydra/launcher=local
 defaults:
   - bench_dcac_inverted_pendulum

@@ -1,5 +1,5 @@
 # @package _global_
-# Issue 15: delay-free SAC on HalfCheetah-v5, 100k steps, on the learner defaults the
+# Delay-free SAC on HalfCheetah-v5, 100k steps, on the learner defaults the
 # sample-efficiency ablation chose (the random policy learns nothing: cpu_scale's stands).
 #   python recipes/train.py -m experiment=bench_defaults_reference_half_cheetah hydra/launcher=local
 defaults:

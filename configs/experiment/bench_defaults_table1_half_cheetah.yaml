@@ -1,5 +1,5 @@
 # @package _global_
-# Issue 15: Table 1 at CPU scale on HalfCheetah-v5 (uniform delays {1..5}, 100k steps) and
+# Table 1 at CPU scale on HalfCheetah-v5 (uniform delays {1..5}, 100k steps) and
 # (bench_defaults_reference_half_cheetah) its delay-free reference, re-run on the learner defaults that the sample-efficiency
 # ablation chose (train.yaml). The report sets each cell beside the same cell of the
 # cpu_scale suite, which ran on the paper's Table 4 defaults.
@@ -14,9 +14,8 @@ delay:
 total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/defaults_rerun
-# issue 17: the conservative agents simulate and check every arrival, so that BPQL's identity
-# with conservative-BPQL is measured (runs before this line was added did not: seeds 0-1 of
-# conservative_bpql; result files record it as check_arrivals)
+# The conservative agents simulate and check every arrival, so that BPQL's identity with
+# conservative-BPQL is measured (each result file records it as arrivals_simulated)
 check_arrivals: true
 
 hydra:

@@ -1,5 +1,5 @@
 # @package _global_
-# Figure 3 at CPU scale (issue 4): InvertedPendulum-v5 under Poisson(μ) delays truncated to
+# Figure 3 at CPU scale: InvertedPendulum-v5 under Poisson(μ) delays truncated to
 # {0..10} (Δmax = 10), μ in {1, 3, 5, 7, 9}, 30k steps, the paper's hyperparameters. The
 # normal agent is normal-BPQL: the same learner as conservative-BPQL (actor on x_t, beta
 # critic on s_t), with the normal agent's usage rule (Definition 1) and its variable-length
@@ -15,8 +15,8 @@ total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
-# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
+# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
 init: default
 alpha_init: 0.2
 temperature_loss: log_alpha

@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's other agents (issue 6) on HalfCheetah-v5, uniform delays {1..5}, 100k
+# The paper's other agents on HalfCheetah-v5, uniform delays {1..5}, 100k
 # steps, the paper's hyperparameters: rows added to Table 1 at CPU scale.
 #   python recipes/train.py -m experiment=bench_other_agents_half_cheetah hydra/launcher=local
 defaults:
@@ -13,8 +13,8 @@ total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
-# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
+# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
 init: default
 alpha_init: 0.2
 temperature_loss: log_alpha

@@ -9,8 +9,8 @@ total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
-# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
+# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
 init: default
 alpha_init: 0.2
 temperature_loss: log_alpha

@@ -1,5 +1,5 @@
 # @package _global_
-# The quantile cut-off (Appendix A.2, issue 6): quantised log-normal delays (μ 1.0, σ 0.75,
+# The quantile cut-off (Appendix A.2): quantised log-normal delays (μ 1.0, σ 0.75,
 # capped at 30: a long tail), InvertedPendulum-v5, 30k steps. Conservative-BPQL with a
 # pseudo-maximum at the 0.9, 0.95 and 0.99 quantiles (late states reuse the last one)
 # against the cap at the true maximum (plain conservative-BPQL, Δ = 30).
@@ -13,8 +13,8 @@ total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
-# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
+# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
 init: default
 alpha_init: 0.2
 temperature_loss: log_alpha

@@ -1,5 +1,5 @@
 # @package _global_
-# Issue 15's ablation: what makes BPQL's own code learn sooner than ours. BPQL under a
+# The learner-choice ablation: which of BPQL's code's choices make it learn sooner. BPQL under a
 # constant observation delay of 5 on HalfCheetah-v5 (the paper's BPQL baseline; our
 # conservative-BPQL under uniform {1..5} delays is the same computation), the paper's
 # hyperparameters (train.yaml) but for the four choices each variant names:
@@ -8,7 +8,7 @@
 #   temperature_loss log_alpha (TorchRL's) | alpha (BPQL's code: -α (log π + H̄))
 #   update_order     joint (one step on the summed losses, TorchRL's convention) |
 #                    sequential (BPQL's code: critic step, then actor and α on the new critic)
-# 60k steps; the issue's target is the mean evaluation at 25k..40k. A Hydra multirun alone:
+# 60k steps; the statistic is the mean evaluation at 25k..40k (the early return). A Hydra multirun alone:
 #   python recipes/train.py -m experiment=bench_sample_efficiency hydra/launcher=local
 # or as a resumable queue: python benchmarks/learning/sweep.py --suite sample_efficiency
 defaults:

@@ -1,5 +1,5 @@
 # @package _global_
-# Table 1 at CPU scale (issue 4): HalfCheetah-v5, uniform random delays on {1..5}
+# Table 1 at CPU scale: HalfCheetah-v5, uniform random delays on {1..5}
 # (the paper's support Λ = {1, ..., Δmax}), 100k steps, the paper's hyperparameters
 # (train.yaml: 256x256, one update a step). A Hydra multirun on its own:
 #   python recipes/train.py -m experiment=bench_table1_half_cheetah hydra/launcher=local
@@ -15,8 +15,8 @@ total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The cpu_scale suite ran on the paper's Table 4 learner choices (before issue 15 changed
-# train.yaml's defaults): pinned, so that its remaining jobs match its finished ones.
+# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
+# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
 init: default
 alpha_init: 0.2
 temperature_loss: log_alpha

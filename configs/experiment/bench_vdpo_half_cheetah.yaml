@@ -1,5 +1,5 @@
 # @package _global_
-# Table 3 at CPU scale (issue 18): VDPO under the constant delay Δmax and conservative-VDPO
+# Table 3 at CPU scale: VDPO under the constant delay Δmax and conservative-VDPO
 # under the random delays, beside BPQL and conservative-BPQL in the same cells:
 # HalfCheetah-v5, uniform random delays on {1..5}, 100k steps.
 #   python recipes/train.py -m experiment=bench_vdpo_half_cheetah hydra/launcher=local

@@ -22,7 +22,7 @@ observable at time t. It also takes the paper's defaults (Table 4): squared erro
 The loss's own defaults are the paper's (α starts at Table 4's 0.2; TorchRL's log-α
 temperature loss). The train recipe's protocol (``configs/train.yaml``) departs from them
 for every SAC-family agent alike, towards BPQL's code, because its choices measured
-faster (issue 15's ablation, ``BENCHMARKS.md``): α starting at 1 with the loss
+faster (the learner-choice ablation, ``BENCHMARKS.md``): α starting at 1 with the loss
 -α (log π + H̄) (``alpha_init``, ``temperature_loss``; :mod:`.sac_family`), orthogonal
 weights and zero biases (:func:`~torchrl_delay.objectives.initialise_`), and the update
 order it chose (:meth:`critic_terms` / :meth:`actor_terms` for a critic-first step).

@@ -338,7 +338,7 @@ class TrainConfig:
     lr: float = 3.0e-4
     tau: float = 0.005  # soft update: target <- 0.995 target + 0.005 online
     # The SAC family's learner choices, for every agent alike. BPQL's code's, not Table 4's
-    # nor TorchRL's: they measured faster (issue 15's ablation, BENCHMARKS.md). The paper's
+    # nor TorchRL's: they measured faster (the learner-choice ablation, BENCHMARKS.md). The paper's
     # Table 4 with TorchRL's conventions: init=default alpha_init=0.2
     # temperature_loss=log_alpha update_order=joint.
     alpha_init: float = 1.0  # Table 4: 0.2; BPQL's code: 1 (log α = 0)
