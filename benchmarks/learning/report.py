@@ -37,6 +37,8 @@ from suites import (
     suite_path,
 )
 
+from torchrl_delay.training.records import VERSIONED
+
 HERE = Path(__file__).resolve().parent
 PAPER = OmegaConf.to_container(OmegaConf.load(HERE / "paper.yaml"))
 NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
@@ -398,9 +400,9 @@ def locked_versions(path: Path = LOCK) -> str:
     pins = {"torch": TORCH_PIN}
     for line in path.read_text().splitlines():
         name, _, version = line.partition("==")
-        if version and name.strip().lower() in tidy.VERSIONED:
+        if version and name.strip().lower() in VERSIONED:
             pins[name.strip().lower()] = version.split()[0].rstrip("\\").strip()
-    return ", ".join(f"{n} {pins[n]}" for n in tidy.VERSIONED if n in pins)
+    return ", ".join(f"{n} {pins[n]}" for n in VERSIONED if n in pins)
 
 
 def versions_section(runs: pd.DataFrame) -> dict:

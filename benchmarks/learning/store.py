@@ -19,6 +19,8 @@ from typing import Any
 
 import torch
 
+from torchrl_delay.training.records import cpu_model
+
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results" / "learning"
 
@@ -42,10 +44,7 @@ def finished_summary(run_dir: Path) -> dict[str, Any] | None:
 
 def _machine() -> dict[str, Any]:
     """What the run was exported on (the run's own summary records its CPU and versions)."""
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text()
-                .splitlines() if line.startswith("model name")), None) \
-        if Path("/proc/cpuinfo").exists() else None
-    return {"processor": platform.processor() or platform.machine(), "cpu_model": cpu,
+    return {"processor": platform.processor() or platform.machine(), "cpu_model": cpu_model(),
             "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "torch": torch.__version__}
 

@@ -28,11 +28,12 @@ import numpy as np
 import pandas as pd
 from store import REPO, load_results
 
+from torchrl_delay.training.records import VERSIONED  # the packages a run records
+
 #: the early-return window (steps): the first evaluations where BPQL's curve rises
 EARLY = (25_000, 40_000)
 #: the keys that name a cell: its runs differ in their seed only
 CELL = ["suite", "agent", "env", "delay", "total_frames"]
-VERSIONED = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "numpy")
 
 __all__ = ["CELL", "EARLY", "Problem", "anchor_frames", "area_under_curve", "early_return",
            "evaluation_frame", "load", "run_rows"]
