@@ -80,15 +80,16 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
 
     The proxy delays states with the run's own delay process, or ``proxy_delay``."""
     cfg, sim_env, policy = load_policy(run_dir)
-    algo = validate(cfg)
+    train = validate(cfg)
+    algo = train.algo
     simulated = evaluate(sim_env, policy, episodes, seed, max_steps)
     delay = cfg["delay"] if proxy_delay is None else proxy_delay
-    tag = f"{algo.name}_seed{cfg['seed']}" + ("" if proxy_delay is None else "_proxy_only")
+    tag = f"{algo.name}_seed{train.seed}" + ("" if proxy_delay is None else "_proxy_only")
     record, plant_summary = work / f"{tag}_latencies.csv", work / f"{tag}_plant.json"
     proxy_summary = work / f"{tag}_proxy.json"
     record.unlink(missing_ok=True)
     budget = str(30 + episodes * max_steps * period * 3)
-    plant = ["--env", cfg["env"]["id"], "--clock", "realtime", "--period", period,
+    plant = ["--env", train.env.id, "--clock", "realtime", "--period", period,
              "--seed", seed, "--max-episode-steps", max_steps, "--summary", plant_summary,
              "--max-seconds", budget]
     proxy = ["--period", period, "--seed", seed, "--record", record, "--summary", proxy_summary,
@@ -98,7 +99,7 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
     with LocalLink([str(a) for a in plant], [str(a) for a in proxy]) as link:
         # a full garbage collection and gc.freeze() before each episode: no collector pass
         # inside one (LinkEnv's collect_garbage; this process is the demo's own)
-        env = link_env_for(cfg, algo, link.link, period=period, port=link.agent_port,
+        env = link_env_for(train, link.link, period=period, port=link.agent_port,
                            record_arrivals=True, collect_garbage=True)
         try:
             PAUSES.longest, PAUSES.recording = 0.0, True
@@ -115,8 +116,8 @@ def live(run_dir: Path, episodes: int, period: float, max_steps: int, seed: int,
     latency_ms = [float(r.split(",")[header.index("latency_ms")]) for r in rows]
     return {
         "run_dir": str(run_dir.relative_to(REPO)) if run_dir.is_relative_to(REPO) else str(
-            run_dir), "algo": algo.name, "seed": cfg["seed"], "delay": delay,
-        "rule": link_rule(cfg["delay"], algo)[0],
+            run_dir), "algo": algo.name, "seed": train.seed, "delay": delay,
+        "rule": link_rule(train)[0],
         "sim_returns": simulated, "live_returns": returns, "accounts": accounts,
         "longest_gc_pass_ms": PAUSES.longest,
         "reaction_ms": {"median": statistics.median(reaction_ms),

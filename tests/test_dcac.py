@@ -358,10 +358,9 @@ def test_the_rlrd_target_is_the_authors_recursion_and_differs_from_the_paper_by_
 @pytest.mark.parametrize("delay", [2, 4])
 def test_slices_stay_in_one_episode_and_hold_only_observed_steps(delay):
     stream = _Stream([[7, 3, 12, 1, 9, 20, 5]], warmup=delay)
-    cfg = {"buffer_size": 1000, "batch_size": 64, "delay": {"kind": "constant", "value": delay,
-                                                            "name": "c"}}
-    algo = validate(_cfg("algo=dcac", "delay=constant", f"delay.value={delay}"))
-    buffer = make_replay_buffer(cfg, algo, torch.device("cpu"))
+    train = validate(_cfg("algo=dcac", "delay=constant", f"delay.value={delay}",
+                          "buffer_size=1000", "batch_size=64"))
+    buffer = make_replay_buffer(train, torch.device("cpu"))
     writer = CausalWriter(buffer, delay)
     checked = 0
     for _ in range(57 // 3):
@@ -386,10 +385,9 @@ def test_slices_stay_in_one_episode_and_hold_only_observed_steps(delay):
 def test_slice_starts_are_uniform_over_stored_steps():
     """TorchRL's SliceSampler draws episodes uniformly; ours draws starts uniformly."""
     stream = _Stream([[4, 40]], warmup=0)
-    cfg = {"buffer_size": 1000, "batch_size": 4000, "delay": {"kind": "constant", "value": 2,
-                                                              "name": "c"}}
-    algo = validate(_cfg("algo=dcac", "delay=constant", "delay.value=2"))
-    buffer = make_replay_buffer(cfg, algo, torch.device("cpu"))
+    train = validate(_cfg("algo=dcac", "delay=constant", "delay.value=2", "buffer_size=4000",
+                          "batch_size=4000"))
+    buffer = make_replay_buffer(train, torch.device("cpu"))
     CausalWriter(buffer, 0).extend(stream.batch(44))
     starts = buffer.sample()["frame"][:, 0]
     short_episode = (starts < 4).float().mean().item()
@@ -406,8 +404,8 @@ def test_dcac_trains_and_fills_its_run_folder(tmp_path):
     files = {p.name for p in tmp_path.iterdir()}
     assert {"config.json", "evaluations.json", "checkpoint.pt", "policy.pt",
             "summary.json"} <= files
-    env = make_env(cfg, validate(cfg), 0)
-    learner = make_learner(cfg, validate(cfg), env)
+    env = make_env(validate(cfg), 0)
+    learner = make_learner(validate(cfg), env)
     check_policy_keys(learner.policy, env)
     from torchrl_delay.training.evaluation import evaluate_saved_policy
 
@@ -419,12 +417,24 @@ def test_dcac_trains_and_fills_its_run_folder(tmp_path):
     (["algo=dcac", "delay.low=1", "algo.view=normal"], "algo.actor_key"),
     (["algo=dcac", "delay.low=1", "algo.critic_key=augmented_state"], "algo.loss"),
     (["algo=dcac", "delay.low=1", "algo.dcac_target=both"], "algo.dcac_target"),
-    (["algo=bpql", "algo.dcac_target=rlrd"], "algo.dcac_target"),
     (["algo=conservative_bpql", "algo.actor_key=delayed_state"], "algo.actor_key"),
 ])
 def test_bad_dcac_settings_fail_at_start_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
         validate(_cfg(*overrides))
+
+
+def test_dcac_fields_belong_to_dcac_alone():
+    """A BPQL config refuses dcac_target, given on the command line or held by a saved config
+    with another value than it had when every agent shared one schema; at that old value, a
+    saved config loads without it."""
+    with pytest.raises(ConfigError, match=r"algo\.dcac_target: "):
+        validate(_cfg("algo=bpql", "+algo.dcac_target=rlrd"))
+    cfg = _cfg("algo=bpql")
+    with pytest.raises(ConfigError, match=r"algo\.dcac_target: "):
+        validate({**cfg, "algo": {**cfg["algo"], "dcac_target": "rlrd"}})
+    saved = validate({**cfg, "algo": {**cfg["algo"], "dcac_target": "paper", "kl_every": 1000}})
+    assert not hasattr(saved.algo, "dcac_target")
 
 
 def test_the_soft_update_moves_the_target_critics(tmp_path):

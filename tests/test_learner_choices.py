@@ -56,8 +56,8 @@ def _networks(loss) -> dict[str, list[tuple[torch.Tensor, torch.Tensor]]]:
 @pytest.mark.parametrize("algo", ["bpql", "sac", "conservative_sac", "normal_bpql"])
 def test_orthogonal_init_reaches_the_actor_both_critics_and_their_targets(algo):
     cfg = _cfg(f"algo={algo}", "init=orthogonal")
-    env = make_env(cfg, validate(cfg), 0)
-    nets = _networks(make_learner(cfg, validate(cfg), env).loss)
+    env = make_env(validate(cfg), 0)
+    nets = _networks(make_learner(validate(cfg), env).loss)
     for name, layers in nets.items():
         assert len(layers) == 3, name
         for depth, (weight, bias) in enumerate(layers):
@@ -73,8 +73,8 @@ def test_default_init_is_not_orthogonal_and_keeps_torchrls_stacked_critics():
     """The check above can fail: PyTorch's default (and TorchRL's resampling of the twins
     between the original's min and max) gives neither orthogonal weights nor zero biases."""
     cfg = _cfg("algo=bpql", "init=default")
-    env = make_env(cfg, validate(cfg), 0)
-    nets = _networks(make_learner(cfg, validate(cfg), env).loss)
+    env = make_env(validate(cfg), 0)
+    nets = _networks(make_learner(validate(cfg), env).loss)
     for name in ("actor", "critic0", "critic1"):
         weight, bias = nets[name][1]
         assert not _is_orthogonal(weight) and torch.count_nonzero(bias) > 0, name

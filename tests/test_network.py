@@ -370,13 +370,13 @@ def test_a_policy_built_for_simulation_acts_on_the_link_unchanged(algo):
 
     cfg = composed(f"algo={algo}", "hidden=[8]", "delay.high=3")
     spec = validate(cfg)
-    sim = make_env(cfg, spec, 0)
-    policy = make_learner(cfg, spec, sim).policy
+    sim = make_env(spec, 0)
+    policy = make_learner(spec, sim).policy
     link = ThreadLink(PlantConfig(TASK, to=("", 0), clock="stepped", idle_timeout=20),
                       ProxyConfig(plant=("", 0), agent=("", 0), clock="stepped",
                                   state_delay=parse_delay("kind=uniform,low=0,high=3"),
                                   idle_timeout=20))
-    env = link_env_for(cfg, spec, link.link, clock="stepped", port=link.agent_port)
+    env = link_env_for(spec, link.link, clock="stepped", port=link.agent_port)
     try:
         keys = check_policy_keys(policy, sim)
         for key in keys:
@@ -395,10 +395,10 @@ def test_a_view_a_link_cannot_give_is_refused_naming_the_key():
 
     cfg = composed("algo=dcac", "delay.low=1")
     with pytest.raises(ValueError, match=r"algo\.loss: 'dcac'"):
-        link_rule(cfg["delay"], validate(cfg))
+        link_rule(validate(cfg))
     cfg = composed("algo=freeze_bpql")
     with pytest.raises(ValueError, match=r"algo\.view: 'freeze'"):
-        link_rule(cfg["delay"], validate(cfg))
+        link_rule(validate(cfg))
 
 
 @pytest.mark.parametrize("collect_garbage", [False, True])

@@ -14,7 +14,8 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from torchrl_delay import check_policy_keys
 from torchrl_delay.training import ConfigError, train, validate
-from torchrl_delay.training.builders import delay_process, make_env, make_learner, transforms_of
+from torchrl_delay.training.builders import make_env, make_learner, transforms_of
+from torchrl_delay.training.config import delay_process
 from torchrl_delay.transforms import DelayedObservation
 
 NEW_AGENTS = ["freeze_bpql", "state_augmentation_mlp", "normal_bpql", "delayed_sac_normal",
@@ -48,8 +49,7 @@ def test_each_agent_trains_and_reports_what_its_rule_counts(algo, tmp_path):
 
 def test_the_age_feature_is_x_t_then_its_age():
     cfg = _cfg("algo=state_augmentation_mlp", *UNIFORM_1_5, *TINY)
-    algo = validate(cfg)
-    env = make_env(cfg, algo, 0)
+    env = make_env(validate(cfg), 0)
     data = env.rollout(30)
     aged = data["augmented_state_with_age"]
     torch.testing.assert_close(aged[..., :-1], data["augmented_state"])
@@ -62,8 +62,8 @@ def test_the_age_feature_is_x_t_then_its_age():
 def test_no_true_state_key_reaches_the_policy(algo):
     cfg = _cfg(f"algo={algo}", *UNIFORM_1_5, *TINY)
     spec = validate(cfg)
-    env = make_env(cfg, spec, 0)
-    learner = make_learner(cfg, spec, env)
+    env = make_env(spec, 0)
+    learner = make_learner(spec, env)
     check_policy_keys(learner.policy, env)  # raises on a true-state key
     data = env.rollout(20, learner.policy, break_when_any_done=False)
     usable = torch.nonzero(~data["delay_warmup"].squeeze(-1))[:, 0]
@@ -79,20 +79,20 @@ def test_no_true_state_key_reaches_the_policy(algo):
 
 def test_views_build_the_rules_they_name():
     cfg = _cfg("algo=freeze_bpql", *UNIFORM_1_5, *TINY)
-    (transform,) = [t for t in transforms_of(make_env(cfg, validate(cfg), 0))
+    (transform,) = [t for t in transforms_of(make_env(validate(cfg), 0))
                     if isinstance(t, DelayedObservation)]
     assert transform.rule.name == "freeze" and transform.rule.max_length == 3
     assert transform.rule.timely == 1  # the minimum delay of {1..5}
     for q in (0.9, 0.99):
         cfg = _cfg("algo=conservative_bpql_quantile", f"algo.max_delay_quantile={q}",
                    "delay=lognormal", *TINY)
-        (transform,) = [t for t in transforms_of(make_env(cfg, validate(cfg), 0))
+        (transform,) = [t for t in transforms_of(make_env(validate(cfg), 0))
                         if isinstance(t, DelayedObservation)]
         process = delay_process(cfg["delay"])
         assert transform.max_delay == process.quantile(q) < process.max_delay
         assert transform.rule.late == "reuse" and cfg["algo"]["name"] == f"conservative_bpql_q{q}"
     cfg = _cfg("algo=state_augmentation_mlp", *UNIFORM_1_5, *TINY)
-    (transform,) = [t for t in transforms_of(make_env(cfg, validate(cfg), 0))
+    (transform,) = [t for t in transforms_of(make_env(validate(cfg), 0))
                     if isinstance(t, DelayedObservation)]
     assert transform.rule.name == "latest"
 

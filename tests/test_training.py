@@ -292,7 +292,7 @@ def test_every_group_file_is_an_instance_of_its_schema(group, tmp_path):
         agent = {("delay", "none"): ["algo=sac"],  # a delay-free agent
                  ("algo", "dcac"): ["delay.low=1"]}.get((group, path.stem), [])  # delays >= 1
         cfg = _cfg(f"{group}={path.stem}", f"run_dir={tmp_path}", *agent)
-        algo = validate(cfg)
+        algo = validate(cfg).algo
         assert isinstance(algo, AlgoConfig) and algo.name == cfg["algo"]["name"]
     # a key the schema does not have is refused where the file is composed, naming the key
     configs = tmp_path / "configs"
@@ -391,12 +391,17 @@ def test_progress_written_to_a_log_file_is_a_few_lines_not_one_a_batch(tmp_path)
 
 
 def test_the_algo_configs_comments_list_the_allowed_views_and_losses():
-    from torchrl_delay.training.config import LOSSES, VIEWS
+    from torchrl_delay.learners import LEARNERS, VIEWS
 
+    ours = {name for name, schema in LEARNERS.items()
+            if schema.__module__.startswith("torchrl_delay.")}
     for path in sorted((ROOT / "configs" / "algo").glob("*.yaml")):
         lines = {line.split(":")[0]: line for line in path.read_text().splitlines()}
         assert lines["view"].endswith("# " + " | ".join(VIEWS)), path.name
-        assert lines["loss"].endswith("# " + " | ".join(LOSSES)), path.name
+        listed = lines["loss"].split("# the agent's registered name: ")[1].split(" | ")
+        assert set(listed) == ours, path.name
+        schema = LEARNERS[lines["loss"].split(":")[1].split("#")[0].strip()]
+        assert f"- {schema.learner}_schema    # {schema.__name__}" in path.read_text()
 
 
 def test_a_delay_process_argument_it_refuses_fails_at_start_naming_the_delay(tmp_path):

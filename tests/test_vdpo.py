@@ -164,8 +164,8 @@ def test_the_delayed_policy_reads_only_what_the_agent_observes():
 
 def test_the_reference_policy_update_is_sacs_on_the_true_state(tmp_path):
     cfg = _cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY)
-    env = make_env(cfg, validate(cfg), 0)
-    learner = make_learner(cfg, validate(cfg), env)
+    env = make_env(validate(cfg), 0)
+    learner = make_learner(validate(cfg), env)
     reference = learner.loss
     assert isinstance(reference, SACFamilyLoss)
     assert reference.actor_network.in_keys == ["true_observation"]
@@ -196,8 +196,8 @@ def test_vdpo_trains_and_its_saved_policy_evaluates(algo, tmp_path):
     cfg = _cfg(f"algo={algo}", f"run_dir={tmp_path}", *TINY)
     summary = train(cfg)
     assert summary["finished"] and summary["frames"] == 300
-    env = make_env(cfg, validate(cfg), 0)
-    learner = make_learner(cfg, validate(cfg), env)
+    env = make_env(validate(cfg), 0)
+    learner = make_learner(validate(cfg), env)
     check_policy_keys(learner.policy, env)
     from torchrl_delay.training.evaluation import evaluate_saved_policy
 

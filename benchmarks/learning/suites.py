@@ -28,7 +28,8 @@ UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
 OWN_KINDS = ("dcac", "vdpo")
 
 __all__ = ["Job", "SuiteError", "expand", "job_kind", "load_suite", "measured_rates",
-           "report_spec", "single_rate", "suite_jobs", "suite_names", "suite_path"]
+           "report_spec", "searchpath_overrides", "single_rate", "suite_jobs", "suite_names",
+           "suite_path"]
 
 
 class SuiteError(ValueError):
@@ -48,6 +49,7 @@ class Job:
     kind: str  # "random", "learning" (the SAC family) or a loss of OWN_KINDS
     seed: int
     block: int = 0
+    stacks: bool = False  # whether its seeds can share one process (train.py seeds=[...])
 
     @property
     def name(self) -> str:
@@ -72,12 +74,13 @@ def _compose(overrides: list[str], hydra_config: bool = False):
         return compose("train", overrides=overrides, return_hydra_config=hydra_config)
 
 
-def expand(experiment: str) -> list[list[str]]:
+def expand(experiment: str, searchpath: list[str] = ()) -> list[list[str]]:
     """The override lists of an experiment's multirun, in Hydra's basic-sweeper order (the
-    cartesian product of ``hydra.sweeper.params``, first key slowest)."""
+    cartesian product of ``hydra.sweeper.params``, first key slowest); ``searchpath``:
+    the suite's :func:`searchpath_overrides`."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    cfg = _compose([f"experiment={experiment}"], hydra_config=True)
+    cfg = _compose([f"experiment={experiment}", *searchpath], hydra_config=True)
     params = OmegaConf.to_container(cfg.hydra.sweeper.params) or {}
     parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
     choices = [[f"{o.get_key_element()}={value}" for value in o.sweep_string_iterator()]
@@ -88,11 +91,13 @@ def expand(experiment: str) -> list[list[str]]:
 
 
 def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) -> Job:
+    from torchrl_delay.learners import learner_schema
+
     cfg = _compose([*overrides, *extra])
     return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
                env_id=cfg.env.id, kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
-               block=block)
+               block=block, stacks=learner_schema(cfg.algo).unstacked is None)
 
 
 def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
@@ -114,7 +119,7 @@ def entry_jobs(entry, block: int, where: str, extra: list[str] = ()
     """An entry's experiment, its ``only`` selection and the jobs it selects (with the
     ``extra`` overrides every job of the sweep gets)."""
     name, only = _entry(entry, where)
-    combos = expand(name)
+    combos = expand(name, [e for e in extra if e.startswith("hydra.searchpath=")])
     keys = {item.split("=", 1)[0] for combo in combos for item in combo}
     unknown = sorted(set(only) - keys)
     if unknown:
@@ -138,15 +143,30 @@ def suite_path(suite: str | Path) -> Path:
     return CONFIGS / "benchmark" / f"{suite}.yaml"
 
 
+def searchpath_overrides(path: Path) -> list[str]:
+    """The suite's ``config_dirs`` (config folders beside ``configs/``, such as an agent's
+    defined outside the library; paths from the repository root) as the override that adds
+    them to Hydra's search path, for composing its jobs and for running them."""
+    dirs = OmegaConf.load(path).get("config_dirs") or []
+    missing = [d for d in dirs if not (REPO / d).is_dir()]
+    if missing:
+        raise SuiteError(f"{path.name}: config_dirs: {', '.join(missing)} is not a folder; "
+                         "allowed: config folders, as paths from the repository root")
+    if not dirs:
+        return []
+    return [f"hydra.searchpath=[{','.join(f'file://{(REPO / d).resolve()}' for d in dirs)}]"]
+
+
 def load_suite(path: Path, extra: list[str] = ()
                ) -> list[tuple[str, dict[str, list[str]], list[Job]]]:
     """The suite's entries in order, each as (experiment, only, its jobs not listed
-    earlier); ``extra``: overrides for every job."""
+    earlier); ``extra``: overrides for every job (the suite's search path first)."""
     suite = OmegaConf.load(path)
-    unknown = sorted(set(suite) - {"blocks", "report"})
+    unknown = sorted(set(suite) - {"blocks", "report", "config_dirs"})
     if unknown:
         raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
-                         "blocks, report (what report.py reads)")
+                         "blocks, report (what report.py reads), config_dirs")
+    extra = [*searchpath_overrides(path), *extra]
     entries, seen = [], set()
     for index, block in enumerate(suite.blocks):
         for entry in block:

@@ -29,7 +29,16 @@ import sys
 from pathlib import Path
 
 from store import REPO, RESULTS, export_run, finished_summary, result_path
-from suites import CONFIGS, Job, SuiteError, load_suite, measured_rates, single_rate, suite_path
+from suites import (
+    CONFIGS,
+    Job,
+    SuiteError,
+    load_suite,
+    measured_rates,
+    searchpath_overrides,
+    single_rate,
+    suite_path,
+)
 
 from torchrl_delay.training.loop import PROGRESS_NAME
 from torchrl_delay.training.run_lock import run_lock_holder
@@ -59,8 +68,9 @@ def frames_done(job: Job) -> int:
 
 def processes(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
     """The jobs as the multirun's processes: seeds that share all other overrides, up to
-    ``seeds_per_process`` to one, in the multirun's order; only the SAC family stacks."""
-    if seeds_per_process == 1 or any(job.kind != "learning" for job in jobs):
+    ``seeds_per_process`` to one, in the multirun's order; only agents whose seeds share
+    one stacked update (the SAC family) stack."""
+    if seeds_per_process == 1 or not all(job.stacks for job in jobs):
         return [[job] for job in jobs]
     groups: dict[tuple[str, ...], list[Job]] = {}
     for job in jobs:
@@ -128,6 +138,7 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     failed = 0
     entries = load_suite(suite_path(suite), extra)
+    extra = [*searchpath_overrides(suite_path(suite)), *extra]
     for name, only, jobs in entries:
         export_finished(jobs, results_root, {})
         left = [job for job in jobs if status(job, results_root) in ("new", "resumable")]

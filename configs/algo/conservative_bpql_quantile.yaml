@@ -2,11 +2,11 @@
 # max_delay_quantile quantile (a pseudo-maximum); a state not arrived by then is late and
 # the last used state is reused (counted in late_states).
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - bpql_schema    # BPQLConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: conservative_bpql_q${.max_delay_quantile}
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation
 max_delay_quantile: 0.95

@@ -1,9 +1,9 @@
 # SAC with actor and critic on the conservative agent's augmented state (no BPQL).
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - sac_schema    # SACConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: conservative_sac
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: sac        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: sac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: augmented_state

@@ -7,11 +7,11 @@
 # (entropy_scale 1 / reward_scale 5: fixed_alpha=true alpha_init=0.2), one summed optimiser
 # step (update_order=joint), and its target recursion (algo.dcac_target=rlrd); see README.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - dcac_schema    # DCACConfig (torchrl_delay/learners/dcac.py)
   - _self_
 name: dcac
 view: latest        # none | normal | latest | freeze | conservative | constant
-loss: dcac        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: dcac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: delayed_state
 critic_key: delayed_state
 dcac_target: paper   # paper: its paper's equations | rlrd: the authors' code's recursion

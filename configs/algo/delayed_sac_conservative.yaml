@@ -1,9 +1,9 @@
 # Delayed-SAC on the conservative agent's view: always Δmax model steps from s_{t-Δmax}.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - delayed_sac_schema    # DelayedSACConfig (torchrl_delay/learners/delayed_sac.py)
   - _self_
 name: delayed_sac_conservative
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: delayed_sac        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: delayed_sac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation

@@ -2,11 +2,11 @@
 # at most freeze_length actions; no-ops from then until a timely state (one at most the
 # delay's minimum old) arrives. BPQL's learner: actor on x_t and its age, critic on s_t.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - bpql_schema    # BPQLConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: freeze_bpql
 view: freeze        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state_with_age
 critic_key: true_observation
 freeze_length: 3    # about E[Δ] of the paper's uniform {1..5}; >= Δmax never freezes

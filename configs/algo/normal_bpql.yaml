@@ -2,10 +2,10 @@
 # BPQL's learner: actor on its variable-length x_t (padded to Δmax) and age, critic on s_t.
 # Figure 3's normal agent: only the usage rule differs from conservative-BPQL.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - bpql_schema    # BPQLConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: normal_bpql
 view: normal        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state_with_age
 critic_key: true_observation

@@ -1,9 +1,9 @@
 # Uniform random actions, no learning.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - none_schema    # NoLearnerConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: random
 view: none        # none | normal | latest | freeze | conservative | constant
-loss: none        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: none        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: observation
 critic_key: observation

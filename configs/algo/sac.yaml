@@ -1,9 +1,9 @@
 # Delay-free SAC: no delay at all (the delay config is ignored).
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - sac_schema    # SACConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: sac
 view: none        # none | normal | latest | freeze | conservative | constant
-loss: sac        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: sac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: observation
 critic_key: observation

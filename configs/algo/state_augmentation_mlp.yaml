@@ -6,10 +6,10 @@
 # which actions follow s_u; their auxiliary prediction losses are left out (the paper's
 # "MLP" variant).
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - bpql_schema    # BPQLConfig (torchrl_delay/learners/sac.py)
   - _self_
 name: state_augmentation_mlp
 view: latest        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state_with_age
 critic_key: true_observation

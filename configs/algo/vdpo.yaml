@@ -4,11 +4,11 @@
 # x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) that reconstructs s_{t-Δ+1..t} and is cloned from
 # the reference by KL (torchrl_delay/objectives/vdpo.py). It acts with the delayed policy only.
 defaults:
-  - schema    # AlgoConfig (torchrl_delay/training/config.py)
+  - vdpo_schema    # VDPOConfig (torchrl_delay/learners/vdpo.py)
   - _self_
 name: vdpo
 view: constant        # none | normal | latest | freeze | conservative | constant
-loss: vdpo        # sac | bpql | delayed_sac | dcac | vdpo | none
+loss: vdpo        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation
 belief_width: 256     # VDPO's code: embedding 256, 1 head, 3 layers, dropout 0.1

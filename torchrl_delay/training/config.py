@@ -1,7 +1,8 @@
 """The train recipe's configuration schema: one dataclass per config group, checked where
 it is defined.
 
-:class:`TrainConfig` holds the recipe's keys with their defaults; :class:`AlgoConfig`,
+:class:`TrainConfig` holds the recipe's keys with their defaults; one
+:class:`~torchrl_delay.learners.AlgoConfig` per agent (:data:`LEARNERS`),
 :class:`EnvConfig` and one :class:`DelayConfig` per delay kind are the schemas of the files
 in ``configs/algo``, ``configs/env`` and ``configs/delay``, which are thin instances of them
 (each names its schema in its defaults list). Importing this module registers the schemas in
@@ -14,6 +15,7 @@ whose message names the key and what is allowed.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -24,6 +26,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_delay.checks import ConfigError, check_choice, check_int, fail
 from torchrl_delay.delays import (
     ConstantDelay,
     DelayProcess,
@@ -31,149 +34,17 @@ from torchrl_delay.delays import (
     TruncatedPoissonDelay,
     UniformDelay,
 )
+from torchrl_delay.learners import LEARNERS, VIEW_KEYS, VIEWS, AlgoConfig, learner_schema
+from torchrl_delay.learners.base import DCAC_STATE_KEY
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
-__all__ = ["ADDED_KEYS", "DCAC_STATE_KEY", "DELAY_CONFIGS", "LOSSES", "VIEWS", "AlgoConfig",
-           "ConfigError",
+__all__ = ["ADDED_KEYS", "DCAC_STATE_KEY", "DELAY_CONFIGS", "LEARNERS", "VIEWS", "VIEW_KEYS",
+           "AlgoConfig", "ConfigError",
            "ConstantDelayConfig", "DelayConfig", "EnvConfig", "LogNormalDelayConfig",
            "NoDelayConfig", "TrainConfig", "TruncatedPoissonDelayConfig", "UniformDelayConfig",
            "complete", "delay_config", "delay_process", "max_delay_of", "resolve_device",
            "train_config", "validate"]
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot be used; the message names the key."""
-
-
-def _fail(key: str, got: Any, allowed: str) -> None:
-    raise ConfigError(f"{key}: got {got!r}; allowed: {allowed}")
-
-
-def _check_int(key: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        _fail(key, value, f"an integer >= {low}")
-
-
-def _check_choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        _fail(key, value, ", ".join(allowed))
-
-
-# --- algorithm ---------------------------------------------------------------------------
-
-#: how delayed states are used (``AlgoConfig.view``)
-VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
-#: the learners (``AlgoConfig.loss``)
-LOSSES = ("sac", "bpql", "delayed_sac", "dcac", "vdpo", "none")
-_VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
-#: DC/AC's x_t: the latest state, the whole action buffer, the age one-hot
-DCAC_STATE_KEY = "delayed_state"
-DCAC_TARGETS = ("paper", "rlrd")
-#: the keys each view writes, which the actor and the critic may read
-VIEW_KEYS = {
-    "none": ("observation",),
-    "normal": _VARIABLE,
-    "latest": (*_VARIABLE, DCAC_STATE_KEY),
-    "freeze": _VARIABLE,
-    "conservative": ("observation", "augmented_state", "true_observation"),
-    "constant": ("observation", "augmented_state", "true_observation"),
-}
-
-
-@dataclass
-class AlgoConfig:
-    """What an agent is made of (the schema of ``configs/algo/*.yaml``).
-
-    Attributes:
-        name: the agent's name (run folders are named after it).
-        view: how delayed states are used: ``"none"`` (no delay at all), ``"normal"``
-            (Definition 1: in generation order, one new state a step), ``"latest"`` (the
-            newest arrived state), ``"freeze"`` (Appendix A.1), ``"conservative"``
-            (s_{t-Δmax} under the random delays) or ``"constant"`` (the constant-delay MDP,
-            Δ = Δmax).
-        loss: ``"sac"``, ``"bpql"``, ``"delayed_sac"`` (SAC on the original state, a
-            dynamics model, and a policy acting on the predicted state), ``"dcac"`` (DC/AC:
-            a state-value critic on x_t and partial trajectory resampling, view
-            ``"latest"``, keys ``"delayed_state"``), ``"vdpo"`` (VDPO: a reference SAC on the
-            true state, critic_key ``"true_observation"``, and a transformer delayed policy
-            on x_t cloned from it; view ``"constant"`` or ``"conservative"``) or ``"none"``.
-        actor_key: what the policy reads. ``"augmented_state_with_age"`` is x_t with the
-            age t - u appended (the variable-length views).
-        critic_key: what the critic reads (with the action).
-        freeze_length: the freeze view's maximum augmented-state length, in actions.
-        max_delay_quantile: the conservative view's pseudo-maximum (Appendix A.2): Δ is
-            this quantile of the delay process, and a late state reuses the last one.
-        dcac_target: DC/AC's value target: ``"paper"`` (its paper's equations) or
-            ``"rlrd"`` (the recursion of the authors' code; see
-            :mod:`torchrl_delay.objectives.dcac`).
-    """
-
-    name: str = MISSING
-    view: str = MISSING
-    loss: str = MISSING
-    actor_key: str = MISSING
-    critic_key: str = MISSING
-    freeze_length: int | None = None
-    max_delay_quantile: float | None = None
-    dcac_target: str = "paper"
-    #: VDPO's delayed policy, a causal transformer over x_t (VDPO's code: 256, 1, 3, 0.1)
-    belief_width: int = 256
-    belief_heads: int = 1
-    belief_layers: int = 3
-    belief_dropout: float = 0.1
-    #: VDPO's KL schedule: k KL-only steps after every k-th update (VDPO's code: 1000);
-    #: 1: the KL term in every update instead
-    kl_every: int = 1000
-
-    def __post_init__(self) -> None:
-        _check_choice("algo.view", self.view, VIEWS)
-        _check_choice("algo.loss", self.loss, LOSSES)
-        keys = VIEW_KEYS[self.view]
-        for key in ("actor_key", "critic_key"):
-            if getattr(self, key) not in keys:
-                _fail(f"algo.{key}", getattr(self, key),
-                      f"{', '.join(keys)} (what view {self.view!r} writes)")
-        if self.actor_key == "true_observation":
-            _fail("algo.actor_key", "true_observation",
-                  "a key the agent observes (not the true state)")
-        if self.loss == "delayed_sac" and (self.actor_key != "augmented_state"
-                                           or self.view not in ("normal", "conservative")):
-            _fail("algo.loss", "delayed_sac", "with view normal or conservative and actor_key "
-                  "augmented_state (the policy rolls the model over x_t's actions)")
-        if self.loss == "dcac" and (self.view != "latest" or self.actor_key != DCAC_STATE_KEY
-                                    or self.critic_key != DCAC_STATE_KEY):
-            _fail("algo.loss", "dcac", f"with view latest and actor_key = critic_key = "
-                  f"{DCAC_STATE_KEY} (DC/AC's x_t)")
-        if DCAC_STATE_KEY in (self.actor_key, self.critic_key) and self.loss != "dcac":
-            _fail("algo.actor_key", self.actor_key, f"a key other than {DCAC_STATE_KEY} unless "
-                  "algo.loss is dcac")
-        _check_choice("algo.dcac_target", self.dcac_target, DCAC_TARGETS)
-        if self.dcac_target != "paper" and self.loss != "dcac":
-            _fail("algo.dcac_target", self.dcac_target, "paper unless algo.loss is dcac")
-        if self.loss == "vdpo" and (self.view not in ("constant", "conservative")
-                                    or self.actor_key != "augmented_state"
-                                    or self.critic_key != "true_observation"):
-            _fail("algo.loss", "vdpo", "with view constant or conservative, actor_key "
-                  "augmented_state (x_t) and critic_key true_observation (the reference SAC)")
-        for key in ("belief_width", "belief_heads", "belief_layers", "kl_every"):
-            _check_int(f"algo.{key}", getattr(self, key), 1)
-        if self.belief_width % self.belief_heads:
-            _fail("algo.belief_width", self.belief_width,
-                  f"a multiple of algo.belief_heads ({self.belief_heads})")
-        if not 0 <= self.belief_dropout < 1:
-            _fail("algo.belief_dropout", self.belief_dropout, "a number in [0, 1)")
-        if self.view == "freeze":
-            _check_int("algo.freeze_length", self.freeze_length, 0)
-        elif self.freeze_length is not None:
-            _fail("algo.freeze_length", self.freeze_length, "null unless algo.view is freeze")
-        quantile = self.max_delay_quantile
-        if quantile is not None:
-            if self.view != "conservative":
-                _fail("algo.max_delay_quantile", quantile,
-                      "null unless algo.view is conservative")
-            if not 0 < quantile < 1:
-                _fail("algo.max_delay_quantile", quantile, "a number in (0, 1), or null")
 
 
 # --- environment -------------------------------------------------------------------------
@@ -191,8 +62,8 @@ class EnvConfig:
     max_episode_steps: int = MISSING
 
     def __post_init__(self) -> None:
-        _check_choice("env.id", self.id, ENV_IDS)
-        _check_int("env.max_episode_steps", self.max_episode_steps, 1)
+        check_choice("env.id", self.id, ENV_IDS)
+        check_int("env.max_episode_steps", self.max_episode_steps, 1)
 
 
 # --- delay processes ---------------------------------------------------------------------
@@ -221,12 +92,12 @@ class DelayConfig:
     def __post_init__(self) -> None:
         kind = type(self).kind
         if self.kind != kind:
-            _fail("delay.kind", self.kind, f"{kind!r} in a {type(self).__name__} (pick another "
+            fail("delay.kind", self.kind, f"{kind!r} in a {type(self).__name__} (pick another "
                   "delay file: delay=<kind>)")
         for key in self.step_fields:
             value = getattr(self, key)
             if value < 0:
-                _fail(f"delay.{key}", value, "an integer >= 0 (Δmax < 0 is not a delay)")
+                fail(f"delay.{key}", value, "an integer >= 0 (Δmax < 0 is not a delay)")
         try:
             self.process()  # the process checks the rest of its own arguments
         except (ValueError, TypeError) as error:
@@ -266,7 +137,7 @@ class UniformDelayConfig(DelayConfig):
 
     def __post_init__(self) -> None:
         if 0 <= self.high < self.low:
-            _fail("delay.low", self.low, f"an integer <= delay.high ({self.high})")
+            fail("delay.low", self.low, f"an integer <= delay.high ({self.high})")
         super().__post_init__()
 
     def process(self) -> UniformDelay:
@@ -322,7 +193,7 @@ class TrainConfig:
     quick``, the README's main job); ``experiment=paper`` restores the full protocol.
     """
 
-    algo: AlgoConfig = MISSING
+    algo: Any = MISSING  # one of LEARNERS, chosen by the algo file's schema
     env: EnvConfig = MISSING
     delay: Any = MISSING  # one of DELAY_CONFIGS, chosen by the delay file's schema
     seed: int = 0
@@ -370,42 +241,39 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.algo.view != "none" and self.delay.kind == "none":
-            _fail("delay.kind", "none", f"a delay process: algo {self.algo.name!r} is a "
+            fail("delay.kind", "none", f"a delay process: algo {self.algo.name!r} is a "
                   "delayed agent")
-        if self.algo.loss == "dcac" and float(self.delay.process().pmf()[0]) > 0:
-            _fail("delay", self.delay.name, "delays of at least 1 step for algo.loss dcac: a "
-                  "state seen at no delay depends on the action DC/AC resamples, and its "
-                  "environment assumes one step of action delay (e.g. delay.low=1)")
         for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
                     "eval_every", "eval_episodes", "checkpoint_every", "threads"):
-            _check_int(key, getattr(self, key), 1)
+            check_int(key, getattr(self, key), 1)
         for key in ("init_random_frames", "update_after", "utd_ratio", "seed"):
-            _check_int(key, getattr(self, key), 0)
+            check_int(key, getattr(self, key), 0)
         for key in ("total_frames", "eval_every", "checkpoint_every"):
             if getattr(self, key) % self.frames_per_batch:
-                _fail(key, getattr(self, key),
+                fail(key, getattr(self, key),
                       f"a multiple of frames_per_batch ({self.frames_per_batch})")
         if not 0 < self.gamma <= 1:
-            _fail("gamma", self.gamma, "a number in (0, 1]")
+            fail("gamma", self.gamma, "a number in (0, 1]")
         if not 0 < self.tau <= 1:
-            _fail("tau", self.tau, "a number in (0, 1] (the soft update 1 - polyak)")
+            fail("tau", self.tau, "a number in (0, 1] (the soft update 1 - polyak)")
         for key in ("lr", "alpha_init"):
             if getattr(self, key) <= 0:
-                _fail(key, getattr(self, key), "a number > 0")
+                fail(key, getattr(self, key), "a number > 0")
         for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
                              ("update_order", UPDATE_ORDERS), ("logger", LOGGERS)):
-            _check_choice(key, getattr(self, key), allowed)
+            check_choice(key, getattr(self, key), allowed)
         resolve_device(self.device)
         seeds = self.seeds
         if seeds is not None and (not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds)):
-            _fail("seeds", seeds, "null (one run, seed=...) or a non-empty list of distinct "
+            fail("seeds", seeds, "null (one run, seed=...) or a non-empty list of distinct "
                   "integers >= 0 (those seeds in one process)")
         if not self.hidden or min(self.hidden) <= 0:
-            _fail("hidden", self.hidden, "a non-empty list of positive integers")
+            fail("hidden", self.hidden, "a non-empty list of positive integers")
         if self.batch_size > self.buffer_size:
-            _fail("batch_size", self.batch_size, f"at most buffer_size ({self.buffer_size}): "
+            fail("batch_size", self.batch_size, f"at most buffer_size ({self.buffer_size}): "
                   "a batch is drawn from the stored transitions")
         self._check_delay_fits_episode()
+        self.algo.check_train(self)
         package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
         if package is not None and importlib.util.find_spec(package) is None:
             raise ConfigError(
@@ -422,18 +290,18 @@ class TrainConfig:
             return
         delta = int(self.delay.process().max_delay)
         if delta >= self.env.max_episode_steps:
-            _fail("delay", f"{self.delay.name} (Δmax {delta})",
+            fail("delay", f"{self.delay.name} (Δmax {delta})",
                   f"Δmax below env.max_episode_steps ({self.env.max_episode_steps}): the "
                   "agent learns from the steps t >= Δmax of an episode, and this leaves none")
 
 
 def resolve_device(name: str) -> torch.device:
     """``cpu``, ``cuda`` (the current CUDA device) or ``auto`` (CUDA when there is one)."""
-    _check_choice("device", name, DEVICES)
+    check_choice("device", name, DEVICES)
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
-        _fail("device", "cuda", "cpu or auto: torch sees no CUDA device here "
+        fail("device", "cuda", "cpu or auto: torch sees no CUDA device here "
               f"(torch {torch.__version__}, CUDA build: {torch.version.cuda is not None})")
     return torch.device(name)
 
@@ -464,7 +332,7 @@ def delay_config(delay: Mapping) -> DelayConfig:
     """The :class:`DelayConfig` of a delay config's values (its ``kind`` picks the schema)."""
     kind = delay.get("kind")
     if kind not in DELAY_CONFIGS:
-        _fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
+        fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
     return _typed(DELAY_CONFIGS[kind], delay, "delay.")
 
 
@@ -479,29 +347,52 @@ def max_delay_of(delay: Mapping) -> int:
     return delay_config(delay).max_delay
 
 
+#: fields that every saved algo config held while one schema served all agents, with the
+#: value each had for the agents it did not belong to; a saved config of another agent that
+#: holds this value loads without it
+SHARED_ALGO_DEFAULTS = {"dcac_target": "paper", "belief_width": 256, "belief_heads": 1,
+                        "belief_layers": 3, "belief_dropout": 0.1, "kl_every": 1000}
+
+
+def algo_values(algo: Mapping, schema: type[AlgoConfig]) -> dict:
+    """``algo`` without the fields of :data:`SHARED_ALGO_DEFAULTS` that ``schema`` lacks and
+    that hold their old default (a config saved before each agent had its own schema)."""
+    own = {f.name for f in dataclasses.fields(schema)}
+    return {key: value for key, value in algo.items()
+            if key in own or SHARED_ALGO_DEFAULTS.get(key, _ABSENT) != value}
+
+
+_ABSENT = object()
+
+
 def train_config(cfg: Mapping) -> TrainConfig:
-    """A train config's values as a checked :class:`TrainConfig` (its delay's ``kind`` picks
-    the delay schema)."""
-    delay = cfg.get("delay")
+    """A train config's values as a checked :class:`TrainConfig`: its algo's ``loss`` picks
+    the agent's schema (:data:`LEARNERS`), its delay's ``kind`` the delay's."""
+    delay, algo = cfg.get("delay"), cfg.get("algo")
     kind = delay.get("kind") if isinstance(delay, Mapping) else None
     if kind not in DELAY_CONFIGS:
-        _fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
+        fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
+    if not isinstance(algo, Mapping):
+        fail("algo", algo, "an algo config (algo=<name>)")
+    learner = learner_schema(algo)
     schema = OmegaConf.structured(TrainConfig)
     schema.delay = OmegaConf.structured(DELAY_CONFIGS[kind])
+    schema.algo = OmegaConf.structured(learner)
+    values = {**cfg, "algo": algo_values(algo, learner)}
     try:
-        return OmegaConf.to_object(OmegaConf.merge(schema, cfg))
+        return OmegaConf.to_object(OmegaConf.merge(schema, values))
     except OmegaConfBaseException as error:  # a type OmegaConf cannot convert, an unknown key
         raise ConfigError(f"{error.full_key}: {error.msg.splitlines()[0]}") from None
 
 
-def validate(cfg: Mapping) -> AlgoConfig:
-    """Checks a composed (or saved) train config; returns its :class:`AlgoConfig`."""
-    return train_config(cfg).algo
+def validate(cfg: Mapping) -> TrainConfig:
+    """Checks a composed (or saved) train config; returns it typed, as a
+    :class:`TrainConfig` (the one object the loop and the builders read)."""
+    return train_config(cfg)
 
 
 def _register(store: ConfigStore) -> None:
     store.store(name="train_schema", node=TrainConfig)
-    store.store(group="algo", name="schema", node=AlgoConfig)
     store.store(group="env", name="schema", node=EnvConfig)
     for kind, schema in DELAY_CONFIGS.items():
         store.store(group="delay", name=f"schema_{kind}", node=schema)

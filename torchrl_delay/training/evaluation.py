@@ -45,9 +45,12 @@ def load_policy(run_dir: Path, render: bool = False):
                               f"folder's ({listed}); it was copied from another run")
     cfg = complete(saved["config"])  # evaluated on the CPU, wherever it trained
     cfg["device"] = "cpu"
-    algo = validate(cfg)
-    env = make_env(cfg, algo, int(cfg["seed"]), render_mode="rgb_array" if render else None)
-    learner = make_learner(cfg, algo, env)
+    train = validate(cfg)
+    env = make_env(train, train.seed, render_mode="rgb_array" if render else None)
+    learner = make_learner(train, env)
+    if learner is None:
+        raise RecordError(f"{run_dir / 'policy.pt'}: algo {train.algo.name!r} has no learner "
+                          "(a random policy) and so no policy to load")
     if "policy" in saved:
         learner.policy.load_state_dict(saved["policy"])
     else:  # written before the policy was saved whole: the actor alone
@@ -76,7 +79,7 @@ def evaluate_saved_policy(
             frames.append(render(env))
 
     returns = evaluate(env, policy, episodes, seed,
-                       cfg["env"].get("max_episode_steps") or 1000,
+                       validate(cfg).env.max_episode_steps,
                        on_step=None if video is None else record)
     if video is not None:
         import imageio.v2 as imageio

@@ -48,7 +48,7 @@ from torchrl_delay.training.checkpoint import (
     buffer_state,
     restore_buffer,
 )
-from torchrl_delay.training.config import ConfigError, max_delay_of, resolve_device, validate
+from torchrl_delay.training.config import ConfigError, TrainConfig, resolve_device, validate
 from torchrl_delay.training.records import check_same_run, environment, read_json, read_torch
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.transforms import SeededTransform
@@ -99,16 +99,15 @@ def _git_commit() -> str:
     return f"{head}-dirty" if changed.stdout.strip() else head
 
 
-def make_logger(cfg: Mapping, run_dir: Path):
-    """The TorchRL logger ``cfg["logger"]`` names, writing under ``run_dir / "logs"``."""
-    kind = cfg["logger"]
+def make_logger(train: TrainConfig, run_dir: Path):
+    """The TorchRL logger ``train.logger`` names, writing under ``run_dir / "logs"``."""
+    kind = train.logger
     if kind == "none":
         return None
     from torchrl.record.loggers import get_logger
 
     return get_logger(kind, logger_name=str(run_dir), experiment_name="logs",
-                      **({"project": cfg.get("wandb_project", "torchrl_delay")}
-                         if kind == "wandb" else {}))
+                      **({"project": train.wandb_project} if kind == "wandb" else {}))
 
 
 def close_logger(logger) -> None:
@@ -128,30 +127,35 @@ LOGGED_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
 
 
 class Run:
-    """One training run's objects and counters; :meth:`state_dict` is its checkpoint."""
+    """One training run's objects and counters; :meth:`state_dict` is its checkpoint.
+
+    ``cfg`` is the run's record (the plain config it saves); ``train``, its validated
+    :class:`~torchrl_delay.training.config.TrainConfig`, is what everything reads.
+    """
 
     def __init__(self, cfg: Mapping) -> None:
         self.cfg = cfg
-        self.algo = validate(cfg)
-        self.run_dir = Path(cfg["run_dir"])
-        self.seed = int(cfg["seed"])
-        self.device = resolve_device(cfg["device"])
+        self.train = train = validate(cfg)
+        self.algo = train.algo
+        self.run_dir = Path(train.run_dir)
+        self.seed = train.seed
+        self.device = resolve_device(train.device)
         torch.manual_seed(derived_seed(self.seed, "init"))  # network initialisation
-        self.env = make_env(cfg, self.algo, self.seed, device=self.device)
-        self.eval_env = make_env(cfg, self.algo, self.seed + 1, device=self.device)
-        if self.algo.loss == "none":
+        self.env = make_env(train, self.seed, device=self.device)
+        self.eval_env = make_env(train, self.seed + 1, device=self.device)
+        self.learner = make_learner(train, self.env)
+        if self.learner is None:  # no learner: uniform random actions
             self.policy: TensorDictModuleBase = RandomPolicy(self.env.full_action_spec)
-            self.learner = self.loss = self.optimizer = self.updater = None
+            self.loss = self.optimizer = self.updater = None
             keys = None
         else:
-            self.learner = make_learner(cfg, self.algo, self.env)
             self.loss = self.learner.loss
             self.policy = self.learner.policy  # shares the actor's parameters
-            self.optimizer = fused_adam(self.learner.parameter_groups(), lr=cfg["lr"])
+            self.optimizer = fused_adam(self.learner.parameter_groups(), lr=train.lr)
             self.updater = self.learner.updater
             keys = self.learner.in_keys
-        self.buffer = make_replay_buffer(cfg, self.algo, self.device)
-        replay_delay = 0 if self.algo.view == "none" else max_delay_of(cfg["delay"])
+        self.buffer = make_replay_buffer(train, self.device)
+        replay_delay = 0 if self.algo.view == "none" else train.delay.max_delay
         self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
         self.frames = self.updates = self.episodes = 0
         self.evaluations: list[dict[str, Any]] = []
@@ -231,7 +235,7 @@ class Run:
 
     def update(self, count: int) -> dict[str, float]:
         totals: dict[str, torch.Tensor] = {}
-        sequential = self.cfg["update_order"] == "sequential"
+        sequential = self.train.update_order == "sequential"
         every = self.learner.periodic_every
         for done in range(1, count + 1):
             batch = self.buffer.sample()
@@ -258,7 +262,10 @@ class Run:
         Adam skips the parameters the terms do not reach (their gradients stay None), so a
         step on some terms moves only the parameters they depend on.
         """
-        total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+        terms = [value for key, value in losses.items() if key.startswith("loss_")]
+        if not terms:  # nothing to step this update (e.g. a delayed actor's off turn)
+            return
+        total = sum(terms)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
@@ -282,8 +289,7 @@ def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[st
     After each checkpoint, ``progress.json`` says how many frames the run has, so a queue
     can tell how much of a resumable run is left without loading its checkpoint.
     """
-    validate(cfg)  # a rejected config writes nothing, not even the lock file
-    run_dir = Path(cfg["run_dir"])
+    run_dir = Path(validate(cfg).run_dir)  # a rejected config writes nothing, not even the lock
     with hold_run_lock(run_dir):
         return _train_holding_lock(cfg, run_dir, extra_files)
 
@@ -296,10 +302,10 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
     run = opened
     logger = progress = None
     try:  # the envs and the logger are closed however the run ends
-        logger = make_logger(cfg, run_dir)
-        progress = progress_bar(cfg, run.frames)
-        while run.frames < cfg["total_frames"]:
-            run_segment(run, cfg, logger, progress)
+        logger = make_logger(run.train, run_dir)
+        progress = progress_bar(run.train, run.frames)
+        while run.frames < run.train.total_frames:
+            run_segment(run, logger, progress)
             save_checkpoint(run)
         return finish_run(run)
     finally:
@@ -319,8 +325,8 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
     something else is refused, naming each differing key, before anything is written.
     ``extra_files`` (name -> text, e.g. the recipe's Hydra config) are written into the
     folder only once the run is this process's to train."""
-    validate(cfg)  # before anything is set or written
-    run_dir = Path(cfg["run_dir"])
+    train = validate(cfg)  # before anything is set or written
+    run_dir = Path(train.run_dir)
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
         summary = read_json(summary_path)
@@ -330,7 +336,7 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
                            finished=True)
             print(f"{run_dir}: finished already ({summary['frames']} frames); nothing to do")
             return summary
-    if checkpoint_path.exists() and not cfg["resume"]:
+    if checkpoint_path.exists() and not train.resume:
         raise ConfigError(
             f"resume: false, but {checkpoint_path} exists; pass resume=true to go on from it "
             "or choose another run_dir"
@@ -344,7 +350,7 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
                               finished=False)
         if note:
             print(note)
-    torch.set_num_threads(int(cfg["threads"]))
+    torch.set_num_threads(train.threads)
     run = Run(cfg)
     atomic_write_json({**cfg, "git_commit": _git_commit(), "environment": environment()},
                       run_dir / "config.json")
@@ -362,13 +368,13 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
 def save_checkpoint(run: Run) -> None:
     """The run's checkpoint, then ``progress.json`` (its frames, for a queue to read)."""
     atomic_save(run.state_dict(), run.run_dir / "checkpoint.pt")
-    atomic_write_json({"frames": run.frames, "total_frames": run.cfg["total_frames"]},
+    atomic_write_json({"frames": run.frames, "total_frames": run.train.total_frames},
                       run.run_dir / PROGRESS_NAME)
 
 
 def finish_run(run: Run, **extra: Any) -> dict[str, Any]:
     """Writes ``policy.pt`` and ``summary.json`` (with ``extra``); returns the summary."""
-    summary = {**_summary(run, run.cfg), **extra}
+    summary = {**_summary(run), **extra}
     if run.learner is not None:
         atomic_save({"policy": run.policy.state_dict(), "config": dict(run.cfg)},
                     run.run_dir / "policy.pt")
@@ -393,25 +399,26 @@ def _drop_csv_rows_after(log_dir: Path, frames: int) -> None:
 PROGRESS_LOG_INTERVAL_S = 60.0
 
 
-def progress_bar(cfg: Mapping, initial: int):
-    """tqdm over the run's frames, or None with ``progress: false``."""
-    if not cfg.get("progress", True):
+def progress_bar(train: TrainConfig, initial: int, label: str | None = None):
+    """tqdm over the run's frames (labelled with the agent's name, or ``label``), or None
+    with ``progress: false``."""
+    if not train.progress:
         return None
     from tqdm import tqdm
 
     terminal = sys.stderr.isatty()
-    return tqdm(total=cfg["total_frames"], initial=initial, desc=cfg["algo"]["name"],
+    return tqdm(total=train.total_frames, initial=initial, desc=label or train.algo.name,
                 mininterval=0.1 if terminal else PROGRESS_LOG_INTERVAL_S,
                 maxinterval=10.0 if terminal else 10 * PROGRESS_LOG_INTERVAL_S)
 
 
-def run_segment(run: Run, cfg: Mapping, logger, progress) -> None:
+def run_segment(run: Run, logger, progress) -> None:
     """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
     collector = start_collector(run)
     start = run.segment_start = time.perf_counter()
     try:
         for batch in collector:
-            metrics = run.update(cfg["utd_ratio"] * batch.numel()) \
+            metrics = run.update(run.train.utd_ratio * batch.numel()) \
                 if after_batch(run, batch) else {}
             end_of_batch(run, logger, metrics)
             if progress is not None:
@@ -427,20 +434,19 @@ def run_segment(run: Run, cfg: Mapping, logger, progress) -> None:
 
 def segment_frames(run: Run) -> int:
     """The frames of the run's next segment (up to the next checkpoint)."""
-    cfg = run.cfg
-    return min(cfg["checkpoint_every"], cfg["total_frames"] - run.frames)
+    return min(run.train.checkpoint_every, run.train.total_frames - run.frames)
 
 
 def start_collector(run: Run) -> Collector:
     """The segment's collector, from the seeds derived from (seed, segment index)."""
-    cfg = run.cfg
-    index = run.frames // cfg["checkpoint_every"]
+    train = run.train
+    index = run.frames // train.checkpoint_every
     torch.manual_seed(derived_seed(run.seed, "segment", index))
     seed_env(run.env, derived_seed(run.seed, "env", index))
-    random_frames = max(0, cfg["init_random_frames"] - run.frames)
+    random_frames = max(0, train.init_random_frames - run.frames)
     run.segment_end = run.frames + segment_frames(run)
     return Collector(
-        run.env, run.policy, frames_per_batch=cfg["frames_per_batch"],
+        run.env, run.policy, frames_per_batch=train.frames_per_batch,
         total_frames=segment_frames(run), init_random_frames=random_frames,
         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,
     )
@@ -448,37 +454,37 @@ def start_collector(run: Run) -> Collector:
 
 def after_batch(run: Run, batch) -> bool:
     """Stores a collected batch and counts it; whether the run updates now."""
-    cfg = run.cfg
+    train = run.train
     run.writer.extend(batch, cut=run.frames + batch.numel() >= run.segment_end)
     run.frames += batch.numel()
     run.episodes += int(batch["next", "done"].sum())
-    return bool(run.loss is not None and run.frames >= cfg["update_after"]
-                and len(run.buffer) >= cfg["batch_size"] and cfg["utd_ratio"])
+    return bool(run.loss is not None and run.frames >= train.update_after
+                and len(run.buffer) >= train.batch_size and train.utd_ratio)
 
 
 def end_of_batch(run: Run, logger, metrics: dict[str, float]) -> None:
     """Evaluates when due and logs the batch's metrics."""
-    if run.frames % run.cfg["eval_every"] == 0:
-        metrics.update(_evaluate(run, run.cfg))
+    if run.frames % run.train.eval_every == 0:
+        metrics.update(_evaluate(run))
     if logger is not None and metrics:
         for name, value in metrics.items():
             logger.log_scalar(name, value, step=run.frames)
 
 
-def _evaluate(run: Run, cfg: Mapping) -> dict[str, float]:
-    max_steps = cfg["env"].get("max_episode_steps") or 1000
-    returns = evaluate(run.eval_env, run.policy, cfg["eval_episodes"],
-                       derived_seed(run.seed, "eval", run.frames), max_steps)
+def _evaluate(run: Run) -> dict[str, float]:
+    returns = evaluate(run.eval_env, run.policy, run.train.eval_episodes,
+                       derived_seed(run.seed, "eval", run.frames), run.train.env.max_episode_steps)
     mean = sum(returns) / len(returns)
     std = (sum((r - mean) ** 2 for r in returns) / len(returns)) ** 0.5
     wall_clock = run.wall_clock + time.perf_counter() - run.segment_start
     run.evaluations.append({"frames": run.frames, "mean": mean, "std": std, "returns": returns,
                             "updates": run.updates, "wall_clock": wall_clock})
-    atomic_write_json(run.evaluations, Path(cfg["run_dir"]) / "evaluations.json")
+    atomic_write_json(run.evaluations, run.run_dir / "evaluations.json")
     return {"eval/return": mean, "eval/return_std": std}
 
 
-def _summary(run: Run, cfg: Mapping) -> dict[str, Any]:
+def _summary(run: Run) -> dict[str, Any]:
+    train = run.train
     last = run.evaluations[-1] if run.evaluations else None
     delay_counts = {
         name: int(getattr(t, name)) for t in transforms_of(run.env)
@@ -490,8 +496,8 @@ def _summary(run: Run, cfg: Mapping) -> dict[str, Any]:
         delay_counts["arrivals_simulated"] = all(simulated)
     return {
         "finished": True,
-        "algo": cfg["algo"]["name"], "env": cfg["env"]["id"], "delay": dict(cfg["delay"]),
-        "max_delay": 0 if run.algo.view == "none" else max_delay_of(cfg["delay"]),
+        "algo": train.algo.name, "env": train.env.id, "delay": dict(run.cfg["delay"]),
+        "max_delay": 0 if run.algo.view == "none" else train.delay.max_delay,
         "seed": run.seed,
         "frames": run.frames, "updates": run.updates, "episodes": run.episodes,
         "final_eval_return": None if last is None else last["mean"],

@@ -56,12 +56,8 @@ __all__ = ["SEED_KEYS", "configs_for_seeds", "run_segment", "stacked_updates", "
 
 #: the keys in which the configs of one K-seed run may differ
 SEED_KEYS = ("seed", "run_dir")
-#: losses that cannot be stacked: no learner, or a model beside the critic
 #: the update's metrics each seed logs (what a single-seed run logs)
 LOGGED = tuple(name for name in LOGGED_METRICS if name in METRICS)
-REFUSED_LOSSES = {"none": "it has no learner", "delayed_sac": "its dynamics model is not stacked",
-                  "dcac": "its sub-trajectory update is not stacked",
-                  "vdpo": "its delayed policy is not stacked"}
 
 
 def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[dict]:
@@ -88,7 +84,7 @@ def _check(cfgs: Sequence[Mapping]) -> None:
     if not cfgs:
         raise ConfigError("seeds: at least one seed expected, got none")
     first = cfgs[0]
-    algo = validate(first)
+    algo = validate(first).algo
     for cfg in cfgs[1:]:
         validate(cfg)
         differing = sorted(key for key in set(first) | set(cfg)
@@ -103,10 +99,10 @@ def _check(cfgs: Sequence[Mapping]) -> None:
     if len(set(run_dirs)) != len(run_dirs):
         raise ConfigError("run_dir: two seeds share a run folder; run_dir must depend on "
                           "${seed} (train.yaml's does)")
-    if algo.loss in REFUSED_LOSSES:
+    if algo.unstacked is not None:
         raise ConfigError(
-            f"seeds: algo {first['algo']['name']!r} (loss {algo.loss!r}) runs one seed per "
-            f"process: {REFUSED_LOSSES[algo.loss]}; run its seeds separately "
+            f"seeds: algo {algo.name!r} (loss {algo.loss!r}) runs one seed per "
+            f"process: {algo.unstacked}; run its seeds separately "
             "(recipes/train.py -m seed=0,1,2)")
 
 
@@ -125,15 +121,15 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
             run.take_own_rng()
             why = seed_stack_refusal(run.loss)
             if why is not None:
-                raise ConfigError(f"seeds: algo {run.cfg['algo']['name']!r}'s loss cannot be "
+                raise ConfigError(f"seeds: algo {run.algo.name!r}'s loss cannot be "
                                   f"stacked ({why}); run its seeds separately")
-        loggers.update({id(run): make_logger(run.cfg, run.run_dir) for run in runs})
-        cfg = cfgs[0]
-        progress = progress_bar({**cfg, "algo": {**cfg["algo"], "name": f"{cfg['algo']['name']} "
-                                              f"x{len(runs)}"}},
-                                min((run.frames for run in runs), default=0))
+        loggers.update({id(run): make_logger(run.train, run.run_dir) for run in runs})
+        if runs:
+            train = runs[0].train
+            progress = progress_bar(train, min(run.frames for run in runs),
+                                    label=f"{train.algo.name} x{len(runs)}")
         while True:
-            behind = [run for run in runs if run.frames < run.cfg["total_frames"]]
+            behind = [run for run in runs if run.frames < run.train.total_frames]
             if not behind:
                 break
             lowest = min(run.frames for run in behind)
@@ -156,32 +152,32 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
 
 def run_segment(runs: list[Run], loggers: Mapping[int, Any]) -> None:
     """One segment of every run in ``runs`` (all at the same frame count), in lockstep."""
-    cfg = runs[0].cfg
+    train = runs[0].train
     collectors = []
     for run in runs:
         with run.own_rng():
             collectors.append(start_collector(run))
-    stack = SeedStack([run.loss for run in runs], lr=cfg["lr"], tau=cfg["tau"],
-                      sequential=cfg["update_order"] == "sequential")
+    stack = SeedStack([run.loss for run in runs], lr=train.lr, tau=train.tau,
+                      sequential=train.update_order == "sequential")
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
     start = time.perf_counter()
     for run in runs:
         run.segment_start = start
     iterators = [iter(collector) for collector in collectors]
     try:
-        for _ in range(segment_frames(runs[0]) // cfg["frames_per_batch"]):
+        for _ in range(segment_frames(runs[0]) // train.frames_per_batch):
             ready = []
             count = 0
             for run, iterator in zip(runs, iterators, strict=True):
                 with run.own_rng():
                     batch = next(iterator)
                 ready.append(after_batch(run, batch))
-                count = cfg["utd_ratio"] * batch.numel()
+                count = train.utd_ratio * batch.numel()
             metrics: list[dict[str, float]] = [{} for _ in runs]
             if all(ready):
                 metrics = stacked_updates(stack, runs, count)
             elif any(ready):
-                _refuse_split(runs, ready, cfg)
+                _refuse_split(runs, ready)
             for run, run_metrics in zip(runs, metrics, strict=True):
                 with run.own_rng():
                     end_of_batch(run, loggers[id(run)], run_metrics)
@@ -216,7 +212,7 @@ def stacked_updates(stack: SeedStack, runs: list[Run], count: int) -> list[dict[
         columns: list[list[torch.Tensor]] = [[] for _ in keys]
         noises = []
         for k, run in enumerate(runs):
-            batch_size = run.cfg["batch_size"]
+            batch_size = run.train.batch_size
             with run.own_rng():
                 if direct:
                     index = random_indices(run.buffer, batch_size)
@@ -240,12 +236,13 @@ def stacked_updates(stack: SeedStack, runs: list[Run], count: int) -> list[dict[
     return [{name: means[name][k] for name in LOGGED} for k in range(len(runs))]
 
 
-def _refuse_split(runs: list[Run], ready: list[bool], cfg: Mapping) -> None:
+def _refuse_split(runs: list[Run], ready: list[bool]) -> None:
     waiting = [f"seed {run.seed} ({len(run.buffer)} stored)"
                for run, ok in zip(runs, ready, strict=True) if not ok]
     going = [run.seed for run, ok in zip(runs, ready, strict=True) if ok]
     raise ConfigError(
         f"seeds: at {runs[0].frames} frames seeds {going} can start updating but "
-        f"{', '.join(waiting)} hold fewer than batch_size={cfg['batch_size']} transitions; "
+        f"{', '.join(waiting)} hold fewer than batch_size={runs[0].train.batch_size} "
+        "transitions; "
         "stacked seeds update in lockstep. Raise update_after, or run these seeds "
         "separately (their checkpoints resume either way)")

@@ -1,0 +1,156 @@
+"""An agent defined outside the package (examples/td3_bpql): registered from its own file,
+trained, killed and resumed, evaluated and swept by the library's recipes, like ours."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from torchrl_delay.training.config import ConfigError, validate
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "td3_bpql"
+PLUGIN = ["-cd", "examples/td3_bpql/configs", "algo=conservative_td3_bpql"]
+TINY = ["total_frames=600", "frames_per_batch=50", "init_random_frames=50", "update_after=50",
+        "batch_size=16", "hidden=[8]", "eval_every=200", "eval_episodes=1",
+        "checkpoint_every=200", "env.max_episode_steps=40", "delay.low=1", "delay.high=3",
+        "progress=false", "seed=3"]
+
+
+def _recipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "recipes/train.py", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600, check=check)
+
+
+def _cfg(*overrides: str) -> dict:
+    searchpath = f"hydra.searchpath=[file://{EXAMPLE / 'configs'}]"
+    with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=[searchpath, *overrides]),
+                                      resolve=True)
+
+
+def test_adding_the_agent_touches_no_file_of_the_package():
+    package = [p for p in (ROOT / "torchrl_delay").rglob("*.py")
+               if "td3" in p.read_text().lower()]
+    assert package == []
+
+
+def test_the_plugin_trains_resumes_bitwise_and_evaluates_with_the_recipes(tmp_path):
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    _recipe(*PLUGIN, *TINY, f"run_dir={whole}")
+    proc = subprocess.Popen([sys.executable, "recipes/train.py", *PLUGIN, *TINY,
+                             f"run_dir={killed}"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (killed / "checkpoint.pt").exists() and proc.poll() is None \
+            and time.time() < deadline:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    assert not (killed / "summary.json").exists()
+    resumed = _recipe(*PLUGIN, *TINY, f"run_dir={killed}")
+    assert "resumed at" in resumed.stdout
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (whole, killed)]
+    assert summaries[0]["frames"] == summaries[1]["frames"] == 600
+    assert summaries[0]["updates"] == summaries[1]["updates"] > 0
+    assert [e["mean"] for e in summaries[0]["evaluations"]] == [
+        e["mean"] for e in summaries[1]["evaluations"]]
+    states = [torch.load(d / "checkpoint.pt", weights_only=False)["loss"]["loss"]
+              for d in (whole, killed)]
+    assert states[0].keys() == states[1].keys() and "actor_calls" in states[0]
+    for key in states[0]:
+        assert torch.equal(states[0][key], states[1][key]), key
+    config = json.loads((killed / "config.json").read_text())
+    assert config["algo"]["plugin"] == "examples/td3_bpql/td3_bpql.py"
+    assert config["algo"]["policy_delay"] == 2
+    evaluated = subprocess.run([sys.executable, "recipes/evaluate.py", str(killed),
+                                "--episodes", "2"], cwd=ROOT, capture_output=True, text=True,
+                               timeout=300, check=True)
+    assert "mean" in evaluated.stdout
+
+
+def test_the_critic_target_is_td3s_and_the_actor_steps_every_second_update():
+    """The loss against TD3's equations written out on one batch: the target actor's action
+    plus clipped noise, the smaller target twin, and the actor's term on every second call."""
+    from torchrl_delay.training.builders import make_env, make_learner
+
+    train = validate(_cfg(*PLUGIN[2:], *TINY, "algo.policy_noise=0.3", "algo.noise_clip=0.1"))
+    env = make_env(train, 0)
+    learner = make_learner(train, env)
+    loss = learner.loss
+    batch = env.rollout(20, learner.policy, break_when_any_done=False)
+    low, high = loss.low, loss.high
+    scale = float((high - low).max()) / 2
+    torch.manual_seed(0)
+    got = loss.critic_terms(batch)["loss_qvalue"]
+    torch.manual_seed(0)
+    nxt = batch["next"]
+    with loss.target_actor_network_params.to_module(loss.actor_network):
+        mu = loss.actor_network(nxt.select("augmented_state").clone())["action"]
+    noise = (torch.randn_like(mu) * 0.3 * scale).clamp(-0.1 * scale, 0.1 * scale)
+    action = (mu + noise).clamp(low, high)
+    twins = []
+    for params in (loss.target_qvalue_network_params, loss.qvalue_network_params):
+        values = []
+        for i in range(2):
+            state = nxt if params is loss.target_qvalue_network_params else batch
+            a = action if params is loss.target_qvalue_network_params else batch["action"]
+            inputs = state.select("true_observation").clone().set("action", a)
+            with params[i].to_module(loss.qvalue_network):
+                values.append(loss.qvalue_network(inputs)["state_action_value"].squeeze(-1))
+        twins.append(values)
+    done = nxt["terminated"].squeeze(-1).float()
+    target = nxt["reward"].squeeze(-1) + train.gamma * (1 - done) * torch.min(*twins[0])
+    expected = sum(((q - target) ** 2).mean() for q in twins[1])
+    torch.testing.assert_close(got, expected)
+    assert [len(loss.actor_terms(batch).keys()) for _ in range(4)] == [0, 1, 0, 1]
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("algo.plugin=examples/td3_bpql/nosuch.py", "algo.plugin"),
+    ("algo.plugin=nosuch_module", "algo.plugin"),
+    ("algo.loss=nosuch", "algo.loss"),
+    ("algo.policy_delay=0", "algo.policy_delay"),
+    ("algo.critic_key=observation", "algo.critic_key"),
+    ("+algo.kl_every=5", "algo.kl_every"),
+])
+def test_a_bad_plugin_config_is_one_line_naming_the_key(override, key, tmp_path):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.") + ": "):
+        validate(_cfg(*PLUGIN[2:], override))
+    result = _recipe(*PLUGIN, override, f"run_dir={tmp_path / 'run'}", check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]
+    assert result.stderr.startswith(f"error: {key}: ")
+    assert not (tmp_path / "run").exists()
+
+
+def test_its_seeds_are_refused_a_shared_process(tmp_path):
+    tiny = [o for o in TINY if not o.startswith("seed=")]
+    result = _recipe(*PLUGIN, *tiny, "seeds=[0,1]", f"runs_root={tmp_path}", check=False)
+    assert result.returncode == 2 and "runs one seed per process" in result.stderr
+
+
+def test_the_sweep_composes_its_benchmark_cell_from_the_agents_config_folder():
+    sys.path.insert(0, str(ROOT / "benchmarks" / "learning"))
+    try:
+        import suites
+        import sweep
+    finally:
+        sys.path.pop(0)
+    jobs = suites.suite_jobs("plugin_td3_bpql")
+    assert {(j.overrides[1], j.stacks) for j in jobs} == {
+        ("algo=conservative_bpql", True), ("algo=conservative_td3_bpql", False)}
+    assert len(jobs) == 6
+    td3 = [j for j in jobs if not j.stacks]
+    assert sweep.processes(td3, 3) == [[j] for j in td3]

@@ -1,0 +1,76 @@
+"""The agents the train recipe knows, by their ``algo.loss`` name.
+
+:func:`register_learner` adds an :class:`~torchrl_delay.learners.base.AlgoConfig` subclass
+under its ``learner`` name and stores it in Hydra's ``ConfigStore`` as ``algo/<name>_schema``,
+the schema its config files name in their defaults list. An agent written outside the
+library registers itself the same way, in its own file; its config names that file in
+``algo.plugin``, which :func:`learner_schema` imports before looking the name up.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+
+from torchrl_delay.checks import ConfigError, fail
+from torchrl_delay.learners.base import AlgoConfig
+
+__all__ = ["LEARNERS", "import_plugin", "learner_schema", "register_learner"]
+
+#: the registered agents: ``algo.loss`` -> its config class
+LEARNERS: dict[str, type[AlgoConfig]] = {}
+
+
+def register_learner(schema: type[AlgoConfig]) -> type[AlgoConfig]:
+    """Registers ``schema`` under ``schema.learner`` (usable as a class decorator)."""
+    name = schema.learner
+    if not name or not isinstance(name, str):
+        raise TypeError(f"{schema.__name__}.learner: got {name!r}; allowed: the non-empty "
+                        "name its configs give as algo.loss")
+    known = LEARNERS.get(name)
+    if known is not None and known.__qualname__ != schema.__qualname__:
+        raise ValueError(f"{schema.__name__}.learner: {name!r} is registered already, by "
+                         f"{known.__module__}.{known.__qualname__}")
+    LEARNERS[name] = schema
+    ConfigStore.instance().store(group="algo", name=f"{name}_schema", node=schema)
+    return schema
+
+
+def import_plugin(plugin: str) -> None:
+    """Imports the module (``package.module``) or the Python file (a path ending in ``.py``)
+    that registers an agent defined outside the library."""
+    try:
+        if plugin.endswith(".py"):
+            path = Path(plugin).resolve()
+            if not path.is_file():
+                fail("algo.plugin", plugin, "a Python file that exists (a path from the "
+                     f"directory the recipe runs in, {Path.cwd()}) or a module to import")
+            name = f"torchrl_delay_plugin_{path.stem}"
+            if getattr(sys.modules.get(name), "__file__", None) == str(path):
+                return
+            spec = importlib.util.spec_from_file_location(name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            spec.loader.exec_module(module)
+        else:
+            importlib.import_module(plugin)
+    except ImportError as error:
+        raise ConfigError(f"algo.plugin: got {plugin!r}, which cannot be imported ({error}); "
+                          "allowed: a module on sys.path or a .py file") from None
+
+
+def learner_schema(algo: Mapping[str, Any]) -> type[AlgoConfig]:
+    """The config class of an algo config's ``loss`` (after importing its ``plugin``)."""
+    if algo.get("plugin"):
+        import_plugin(str(algo["plugin"]))
+    loss = algo.get("loss")
+    if loss not in LEARNERS:
+        fail("algo.loss", loss, f"{', '.join(sorted(LEARNERS))} (or an agent registered by "
+             "the file that algo.plugin names)")
+    return LEARNERS[loss]
