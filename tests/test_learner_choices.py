@@ -227,3 +227,25 @@ def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_criti
         torch.testing.assert_close(received[0][id(p)], g, rtol=1e-5, atol=1e-7)
     for p, g in zip(actor, on_new_critic, strict=True):
         torch.testing.assert_close(received[1][id(p)], g, rtol=1e-5, atol=1e-7)
+
+
+CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
+
+
+def test_the_learner_choice_files_hold_table4s_and_bpql_codes_choices():
+    """configs/learner: table4 is the paper's Table 4 (TorchRL's conventions), bpql_code the
+    train defaults; an experiment picks one instead of writing the four keys again."""
+    from torchrl_delay.training.config import TrainConfig
+
+    table4 = _cfg("+learner=table4")
+    assert {k: table4[k] for k in CHOICES} == {"init": "default", "alpha_init": 0.2,
+                                                "temperature_loss": "log_alpha",
+                                                "update_order": "joint"}
+    code = _cfg("+learner=bpql_code")
+    assert {k: code[k] for k in CHOICES} == {k: getattr(TrainConfig, k, None) or
+                                             TrainConfig.__dataclass_fields__[k].default
+                                             for k in CHOICES}
+    for path in sorted((ROOT / "configs" / "experiment").glob("*.yaml")):
+        written = {line.split(":")[0] for line in path.read_text().splitlines()
+                   if "${variants." not in line}  # the ablation's variants are its subject
+        assert not written & set(CHOICES), f"{path.name} writes the learner choices out"

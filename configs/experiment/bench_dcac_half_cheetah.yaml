@@ -3,6 +3,7 @@
 # {1..5}, 100k steps, next to the cells of bench_table1_half_cheetah.
 #   python recipes/train.py -m experiment=bench_dcac_half_cheetah hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /algo: dcac
   - override /env: half_cheetah
   - override /delay: uniform
@@ -14,13 +15,8 @@ total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
 
-# The suite's learner choices (Table 4's, as its other cells ran on), and DC/AC's code's
-# temperature: α fixed at 0.2 (its entropy_scale 1 over reward_scale 5).
-init: default
-alpha_init: 0.2
+# DC/AC's code's temperature: α fixed at 0.2 (its entropy_scale 1 over reward_scale 5).
 fixed_alpha: true
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

@@ -6,6 +6,7 @@
 # x_t padded to Δmax plus its age, so that only the usage rule differs.
 #   python recipes/train.py -m experiment=bench_fig3_inverted_pendulum hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: inverted_pendulum
   - override /delay: truncated_poisson
 
@@ -14,13 +15,6 @@ delay:
 total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
-# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

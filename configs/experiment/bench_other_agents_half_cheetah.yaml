@@ -3,6 +3,7 @@
 # steps, the paper's hyperparameters: rows added to Table 1 at CPU scale.
 #   python recipes/train.py -m experiment=bench_other_agents_half_cheetah hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: half_cheetah
   - override /delay: uniform
 
@@ -12,13 +13,6 @@ delay:
 total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
-# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

@@ -5,6 +5,7 @@
 # against the cap at the true maximum (plain conservative-BPQL, Δ = 30).
 #   python recipes/train.py -m experiment=bench_quantile_inverted_pendulum hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: inverted_pendulum
   - override /delay: lognormal
   - override /algo: conservative_bpql_quantile
@@ -12,13 +13,6 @@ defaults:
 total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
-# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

@@ -3,19 +3,13 @@
 # HalfCheetah-v5 (no delay), 100k steps, the paper's hyperparameters.
 #   python recipes/train.py -m experiment=bench_reference_half_cheetah hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: half_cheetah
   - override /delay: none
 
 total_frames: 100000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
-# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

@@ -3,6 +3,7 @@
 # {1..Δmax} with Δmax in {5, 10, 20}, 30k steps, the paper's hyperparameters.
 #   python recipes/train.py -m experiment=bench_table1_inverted_pendulum hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: inverted_pendulum
   - override /delay: uniform
 
@@ -12,13 +13,6 @@ delay:
 total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The cpu_scale suite ran on the paper's Table 4 learner choices (train.yaml's defaults
-# now follow BPQL's code): pinned, so that its remaining jobs match its finished ones.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:

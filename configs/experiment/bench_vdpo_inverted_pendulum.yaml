@@ -4,6 +4,7 @@
 # InvertedPendulum-v5, uniform random delays on {1..Δmax}, Δmax in {5, 10}, 30k steps.
 #   python recipes/train.py -m experiment=bench_vdpo_inverted_pendulum hydra/launcher=local
 defaults:
+  - /learner: table4   # the suite's learner choices (configs/learner/table4.yaml)
   - override /env: inverted_pendulum
   - override /delay: uniform
 
@@ -13,12 +14,6 @@ delay:
 total_frames: 30000
 progress: false
 runs_root: benchmarks/runs/cpu_scale
-
-# The suite's learner choices (Table 4's, as its other cells ran on), for the reference SAC.
-init: default
-alpha_init: 0.2
-temperature_loss: log_alpha
-update_order: joint
 
 hydra:
   sweeper:
