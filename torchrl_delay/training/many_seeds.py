@@ -35,7 +35,7 @@ import torch
 
 from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, storage_leaves
 from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
-from torchrl_delay.training.config import ConfigError, validate
+from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.loop import (
     LOGGED_METRICS,
     Run,
@@ -73,29 +73,29 @@ def train_seeds(cfgs: Sequence[Mapping],
     returns their summaries, in order. Refuses configs that differ beyond the seed, and
     agents whose losses cannot be stacked, before anything is built. ``extra_files``: per
     config, the files :func:`~torchrl_delay.training.loop.open_run` adds to its folder."""
-    _check(cfgs)
+    trains = _check(cfgs)
     with ExitStack() as locks:
-        for cfg in cfgs:
-            locks.enter_context(hold_run_lock(Path(cfg["run_dir"])))
+        for train in trains:
+            locks.enter_context(hold_run_lock(Path(train.run_dir)))
         return _train_holding_locks(cfgs, extra_files or [None] * len(cfgs))
 
 
-def _check(cfgs: Sequence[Mapping]) -> None:
+def _check(cfgs: Sequence[Mapping]) -> list[TrainConfig]:
+    """The configs validated, once they are found to be the seeds of one experiment."""
     if not cfgs:
         raise ConfigError("seeds: at least one seed expected, got none")
-    first = cfgs[0]
-    algo = validate(first).algo
+    trains = [validate(cfg) for cfg in cfgs]
+    first, algo = cfgs[0], trains[0].algo
     for cfg in cfgs[1:]:
-        validate(cfg)
         differing = sorted(key for key in set(first) | set(cfg)
                            if key not in SEED_KEYS and first.get(key) != cfg.get(key))
         if differing:
             raise ConfigError(f"seeds: the configs differ in {differing}; one process trains "
                               "the seeds of one experiment (they may differ in seed only)")
-    seeds = [cfg["seed"] for cfg in cfgs]
+    seeds = [train.seed for train in trains]
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds: got {seeds}; each seed at most once")
-    run_dirs = [str(Path(cfg["run_dir"]).resolve()) for cfg in cfgs]
+    run_dirs = [str(Path(train.run_dir).resolve()) for train in trains]
     if len(set(run_dirs)) != len(run_dirs):
         raise ConfigError("run_dir: two seeds share a run folder; run_dir must depend on "
                           "${seed} (train.yaml's does)")
@@ -104,6 +104,7 @@ def _check(cfgs: Sequence[Mapping]) -> None:
             f"seeds: algo {algo.name!r} (loss {algo.loss!r}) runs one seed per "
             f"process: {algo.unstacked}; run its seeds separately "
             "(recipes/train.py -m seed=0,1,2)")
+    return trains
 
 
 def _train_holding_locks(cfgs: Sequence[Mapping],
