@@ -100,8 +100,8 @@ def _wait_for(go: Path) -> None:
 def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup: int,
                       ready: Path, go: Path, first_seed: int = 0) -> dict:
     from torchrl_delay.objectives.seed_stack import SeedStack
-    from torchrl_delay.training import many_seeds
     from torchrl_delay.training.loop import Run
+    from torchrl_delay.training.segments import run_stacked_segment, stacked_updates
 
     torch.set_num_threads(threads)
     runs = [Run(config(k, hidden, threads, steps, warmup))
@@ -109,21 +109,21 @@ def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup:
     for run in runs:
         run.take_own_rng()
     loggers = {id(run): None for run in runs}
-    many_seeds.run_segment(runs, loggers)  # warm-up: random actions until the buffer fills
+    run_stacked_segment(runs, loggers)  # warm-up: random actions until the buffer fills
     for run in runs:
         run.cfg["checkpoint_every"] = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    many_seeds.run_segment(runs, loggers)
+    run_stacked_segment(runs, loggers)
     end = time.time()
     stack = SeedStack([run.loss for run in runs], lr=runs[0].cfg["lr"], tau=runs[0].cfg["tau"],
                       sequential=True)
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
     updates = max(20, steps // 2)
-    many_seeds.stacked_updates(stack, runs, 3)
+    stacked_updates(stack, runs, 3)
     update_start = time.perf_counter()
-    many_seeds.stacked_updates(stack, runs, updates)
+    stacked_updates(stack, runs, updates)
     update_time = time.perf_counter() - update_start
     return {"start": start, "end": end, "updates_per_s": updates / update_time}
 

@@ -4,22 +4,26 @@ Conservative-BPQL on HalfCheetah-v5 under uniform delays {0..5} (Δmax = 5), 256
 networks, batch 256, one update per collected step. Variants, interleaved repeat by
 repeat so that drift on a noisy machine hits them alike (medians reported):
 
-- ``recipe``: the train recipe's own segment loop (TorchRL Collector, DelayedObservation,
-  CausalWriter into a TensorDictReplayBuffer, BPQLLoss, one Adam, SoftUpdate), timed
-  after a warm-up that fills the buffer; no evaluation or checkpoint inside the timing.
-  Update order pinned to ``joint`` (the order these rows were first measured in).
+- ``recipe``: the train recipe's own segment loop for one seed (TorchRL Collector,
+  DelayedObservation, CausalWriter into a TensorDictReplayBuffer, and the seed stack's
+  update at one seed: :class:`~torchrl_delay.objectives.seed_stack.SeedStack`'s batched
+  forward, backward, fused Adam and soft update), timed after a warm-up that fills the
+  buffer; no evaluation or checkpoint inside the timing. Update order pinned to ``joint``
+  (the order these rows were first measured in).
 - ``recipe_sequential``: the same with ``update_order=sequential`` (critic step first,
   the train default).
-- ``recipe_sacloss``: the same with ``BPQLLoss(fast=False)``, i.e. TorchRL's SACLoss
-  forward, to show what the fast path buys.
+- ``recipe_per_loss``: the same loop updating through the loss module (``BPQLLoss``, i.e.
+  TorchRL's SACLoss forward, one Adam, SoftUpdate): the path of the learners the seed
+  stack does not batch.
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
 - ``plain_fused_adam``: the same with ``Adam(fused=True)``, which the recipe uses: what
   the plain loop would reach with that one change.
-- ``trainer``: the same pieces (collector, CausalWriter, buffer, BPQLLoss, Adam,
+- ``trainer``: the per-loss pieces (collector, CausalWriter, buffer, BPQLLoss, Adam,
   SoftUpdate) driven by ``torchrl.trainers.Trainer`` and its hooks instead of the recipe's
   loop: what choosing the Trainer would cost.
-- ``update_only``: the recipe's update alone (sample, loss, backward, Adam, soft update)
-  on the filled buffer: the floor the recipe's loop can approach.
+- ``update_only``: the recipe's update alone (sample, stacked loss, backward, Adam, soft
+  update) on the filled buffer: the floor the recipe's loop can approach.
+- ``per_loss_update_only``: ``recipe_per_loss``'s update alone.
 - ``plain_update_only``: the plain update alone on a fixed batch.
 
     python benchmarks/train_throughput.py             # 3 repeats of 500 timed steps
@@ -45,10 +49,19 @@ from omegaconf import OmegaConf
 sys.path.insert(0, str(Path(__file__).parent))
 from plain_bpql import plain_update_rate, run_plain
 
+from torchrl_delay.objectives.seed_stack import SeedStack
 from torchrl_delay.training.loop import Run, run_segment
+from torchrl_delay.training.segments import run_stacked_segment, stacked_updates
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
+VARIANTS = ("recipe", "recipe_sequential", "recipe_per_loss", "trainer", "plain",
+            "plain_fused_adam", "update_only", "per_loss_update_only", "plain_update_only")
+#: the ratios reported, where both variants were measured
+RATIOS = (("recipe", "plain"), ("recipe", "update_only"), ("recipe_per_loss", "plain"),
+          ("recipe", "plain_fused_adam"), ("trainer", "recipe_per_loss"),
+          ("recipe_sequential", "recipe"), ("recipe", "recipe_per_loss"),
+          ("update_only", "per_loss_update_only"))
 
 
 def recipe_config(steps: int, warmup: int, threads: int, update_order: str = "joint") -> dict:
@@ -66,22 +79,44 @@ def recipe_config(steps: int, warmup: int, threads: int, update_order: str = "jo
     return cfg
 
 
-def recipe_rate(steps: int, warmup: int, threads: int, fast: bool = True,
-                update_order: str = "joint") -> tuple[float, float]:
-    """(steps/s of the recipe's loop after warm-up, updates/s of its update alone)."""
+def per_loss_rate(steps: int, warmup: int, threads: int, update_order: str = "joint"
+                  ) -> tuple[float, float]:
+    """(steps/s of the loop updating through the loss module after warm-up, updates/s of
+    that update alone)."""
     cfg = recipe_config(steps, warmup, threads, update_order)
     torch.set_num_threads(threads)
     run = Run(cfg)
-    run.loss.fast = fast
-    run_segment(run, cfg, None, None)  # warm-up: random actions, no update
-    cfg["checkpoint_every"] = steps  # the timed segment: exactly `steps` frames
+    run_segment(run, None, None)  # warm-up: random actions, no update
+    run.train.checkpoint_every = steps  # the timed segment: exactly `steps` frames
     start = time.perf_counter()
-    run_segment(run, cfg, None, None)
+    run_segment(run, None, None)
     loop_rate = steps / (time.perf_counter() - start)
     start = time.perf_counter()
     run.update(steps)
     update_rate = steps / (time.perf_counter() - start)
     return loop_rate, update_rate
+
+
+def recipe_rate(steps: int, warmup: int, threads: int, update_order: str = "joint"
+                ) -> tuple[float, float]:
+    """(steps/s of the recipe's loop after warm-up, updates/s of its update alone): the
+    seed stack's update at one seed, as ``train`` runs a SAC-family agent."""
+    cfg = recipe_config(steps, warmup, threads, update_order)
+    torch.set_num_threads(threads)
+    run = Run(cfg)
+    run.take_own_rng()
+    run_stacked_segment([run], {id(run): None})  # warm-up
+    run.train.checkpoint_every = steps
+    start = time.perf_counter()
+    run_stacked_segment([run], {id(run): None})
+    loop_rate = steps / (time.perf_counter() - start)
+    stack = SeedStack([run.loss], lr=run.train.lr, tau=run.train.tau,
+                      sequential=update_order == "sequential")
+    stack.load([run.loss], [run.optimizer])
+    start = time.perf_counter()
+    with run.own_rng():
+        stacked_updates(stack, [run], steps)
+    return loop_rate, steps / (time.perf_counter() - start)
 
 
 def trainer_rate(steps: int, warmup: int, threads: int) -> float:
@@ -94,7 +129,7 @@ def trainer_rate(steps: int, warmup: int, threads: int) -> float:
     cfg = recipe_config(steps, warmup, threads)
     torch.set_num_threads(threads)
     run = Run(cfg)
-    run_segment(run, cfg, None, None)  # the same warm-up as the recipe's
+    run_segment(run, None, None)  # the same warm-up as the recipe's
     collector = Collector(
         run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=steps,
         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,
@@ -129,27 +164,32 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--name", default="train_throughput")
+    parser.add_argument("--only", nargs="+", choices=VARIANTS, default=list(VARIANTS),
+                        help="measure these variants alone (the ratios need their pairs)")
     args = parser.parse_args()
     if args.quick:
         args.steps, args.warmup, args.repeats = 100, 300, 1
-    rates: dict[str, list[float]] = {k: [] for k in (
-        "recipe", "recipe_sequential", "recipe_sacloss", "trainer", "plain", "plain_fused_adam",
-        "update_only", "plain_update_only")}
+    steps, warmup, threads = args.steps, args.warmup, args.threads
+    measure = {
+        ("recipe", "update_only"): lambda: recipe_rate(steps, warmup, threads),
+        ("recipe_sequential",): lambda: recipe_rate(steps, warmup, threads,
+                                                     update_order="sequential")[:1],
+        ("recipe_per_loss", "per_loss_update_only"): lambda: per_loss_rate(steps, warmup,
+                                                                           threads),
+        ("trainer",): lambda: (trainer_rate(steps, warmup, threads),),
+        ("plain",): lambda: (run_plain("HalfCheetah-v5", 5, steps, warmup, threads=threads),),
+        ("plain_fused_adam",): lambda: (run_plain("HalfCheetah-v5", 5, steps, warmup,
+                                                  threads=threads, fused_adam=True),),
+        ("plain_update_only",): lambda: (plain_update_rate(17 + 5 * 6, 17, 6, steps,
+                                                           threads=threads),),
+    }
+    rates: dict[str, list[float]] = {k: [] for k in VARIANTS if k in args.only}
     for repeat in range(args.repeats):
-        loop, update = recipe_rate(args.steps, args.warmup, args.threads, fast=True)
-        rates["recipe"].append(loop)
-        rates["update_only"].append(update)
-        rates["recipe_sequential"].append(recipe_rate(
-            args.steps, args.warmup, args.threads, update_order="sequential")[0])
-        loop_slow, _ = recipe_rate(args.steps, args.warmup, args.threads, fast=False)
-        rates["recipe_sacloss"].append(loop_slow)
-        rates["trainer"].append(trainer_rate(args.steps, args.warmup, args.threads))
-        rates["plain"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
-                                        threads=args.threads))
-        rates["plain_fused_adam"].append(run_plain("HalfCheetah-v5", 5, args.steps, args.warmup,
-                                                   threads=args.threads, fused_adam=True))
-        rates["plain_update_only"].append(
-            plain_update_rate(17 + 5 * 6, 17, 6, args.steps, threads=args.threads))
+        for names, run_variant in measure.items():
+            if any(name in rates for name in names):
+                for name, value in zip(names, run_variant(), strict=True):
+                    if name in rates:
+                        rates[name].append(value)
         print(f"repeat {repeat}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
               flush=True)
     rows = [{"variant": k, "steps_per_s": statistics.median(v),
@@ -161,14 +201,7 @@ def main() -> None:
         "threads": args.threads, "steps": args.steps, "warmup": args.warmup,
         "repeats": args.repeats, "torch": torch.__version__, "machine": platform.processor()
         or platform.machine(), "device": "cpu", "rows": rows,
-        "ratios": {
-            "recipe / plain": by["recipe"] / by["plain"],
-            "recipe / update_only": by["recipe"] / by["update_only"],
-            "recipe_sacloss / plain": by["recipe_sacloss"] / by["plain"],
-            "recipe / plain_fused_adam": by["recipe"] / by["plain_fused_adam"],
-            "trainer / recipe": by["trainer"] / by["recipe"],
-            "recipe_sequential / recipe": by["recipe_sequential"] / by["recipe"],
-        },
+        "ratios": {f"{a} / {b}": by[a] / by[b] for a, b in RATIOS if a in by and b in by},
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(result, indent=2) + "\n")

@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from torch.distributions.utils import _standard_normal
 from torch.nn import functional as F
 from torchrl.data import Bounded
-from torchrl.objectives import SoftUpdate, ValueEstimators
+from torchrl.objectives import SoftUpdate
 
 from torchrl_delay.models import make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss
@@ -101,10 +101,8 @@ def _reference(loss: BPQLLoss, td: TensorDict, seed: int) -> dict[str, torch.Ten
             "entropy": -logp.mean(), "alpha": alpha}
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_loss_values_match_the_hand_computed_reference(fast):
-    loss, td = _loss(fast=fast), _batch()
-    assert loss.uses_fast_path == fast
+def test_loss_values_match_the_hand_computed_reference():
+    loss, td = _loss(), _batch()
     torch.manual_seed(7)
     out = loss(td.clone())
     expected = _reference(loss, td, seed=7)
@@ -217,41 +215,6 @@ def test_value_network_is_refused():
             make_qvalue(["true_observation"], S + A, (8,)),
             value_network=torch.nn.Linear(1, 1),
         )
-
-
-@pytest.mark.parametrize("bounds", [(-1.0, 1.0), (-2.0, 3.0)])
-def test_fast_path_equals_sacloss_generic_path_values_and_gradients(bounds):
-    def build(fast):
-        torch.manual_seed(0)
-        spec = Bounded(torch.full((A,), bounds[0]), torch.full((A,), bounds[1]), shape=(A,))
-        loss = BPQLLoss(make_actor("augmented_state", X, spec, (16, 16)),
-                        make_qvalue(["true_observation"], S + A, (16, 16)), fast=fast)
-        loss.make_value_estimator(gamma=0.9)
-        return loss
-
-    fast, slow = build(True), build(False)
-    assert fast.uses_fast_path and not slow.uses_fast_path
-    td = _batch()
-    td["action"] = bounds[0] + (bounds[1] - bounds[0]) * torch.rand(B, A)
-    outs = {}
-    for name, loss in (("fast", fast), ("slow", slow)):
-        torch.manual_seed(11)
-        out = loss(td.clone())
-        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-        grads = [p.grad.clone() for p in loss.parameters() if p.grad is not None]
-        outs[name] = (out, grads)
-    for key in ("loss_actor", "loss_qvalue", "loss_alpha", "entropy", "alpha"):
-        torch.testing.assert_close(outs["fast"][0][key], outs["slow"][0][key], msg=key)
-    assert len(outs["fast"][1]) == len(outs["slow"][1]) > 0
-    for g_fast, g_slow in zip(outs["fast"][1], outs["slow"][1], strict=True):
-        torch.testing.assert_close(g_fast, g_slow, rtol=1e-4, atol=1e-6)
-
-
-def test_fast_path_falls_back_for_other_value_estimators():
-    loss = _loss()
-    assert loss.uses_fast_path
-    loss.make_value_estimator(ValueEstimators.TDLambda, gamma=0.9, lmbda=0.9)
-    assert not loss.uses_fast_path
 
 
 @pytest.mark.parametrize("mode", ["random", "deterministic"])

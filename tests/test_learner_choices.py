@@ -124,8 +124,7 @@ def _temperature_losses(form: str, alpha: float):
     torch.manual_seed(0)
     bpql = [BPQLLoss(make_actor("augmented_state", 7, spec, hidden=(8,)),
                      make_qvalue(["true_observation"], 5, hidden=(8,)),
-                     alpha_init=alpha, temperature_loss=form, fast=fast, action_spec=spec)
-            for fast in (True, False)]
+                     alpha_init=alpha, temperature_loss=form, action_spec=spec)]
     sac = SACFamilyLoss(make_actor("observation", 3, spec, hidden=(8,)),
                              make_qvalue(["observation"], 5, hidden=(8,)),
                              alpha_init=alpha, temperature_loss=form, loss_function="l2",

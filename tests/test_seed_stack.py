@@ -84,10 +84,13 @@ def _flat_grads(loss) -> list[torch.Tensor]:
 
 @pytest.mark.parametrize("kind", ["bpql", "sac"])
 @pytest.mark.parametrize("temperature_loss", ["log_alpha", "alpha"])
-def test_stacked_terms_and_gradients_equal_k_separate_losses(kind, temperature_loss):
-    losses = [_loss(kind, seed, temperature_loss) for seed in range(K)]
+@pytest.mark.parametrize("seeds", [1, K], ids=["one_seed", "k_seeds"])
+def test_stacked_terms_and_gradients_equal_k_separate_losses(kind, temperature_loss, seeds):
+    """The train loop's update, for one seed or K, against TorchRL's SACLoss (BPQLLoss is
+    SACLoss's own forward with BPQL's keys) on the same batch and noise."""
+    losses = [_loss(kind, seed, temperature_loss) for seed in range(seeds)]
     stack = SeedStack(losses, lr=1e-3, tau=0.01, sequential=False)
-    batches, noises = [_batch(k) for k in range(K)], [_noise(k) for k in range(K)]
+    batches, noises = [_batch(k) for k in range(seeds)], [_noise(k) for k in range(seeds)]
     batch = _stacked_batch(stack, batches)
     noise = torch.stack(noises, 1)
     critic = stack.critic_terms(batch, noise[0])
@@ -104,23 +107,24 @@ def test_stacked_terms_and_gradients_equal_k_separate_losses(kind, temperature_l
         for mine, theirs in zip(stacked_grads, _flat_grads(loss), strict=True):
             assert theirs is not None and mine[k].shape == theirs.shape
             torch.testing.assert_close(mine[k], theirs, atol=TOLERANCE, rtol=1e-5)
-    # the check can fail: another seed's gradients are not this seed's
-    assert not torch.allclose(stacked_grads[0][1], _flat_grads(losses[0])[0], atol=1e-4)
+    if seeds > 1:  # the check can fail: another seed's gradients are not this seed's
+        assert not torch.allclose(stacked_grads[0][1], _flat_grads(losses[0])[0], atol=1e-4)
 
 
 @pytest.mark.parametrize("sequential", [False, True])
-def test_stacked_updates_train_like_k_separate_optimisers(sequential):
+@pytest.mark.parametrize("seeds", [1, K], ids=["one_seed", "k_seeds"])
+def test_stacked_updates_train_like_k_separate_optimisers(sequential, seeds):
     """Three updates, Adam and the soft update included, against per-seed Adams."""
-    losses = [_loss("bpql", seed) for seed in range(K)]
-    copies = [_loss("bpql", seed) for seed in range(K)]
+    losses = [_loss("bpql", seed) for seed in range(seeds)]
+    copies = [_loss("bpql", seed) for seed in range(seeds)]
     optimizers = [torch.optim.Adam([
         {"params": list(c.actor_network_params.values(True, True))},
         {"params": list(c.qvalue_network_params.values(True, True))},
         {"params": [c.log_alpha]}], lr=1e-2) for c in copies]
     stack = SeedStack(losses, lr=1e-2, tau=0.1, sequential=sequential)
     for step in range(3):
-        batches = [_batch(10 * step + k) for k in range(K)]
-        noises = [_noise(10 * step + k) for k in range(K)]
+        batches = [_batch(10 * step + k) for k in range(seeds)]
+        noises = [_noise(10 * step + k) for k in range(seeds)]
         stack.update(_stacked_batch(stack, batches), torch.stack(noises, 1))
         for copy, optimizer, batch, noise in zip(copies, optimizers, batches, noises,
                                                  strict=True):
@@ -136,7 +140,7 @@ def test_stacked_updates_train_like_k_separate_optimisers(sequential):
                                           copy.qvalue_network_params.values(True, True),
                                           strict=True):
                     target.lerp_(source, 1 - (1 - 0.1))
-    fresh = [_loss("bpql", 50 + seed) for seed in range(K)]
+    fresh = [_loss("bpql", 50 + seed) for seed in range(seeds)]
     fresh_optimizers = [torch.optim.Adam([
         {"params": list(c.actor_network_params.values(True, True))},
         {"params": list(c.qvalue_network_params.values(True, True))},

@@ -438,7 +438,7 @@ def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_p
     real_close = Run.close
     monkeypatch.setattr(Run, "close", lambda run: (closed.append(run.seed), real_close(run))[1])
     if fail:  # an error after the first segment, with the logger's files open
-        segment = many_seeds.run_segment if seeds else loop.run_segment
+        segment = (many_seeds if seeds else loop).run_stacked_segment
         calls = []
 
         def failing(*args, **kwargs):
@@ -447,7 +447,7 @@ def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_p
                 raise RuntimeError("boom")
             return segment(*args, **kwargs)
 
-        monkeypatch.setattr(many_seeds if seeds else loop, "run_segment", failing)
+        monkeypatch.setattr(many_seeds if seeds else loop, "run_stacked_segment", failing)
     overrides = ["algo=sac", f"run_dir={tmp_path}/seed${{seed}}", *TINY]
     if seeds:
         cfgs = [_cfg(*overrides, f"seed={s}") for s in seeds]

@@ -42,6 +42,6 @@ hydra:
   sweeper:
     params:
       seed: 0,1,2
-      # BPQL's code's full recipe first; today's defaults last (the committed Table 1 runs
-      # already hold them, at 100k steps, from earlier code versions)
+      # BPQL's code's full recipe first; Table 4's choices (the variant named `today`) last:
+      # the committed Table 1 runs hold them already, at 100k steps
       variant: authors,orthogonal_temperature,temperature,orthogonal,today

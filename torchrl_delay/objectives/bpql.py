@@ -33,21 +33,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-from tensordict import TensorDictBase
-from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import SACLoss
-from torchrl.objectives.utils import distance_loss
-from torchrl.objectives.value import TD0Estimator
 
-from torchrl_delay._torchrl import (
-    detached_critic_params,
-    priority_weights,
-    reduce_loss,
-    sac_temperature,
-)
-from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
 from torchrl_delay.objectives.sac_family import SACFamilyMixin, check_temperature_loss
 
 __all__ = ["BPQLLoss"]
@@ -74,10 +63,6 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         temperature_loss: ``"log_alpha"`` (TorchRL's -log α (log π + H̄), the default) or
             ``"alpha"`` (BPQL's code's -α (log π + H̄));
             see :mod:`torchrl_delay.objectives.sac_family`.
-        fast: run the batched update path when the modules allow it (the actor and
-            critic that :mod:`torchrl_delay.models` builds, TD(0), a mean or sum
-            reduction); it gives SACLoss's values at a fraction of its overhead. Otherwise,
-            or with ``fast=False``, SACLoss's own forward runs.
         augmented_state_key, state_key: the two views' keys, when they are not the
             defaults (the same as calling :meth:`set_keys` right after construction, which
             would be too late for the check of the modules' keys).
@@ -91,7 +76,9 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
 
     Returns, from ``forward``, a TensorDict with ``loss_actor``, ``loss_qvalue``,
     ``loss_alpha``, ``alpha`` and ``entropy``; sum the three losses and step one optimiser
-    per parameter group (or one for all).
+    per parameter group (or one for all). Its forward is SACLoss's own: the reference the
+    seed stack (:class:`~torchrl_delay.objectives.seed_stack.SeedStack`, the train loop's
+    update, for one seed or several) is held equal to.
     """
 
     @dataclass
@@ -121,7 +108,6 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         target_entropy: str | float = "auto",
         augmented_state_key: NestedKey | None = None,
         state_key: NestedKey | None = None,
-        fast: bool = True,
         temperature_loss: str = "log_alpha",
         **kwargs,
     ) -> None:
@@ -142,69 +128,6 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         )
         self._views_checked = True
         self.set_keys(augmented_state=augmented_state_key, state=state_key)
-        self.fast = fast
-        self.__dict__["_critics"] = StackedMLP.from_module(qvalue_network)
-        self.__dict__["_policy"] = TanhGaussian.from_actor(
-            actor_network, self.tensor_keys.augmented_state
-        )
-
-    @property
-    def uses_fast_path(self) -> bool:
-        """Whether :meth:`forward` runs the batched path (else SACLoss's generic one)."""
-        return (
-            self.fast and self._critics is not None and self._policy is not None
-            and isinstance(self.value_estimator, TD0Estimator)
-            and self.reduction in ("mean", "sum")
-            and len(self.qvalue_network.in_keys) == 2
-            and self.qvalue_network.in_keys[1] == self.tensor_keys.action
-        )
-
-    @dispatch
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """The BPQL terms (see the module docstring); same values as SACLoss's forward."""
-        if not self.uses_fast_path:
-            return super().forward(tensordict)
-        # the critic's term, then the actor's and α's: SACLoss's draw order (a', then ã)
-        return self.critic_terms(tensordict).update(self.actor_terms(tensordict))
-
-    def qvalue_v2_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        """L_Q (reduced) and the per-sample TD error, on the fast path when it applies."""
-        if not self.uses_fast_path:
-            return super().qvalue_v2_loss(tensordict)
-        keys = self.tensor_keys
-        state_key = self.qvalue_network.in_keys[0]
-        alpha = sac_temperature(self)
-        next_td = tensordict.get("next")
-        with self.actor_network_params.to_module(self.actor_network), torch.no_grad():
-            next_action, next_log_prob = self._policy.sample(next_td.get(keys.augmented_state))
-            next_q = self._critics(
-                self.target_qvalue_network_params, next_td.get(state_key), next_action
-            )
-            next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).min(0).values
-            not_terminated = (~next_td.get(keys.terminated)).to(next_value.dtype)
-            gamma = self.value_estimator.gamma
-            target = next_td.get(keys.reward) + gamma * not_terminated * next_value
-        q = self._critics(self.qvalue_network_params, tensordict.get(state_key),
-                          tensordict.get(keys.action))
-        loss_qvalue = distance_loss(q, target.expand_as(q), loss_function=self.loss_function)
-        loss_qvalue = loss_qvalue.squeeze(-1).sum(0)
-        weights = priority_weights(self, tensordict)
-        td_error = (q - target).abs().max(0).values.squeeze(-1).detach()
-        return reduce_loss(self, loss_qvalue, tensordict, weights), {"td_error": td_error}
-
-    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        """L_π (reduced) and log π of the sampled actions, on the fast path when it applies."""
-        if not self.uses_fast_path:
-            return super().actor_loss(tensordict)
-        keys = self.tensor_keys
-        with self.actor_network_params.to_module(self.actor_network):
-            action, log_prob = self._policy.sample(tensordict.get(keys.augmented_state))
-        new_q = self._critics(detached_critic_params(self),
-                              tensordict.get(self.qvalue_network.in_keys[0]), action)
-        loss_actor = sac_temperature(self) * log_prob - new_q.min(0).values.squeeze(-1)
-        weights = priority_weights(self, tensordict)
-        return reduce_loss(self, loss_actor, tensordict, weights), {
-            "log_prob": log_prob.detach()}
 
     def set_keys(self, **kwargs) -> None:
         """As :meth:`LossModule.set_keys`; a re-mapping the modules do not fit is undone."""

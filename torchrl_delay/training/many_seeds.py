@@ -25,39 +25,29 @@ then equal the uninterrupted run to floating-point rounding, not bitwise.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, storage_leaves
-from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
+from torchrl_delay.objectives.seed_stack import seed_stack_refusal
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.loop import (
-    LOGGED_METRICS,
     Run,
-    after_batch,
     close_logger,
-    end_of_batch,
     finish_run,
     make_logger,
     open_run,
     progress_bar,
     save_checkpoint,
-    segment_frames,
-    start_collector,
 )
 from torchrl_delay.training.run_lock import hold_run_lock
+from torchrl_delay.training.segments import run_stacked_segment
 
-__all__ = ["SEED_KEYS", "configs_for_seeds", "run_segment", "stacked_updates", "train_seeds"]
+__all__ = ["SEED_KEYS", "configs_for_seeds", "train_seeds"]
 
 #: the keys in which the configs of one K-seed run may differ
 SEED_KEYS = ("seed", "run_dir")
-#: the update's metrics each seed logs (what a single-seed run logs)
-LOGGED = tuple(name for name in LOGGED_METRICS if name in METRICS)
 
 
 def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[dict]:
@@ -135,7 +125,7 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
                 break
             lowest = min(run.frames for run in behind)
             group = [run for run in behind if run.frames == lowest]
-            run_segment(group, loggers)
+            run_stacked_segment(group, loggers)
             for run in group:
                 save_checkpoint(run)
             if progress is not None:
@@ -149,101 +139,3 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
         for run in runs:
             close_logger(loggers.get(id(run)))
             run.close()
-
-
-def run_segment(runs: list[Run], loggers: Mapping[int, Any]) -> None:
-    """One segment of every run in ``runs`` (all at the same frame count), in lockstep."""
-    train = runs[0].train
-    collectors = []
-    for run in runs:
-        with run.own_rng():
-            collectors.append(start_collector(run))
-    stack = SeedStack([run.loss for run in runs], lr=train.lr, tau=train.tau,
-                      sequential=train.update_order == "sequential")
-    stack.load([run.loss for run in runs], [run.optimizer for run in runs])
-    start = time.perf_counter()
-    for run in runs:
-        run.segment_start = start
-    iterators = [iter(collector) for collector in collectors]
-    try:
-        for _ in range(segment_frames(runs[0]) // train.frames_per_batch):
-            ready = []
-            count = 0
-            for run, iterator in zip(runs, iterators, strict=True):
-                with run.own_rng():
-                    batch = next(iterator)
-                ready.append(after_batch(run, batch))
-                count = train.utd_ratio * batch.numel()
-            metrics: list[dict[str, float]] = [{} for _ in runs]
-            if all(ready):
-                metrics = stacked_updates(stack, runs, count)
-            elif any(ready):
-                _refuse_split(runs, ready)
-            for run, run_metrics in zip(runs, metrics, strict=True):
-                with run.own_rng():
-                    end_of_batch(run, loggers[id(run)], run_metrics)
-    finally:
-        stack.store([run.loss for run in runs], [run.optimizer for run in runs])
-        elapsed = time.perf_counter() - start
-        for run, collector in zip(runs, collectors, strict=True):
-            collector.shutdown(close_env=False)
-            run.wall_clock += elapsed
-    for run in runs:
-        run.writer.flush()
-
-
-def stacked_updates(stack: SeedStack, runs: list[Run], count: int) -> list[dict[str, float]]:
-    """``count`` stacked updates; each seed samples its batch and draws its noise from its
-    own stream, in its single-seed order (indices, then a', then ã).
-
-    The indices are ``buffer.sample()``'s own draw (:func:`~torchrl_delay._torchrl.
-    random_indices`), and the batch is gathered from the storage's tensors key by key:
-    0.08 ms a seed against 0.25 ms for ``sample()`` at 256 transitions (measured here), the
-    difference being TorchRL's per-call wrappers."""
-    device = runs[0].device
-    action_size = runs[0].env.full_action_spec[runs[0].env.action_key].shape[-1]
-    keys = list(dict.fromkeys([
-        stack.actor.in_key, stack.critic_key, stack.action_key,
-        ("next", stack.actor.in_key), ("next", stack.critic_key),
-        ("next", stack.reward_key), ("next", stack.terminated_key)]))
-    direct = all(draws_like_random_sampler(run.buffer) for run in runs)
-    leaves = [storage_leaves(run.buffer, keys) for run in runs] if direct else None
-    totals = {name: torch.zeros(len(runs), device=device) for name in METRICS}
-    for _ in range(count):
-        columns: list[list[torch.Tensor]] = [[] for _ in keys]
-        noises = []
-        for k, run in enumerate(runs):
-            batch_size = run.train.batch_size
-            with run.own_rng():
-                if direct:
-                    index = random_indices(run.buffer, batch_size)
-                else:
-                    sample = run.buffer.sample()
-                shape = (batch_size, action_size)
-                noises.append(torch.stack([torch.empty(shape, device=device).normal_(),
-                                           torch.empty(shape, device=device).normal_()]))
-            rows = ([leaf[index] for leaf in leaves[k]] if direct
-                    else [sample.get(key) for key in keys])
-            for column, row in zip(columns, rows, strict=True):
-                column.append(row)
-        batch = {key: torch.stack(column) for key, column in zip(keys, columns, strict=True)}
-        terms = stack.update(batch, torch.stack(noises, 1))
-        for name in METRICS:
-            totals[name] += terms[name]
-    stack.sync_actors([run.loss for run in runs])
-    for run in runs:
-        run.updates += count
-    means = {name: (totals[name] / count).tolist() for name in LOGGED}
-    return [{name: means[name][k] for name in LOGGED} for k in range(len(runs))]
-
-
-def _refuse_split(runs: list[Run], ready: list[bool]) -> None:
-    waiting = [f"seed {run.seed} ({len(run.buffer)} stored)"
-               for run, ok in zip(runs, ready, strict=True) if not ok]
-    going = [run.seed for run, ok in zip(runs, ready, strict=True) if ok]
-    raise ConfigError(
-        f"seeds: at {runs[0].frames} frames seeds {going} can start updating but "
-        f"{', '.join(waiting)} hold fewer than batch_size={runs[0].train.batch_size} "
-        "transitions; "
-        "stacked seeds update in lockstep. Raise update_after, or run these seeds "
-        "separately (their checkpoints resume either way)")

@@ -1,0 +1,221 @@
+"""One training run's objects and counters (:class:`Run`), and what derives its seeds.
+
+A :class:`Run` holds the envs, the learner, its optimiser, the causal replay and the
+counters of one seed of one experiment; :meth:`Run.state_dict` is its checkpoint. The
+segments that advance it are :mod:`~torchrl_delay.training.segments`'s; the loop that
+opens, checkpoints and finishes it is :mod:`~torchrl_delay.training.loop`'s.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs.utils import RandomPolicy
+
+from torchrl_delay.objectives.optim import fused_adam
+from torchrl_delay.replay import CausalWriter
+from torchrl_delay.training.builders import (
+    make_env,
+    make_learner,
+    make_replay_buffer,
+    seed_env,
+    transforms_of,
+)
+from torchrl_delay.training.checkpoint import buffer_state, restore_buffer
+from torchrl_delay.training.config import resolve_device, validate
+from torchrl_delay.transforms import SeededTransform
+
+__all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate"]
+
+
+def derived_seed(seed: int, *tags: Any) -> int:
+    """A seed that depends only on (seed, tags): the same after a resume."""
+    text = "/".join(str(t) for t in (seed, *tags))
+    return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16)
+
+
+def evaluate(
+    env: EnvBase, policy, episodes: int, seed: int, max_steps: int,
+    on_step: Callable[[int, EnvBase], None] | None = None,
+) -> list[float]:
+    """Undiscounted returns of ``episodes`` deterministic episodes under the env's delays.
+
+    ``on_step(episode, env)`` runs after every step (e.g. to render a frame).
+    """
+    returns = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for episode in range(episodes):
+            seed_env(env, derived_seed(seed, "episode", episode))
+            callback = None if on_step is None else (lambda e, _td, k=episode: on_step(k, e))
+            rollout = env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
+            returns.append(float(rollout["next", "reward"].sum()))
+    return returns
+
+
+#: the update's metrics a run logs, where its learner reports them
+LOGGED_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy", "loss_model",
+                  "model_error", "steps_used", "first_step_off_policy", "loss_reconstruction",
+                  "loss_kl", "reconstruction_error")
+
+
+class Run:
+    """One training run's objects and counters; :meth:`state_dict` is its checkpoint.
+
+    ``cfg`` is the run's record (the plain config it saves); ``train``, its validated
+    :class:`~torchrl_delay.training.config.TrainConfig`, is what everything reads.
+    """
+
+    def __init__(self, cfg: Mapping) -> None:
+        self.cfg = cfg
+        self.train = train = validate(cfg)
+        self.algo = train.algo
+        self.run_dir = Path(train.run_dir)
+        self.seed = train.seed
+        self.device = resolve_device(train.device)
+        torch.manual_seed(derived_seed(self.seed, "init"))  # network initialisation
+        self.env = make_env(train, self.seed, device=self.device)
+        self.eval_env = make_env(train, self.seed + 1, device=self.device)
+        self.learner = make_learner(train, self.env)
+        if self.learner is None:  # no learner: uniform random actions
+            self.policy: TensorDictModuleBase = RandomPolicy(self.env.full_action_spec)
+            self.loss = self.optimizer = self.updater = None
+            keys = None
+        else:
+            self.loss = self.learner.loss
+            self.policy = self.learner.policy  # shares the actor's parameters
+            self.optimizer = fused_adam(self.learner.parameter_groups(), lr=train.lr)
+            self.updater = self.learner.updater
+            keys = self.learner.in_keys
+        self.buffer = make_replay_buffer(train, self.device)
+        replay_delay = 0 if self.algo.view == "none" else train.delay.max_delay
+        self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
+        self.frames = self.updates = self.episodes = 0
+        self.evaluations: list[dict[str, Any]] = []
+        self.wall_clock = 0.0  # seconds spent in finished segments (collect + learn + eval)
+        self.segment_start = time.perf_counter()
+        self.segment_end = 0  # the frame count at which the running segment cuts its episodes
+        #: this run's torch RNG state while other runs of the process use the global one
+        #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
+        self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
+
+    def close(self) -> None:
+        """Closes the run's environments (its training and its evaluation env)."""
+        for env in (self.env, self.eval_env):
+            if not env.is_closed:
+                env.close()
+
+    def take_own_rng(self) -> None:
+        """From now on the run keeps its own RNG stream (see :meth:`own_rng`)."""
+        self.rng_state = (torch.get_rng_state(), torch.cuda.get_rng_state(self.device)
+                          if self.device.type == "cuda" else None)
+
+    @contextmanager
+    def own_rng(self) -> Iterator[None]:
+        """Draws inside use this run's RNG stream, as if the run had the process alone."""
+        cuda = self.device.type == "cuda"
+        if self.rng_state is not None:
+            torch.set_rng_state(self.rng_state[0])
+            if cuda:
+                torch.cuda.set_rng_state(self.rng_state[1], self.device)
+        try:
+            yield
+        finally:
+            self.rng_state = (torch.get_rng_state(),
+                              torch.cuda.get_rng_state(self.device) if cuda else None)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames, "updates": self.updates, "episodes": self.episodes,
+            "evaluations": self.evaluations, "wall_clock": self.wall_clock,
+            "config": dict(self.cfg),  # what this checkpoint trains (a resume compares to it)
+            "loss": None if self.learner is None else self.learner.state_dict(),
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
+            **self._rng_entries(),
+            # the delay transforms' queues and counters (late, skipped, frozen, ...)
+            "delay_transforms": [t.state_dict() for t in self._delay_transforms()],
+        }
+
+    def _rng_entries(self) -> dict[str, torch.Tensor | None]:
+        if self.rng_state is not None:
+            return {"torch_rng": self.rng_state[0], "cuda_rng": self.rng_state[1]}
+        return {"torch_rng": torch.get_rng_state(),
+                "cuda_rng": torch.cuda.get_rng_state(self.device)
+                if self.device.type == "cuda" else None}
+
+    def _delay_transforms(self) -> list[SeededTransform]:
+        return [t for t in transforms_of(self.env) if isinstance(t, SeededTransform)]
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.frames, self.updates = state["frames"], state["updates"]
+        self.episodes, self.evaluations = state["episodes"], list(state["evaluations"])
+        self.wall_clock = state["wall_clock"]
+        if self.learner is not None:
+            self.learner.load_state_dict(state["loss"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        restore_buffer(self.buffer, state["buffer"])
+        self.writer.load_state_dict(state["writer"])
+        torch.set_rng_state(state["torch_rng"])
+        if state.get("cuda_rng") is not None and self.device.type == "cuda":
+            torch.cuda.set_rng_state(state["cuda_rng"], self.device)
+        if self.rng_state is not None:
+            self.rng_state = (state["torch_rng"], state.get("cuda_rng"))
+        # a checkpoint from before the transforms' state was kept restarts their counters
+        for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
+                                    strict=False):
+            transform.load_state_dict(saved)
+
+    def update(self, count: int) -> dict[str, float]:
+        totals: dict[str, torch.Tensor] = {}
+        sequential = self.train.update_order == "sequential"
+        every = self.learner.periodic_every
+        for done in range(1, count + 1):
+            batch = self.buffer.sample()
+            if sequential:
+                losses = self._sequential_step(batch)
+            else:
+                losses = self.learner.losses(batch)
+                self._step(losses)
+            self.updater.step()
+            if every and (self.updates + done) % every == 0:  # VDPO's KL burst
+                for _ in range(every):
+                    burst = self.learner.periodic_losses(self.buffer.sample())
+                    self._step(burst)
+                losses = {**losses, **burst}
+            for key in LOGGED_METRICS:
+                if key in losses:
+                    totals[key] = totals.get(key, 0.0) + losses[key].detach()
+        self.updates += count
+        return {key: float(value) / count for key, value in totals.items()}
+
+    def _step(self, losses: Mapping[str, torch.Tensor]) -> None:
+        """One optimiser step on the sum of the ``loss_*`` terms.
+
+        Adam skips the parameters the terms do not reach (their gradients stay None), so a
+        step on some terms moves only the parameters they depend on.
+        """
+        terms = [value for key, value in losses.items() if key.startswith("loss_")]
+        if not terms:  # nothing to step this update (e.g. a delayed actor's off turn)
+            return
+        total = sum(terms)
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.optimizer.step()
+
+    def _sequential_step(self, batch) -> dict[str, torch.Tensor]:
+        """BPQL's code's order (``update_order: sequential``): the critic (and the model)
+        take their step first; then the actor and temperature terms, computed on the critic
+        just updated, take theirs. The same terms and noise draws as one joint step."""
+        critic = self.learner.critic_losses(batch)
+        self._step(critic)
+        actor = self.learner.actor_losses(batch)
+        self._step(actor)
+        return {**critic, **actor}
