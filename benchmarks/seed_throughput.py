@@ -111,13 +111,13 @@ def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup:
     loggers = {id(run): None for run in runs}
     run_stacked_segment(runs, loggers)  # warm-up: random actions until the buffer fills
     for run in runs:
-        run.cfg["checkpoint_every"] = steps
+        run.train.checkpoint_every = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
     run_stacked_segment(runs, loggers)
     end = time.time()
-    stack = SeedStack([run.loss for run in runs], lr=runs[0].cfg["lr"], tau=runs[0].cfg["tau"],
+    stack = SeedStack([run.loss for run in runs], lr=runs[0].train.lr, tau=runs[0].train.tau,
                       sequential=True)
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
     updates = max(20, steps // 2)
@@ -130,17 +130,19 @@ def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup:
 
 def worker_single(seed: int, hidden: int, steps: int, warmup: int, ready: Path,
                   go: Path) -> dict:
-    from torchrl_delay.training.loop import Run, run_segment
+    from torchrl_delay.training.loop import Run
+    from torchrl_delay.training.segments import run_stacked_segment
 
     torch.set_num_threads(1)
     cfg = config(seed, hidden, 1, steps, warmup)
     run = Run(cfg)
-    run_segment(run, cfg, None, None)
-    cfg["checkpoint_every"] = steps
+    run.take_own_rng()  # one seed as ``train`` runs it: the seed stack's update at K = 1
+    run_stacked_segment([run], {id(run): None})
+    run.train.checkpoint_every = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    run_segment(run, cfg, None, None)
+    run_stacked_segment([run], {id(run): None})
     return {"start": start, "end": time.time()}
 
 

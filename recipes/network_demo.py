@@ -215,7 +215,7 @@ def markdown(summary: dict, results: list[dict], command: str, episodes: int, ma
         f"{summary['proxy_zero_delay_ms']['p99']:.3f} ms over "
         f"{summary['proxy_zero_delay_ms']['packets']} states.",
         "- Tick delays the proxy delivered the states with, against the configured "
-        "distribution (![latency histogram](benchmarks/results/network_link_latency.png)): "
+        "distribution (![latency histogram](network_link_latency.png)): "
         + ", ".join(f"{d}: {m:.3f} (configured {c:.3f})" for d, (m, c) in enumerate(
             zip(summary["measured_pmf"], summary["configured_pmf"], strict=True)))
         + f", over {summary['delivered']} delivered states ({summary['beyond_max_delay']} "

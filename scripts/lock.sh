@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Writes requirements.lock: every dependency of torchrl_delay (and its test and bench extras) at one
+# Writes requirements.lock: every dependency of torchrl_delay (and its test, bench and docs extras) at one
 # exact version, with its hashes, which scripts/setup.sh installs. The committed results
 # were measured on these versions (each result file records the versions it ran on, and
 # BENCHMARKS.md marks those that differ from the lock).
@@ -19,6 +19,6 @@ if [ ! -x "$TOOLS/bin/pip-compile" ]; then
   "$TOOLS/bin/pip" install --quiet "pip-tools==7.7.0"
 fi
 CUSTOM_COMPILE_COMMAND="bash scripts/lock.sh" "$TOOLS/bin/pip-compile" --quiet \
-  --generate-hashes --strip-extras --no-emit-index-url --extra test --extra bench --unsafe-package torch \
+  --generate-hashes --strip-extras --no-emit-index-url --extra test --extra bench --extra docs --unsafe-package torch \
   --constraint scripts/lock-constraints.txt \
   --output-file requirements.lock "$@" pyproject.toml

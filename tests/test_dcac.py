@@ -464,7 +464,7 @@ def _segments(cfg: dict):
 
     run = Run(cfg)
     while run.frames < cfg["total_frames"]:
-        run_segment(run, cfg, None, None)
+        run_segment(run, None, None)
     return run
 
 

@@ -315,8 +315,10 @@ def test_every_suite_expands_to_distinct_valid_runs():
     for name in suites.suite_names():
         jobs = suites.suite_jobs(name)
         assert len({job.run_dir for job in jobs}) == len(jobs), name
+        searchpath = suites.searchpath_overrides(suites.suite_path(name))
         for job in jobs[:: max(len(jobs) // 4, 1)]:
-            validate(OmegaConf.to_container(suites._compose(job.overrides), resolve=True))
+            validate(OmegaConf.to_container(suites._compose([*searchpath, *job.overrides]),
+                                            resolve=True))
 
 
 def test_a_block_can_bring_part_of_a_multirun_forward_and_a_later_one_takes_the_rest(tmp_path):

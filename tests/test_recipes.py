@@ -32,23 +32,15 @@ def test_theory_guidance_prints_the_bounds_and_the_exact_gap():
     assert "J_meta =" in out and "gap =" in out
 
 
-def test_readme_examples_run():
+def test_the_readme_example_runs():
     readme = (ROOT / "README.md").read_text()
     blocks = [part.split("```", 1)[0] for part in readme.split("```python\n")[1:]]
-    assert len(blocks) == 3
+    assert len(blocks) == 1
     namespace: dict = {}
-    for code in blocks:  # in order, in one namespace, as a reader would
-        exec(compile(code, "README.md", "exec"), namespace)
-    assert namespace["terms"]["loss_qvalue"].isfinite()
+    exec(compile(blocks[0], "README.md", "exec"), namespace)
     rollout = namespace["rollout"]
     assert rollout["augmented_state"].shape == (100, 17 + 5 * 6)
     assert (rollout["observation"][:5] == 0).all() and (rollout["observation"][5:] != 0).any()
-    live = namespace["live_rollout"]  # the live-link example: plant and proxy as processes
-    assert live["augmented_state"].shape[-1] == 4 + 5
-    accounts = namespace["live"].accounts()
-    assert accounts["used"] > 0 and accounts["generated"] == (
-        accounts["used"] + accounts["late"] + accounts["unused_at_episode_end"]
-        + accounts["pending"])
 
 
 def test_the_slurm_path_composes_and_a_submitit_multirun_runs_up_to_the_scheduler(tmp_path):

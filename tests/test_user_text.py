@@ -64,3 +64,29 @@ def test_the_patterns_catch_a_construction_log():
 def test_no_construction_log_in_what_a_user_reads(path):
     words = construction_words(path.read_text(errors="replace"))
     assert not words, f"{path.relative_to(ROOT)}: {words}"
+
+
+def test_every_config_key_is_in_the_docs_with_what_it_holds():
+    """The training page's key tables are generated from the schemas (hooks/docs_hooks.py):
+    every key of every schema is a row, and every row says what the key holds."""
+    import dataclasses
+    import importlib.util
+
+    from torchrl_delay.learners import LEARNERS
+    from torchrl_delay.training.config import DELAY_CONFIGS, EnvConfig, TrainConfig
+
+    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "hooks" / "docs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    tables = hooks.config_tables()
+    assert hooks.MARKER in (ROOT / "docs" / "training.md").read_text()
+    schemas = [TrainConfig, EnvConfig, *DELAY_CONFIGS.values(),
+               *(s for s in LEARNERS.values() if s.__module__.startswith("torchrl_delay."))]
+    for schema in schemas:
+        for field in dataclasses.fields(schema):
+            rows = [r for r in hooks.schema_table(schema).splitlines()
+                    if r.startswith(f"| `{field.name}` |")]
+            assert len(rows) == 1, (schema.__name__, field.name)
+            cells = [c.strip() for c in re.split(r"(?<!\\)\|", rows[0].strip()[1:-1])]
+            assert len(cells) == 4 and cells[3], (schema.__name__, field.name, cells)
+            assert rows[0] in tables

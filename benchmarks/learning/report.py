@@ -509,10 +509,11 @@ def render(found: dict, output: Path = REPO) -> None:
 
 
 def _relinked(path: Path, output: Path) -> str:
-    """A speed benchmark's Markdown (its links are from the repository's root), with its
-    image links made relative to ``output``."""
+    """A speed benchmark's Markdown (its links are from its own folder), with its image
+    links made relative to ``output``."""
     return re.sub(r"(!\[[^\]]*\]\()([^)]+)\)",
-                  lambda m: f"{m[1]}{Path(os.path.relpath(REPO / m[2], output)).as_posix()})",
+                  lambda m: f"{m[1]}"
+                  f"{Path(os.path.relpath(path.parent / m[2], output)).as_posix()})",
                   path.read_text().strip())
 
 

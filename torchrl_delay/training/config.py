@@ -55,7 +55,13 @@ ENV_IDS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Humanoid-v5"
 
 @dataclass
 class EnvConfig:
-    """A gymnasium task (the schema of ``configs/env/*.yaml``)."""
+    """A gymnasium task (the schema of ``configs/env/*.yaml``).
+
+    Attributes:
+        name: the task's short name (run folders are named after it).
+        id: the gymnasium id.
+        max_episode_steps: the episode's time limit (a truncation, not a termination).
+    """
 
     name: str = MISSING
     id: str = MISSING
@@ -74,6 +80,10 @@ class DelayConfig:
 
     A subclass sets ``kind`` and builds its process in :meth:`process`; Δmax, the
     conservative agent's Δ and the causal replay delay, is that process's ``max_delay``.
+
+    Attributes:
+        name: the process's short name (run folders are named after it).
+        kind: which process: none, constant, uniform, truncated_poisson or lognormal.
     """
 
     #: the fields that are delay bounds, in steps
@@ -116,7 +126,11 @@ class NoDelayConfig(DelayConfig):
 
 @dataclass
 class ConstantDelayConfig(DelayConfig):
-    """Every state ``value`` steps late."""
+    """Every state ``value`` steps late.
+
+    Attributes:
+        value: the delay, in steps.
+    """
 
     kind: str = "constant"
     step_fields: ClassVar[tuple[str, ...]] = ("value",)
@@ -128,7 +142,11 @@ class ConstantDelayConfig(DelayConfig):
 
 @dataclass
 class UniformDelayConfig(DelayConfig):
-    """Uniform on {low, ..., high}; Δmax = high."""
+    """Uniform on {low, ..., high}; Δmax = high.
+
+    Attributes:
+        low, high: the smallest and the largest delay, in steps.
+    """
 
     kind: str = "uniform"
     step_fields: ClassVar[tuple[str, ...]] = ("low", "high")
@@ -146,7 +164,12 @@ class UniformDelayConfig(DelayConfig):
 
 @dataclass
 class TruncatedPoissonDelayConfig(DelayConfig):
-    """Poisson(rate) truncated to {0, ..., max_delay} (the paper's Section 4.2)."""
+    """Poisson(rate) truncated to {0, ..., max_delay} (the paper's Section 4.2).
+
+    Attributes:
+        rate: the Poisson rate μ.
+        max_delay: Δmax, the truncation.
+    """
 
     kind: str = "truncated_poisson"
     step_fields: ClassVar[tuple[str, ...]] = ("max_delay",)
@@ -159,7 +182,12 @@ class TruncatedPoissonDelayConfig(DelayConfig):
 
 @dataclass
 class LogNormalDelayConfig(DelayConfig):
-    """Quantised log-normal delays capped at ``cap`` (long-tailed, Appendix A.2)."""
+    """Quantised log-normal delays capped at ``cap`` (long-tailed, Appendix A.2).
+
+    Attributes:
+        mu, sigma: the parameters of the log-normal, in steps.
+        cap: the largest delay, in steps (Δmax).
+    """
 
     kind: str = "lognormal"
     step_fields: ClassVar[tuple[str, ...]] = ("cap",)
@@ -191,6 +219,27 @@ class TrainConfig:
 
     ``configs/train.yaml`` picks the groups and the embedded default (``experiment:
     quick``, the README's main job); ``experiment=paper`` restores the full protocol.
+
+    Attributes:
+        env: the task (``configs/env``).
+        seed: the run's seed: networks, envs, delays, replay and noise derive from it.
+        total_frames: environment steps to train for.
+        batch_size: transitions per update.
+        buffer_size: the replay buffer's capacity, in transitions.
+        gamma: the discount γ.
+        lr: Adam's learning rate, for every network and the temperature.
+        hidden: the hidden layer widths of every network.
+        eval_every: environment steps between evaluations.
+        eval_episodes: deterministic episodes per evaluation.
+        checkpoint_every: environment steps between checkpoints (a segment's length).
+        threads: torch's intra-op threads.
+        wandb_project: the project a ``logger: wandb`` run logs to.
+        resume: go on from a checkpoint the run folder holds (false: refuse it).
+        progress: a progress bar on stderr.
+        runs_root: the folder run folders go under.
+        run_dir: the run's folder.
+        variants: named sets of values that a benchmark experiment's interpolations pick
+            from, by ``variant`` (bookkeeping; no effect on training by itself).
     """
 
     algo: Any = MISSING  # one of LEARNERS, chosen by the algo file's schema
