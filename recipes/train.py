@@ -51,7 +51,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def check_groups(cfg: DictConfig) -> None:
-    """A group option must be one of its files: ``algo=schema`` picks the bare schema that
+    """A group option must be one of its files: ``algo=bpql_schema`` picks the bare schema that
     the files instantiate, with its mandatory values unset."""
     for group in ("algo", "env", "delay"):
         node = cfg.get(group)

@@ -183,7 +183,7 @@ def test_evaluate_names_a_damaged_or_foreign_policy_and_a_missing_folder(finishe
 @pytest.mark.parametrize(("args", "message"), [
     (["seeds=[0,1]", "seed=3"], "seed: got 'seed=3' beside seeds=[0, 1]"),
     (["seeds=[0,1]", "algo=random"], "seeds: algo 'random'"),
-    (["algo=schema"], "algo: got 'schema'; allowed: bpql, "),
+    (["algo=bpql_schema"], "algo: got 'bpql_schema'; allowed: bpql, "),  # a bare schema
     (["lr=-1"], "lr: got -1.0; allowed: a number > 0"),
 ])
 def test_a_refusal_is_one_line_and_leaves_no_folder(tmp_path, args, message):
