@@ -18,6 +18,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 MARKER = "<!-- config-keys -->"
+TIMELINE = "<!-- timeline -->"
 #: files outside docs/ that the site publishes, as globs from the repository root
 PUBLISHED = ("BENCHMARKS.md", "benchmarks/results/**/*.png", "benchmarks/results/*.md")
 
@@ -112,8 +113,42 @@ def config_tables() -> str:
     return "\n".join(parts)
 
 
+def timeline_table(steps: int = 12, low: int = 0, high: int = 3, seed: int = 0) -> str:
+    """Which states arrive and which each rule uses, step by step, under one draw of
+    uniform delays on {low..high}: the transforms themselves, run on an environment whose
+    observation is its own generation step (``StepIndexEnv``)."""
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_delay import DelayedObservation, UniformDelay
+    from torchrl_delay.testing import StepIndexEnv
+
+    used, drawn = {}, None
+    for rule in ("conservative", "normal", "latest"):
+        env = TransformedEnv(StepIndexEnv(), DelayedObservation(UniformDelay(low, high), rule,
+                                                                info="all", seed=seed))
+        rollout = env.rollout(steps)
+        used[rule] = rollout["delay_used_step"].squeeze(-1).tolist()
+        drawn = rollout["delay_drawn"].squeeze(-1).tolist()
+
+    def state(n: int) -> str:
+        return "–" if n < 0 else f"s_{n}"
+
+    rows = ["| t | d_t (s_t arrives at t + d_t) | arrive at t | conservative uses | "
+            "normal uses | latest uses |", "|---:|---|---|---|---|---|"]
+    for t in range(steps):
+        arrived = ", ".join(f"s_{n}" for n in range(t + 1) if n + drawn[n] == t) or "–"
+        rows.append(f"| {t} | {drawn[t]} (at {t + drawn[t]}) | {arrived} | "
+                    f"{state(used['conservative'][t])} | {state(used['normal'][t])} | "
+                    f"{state(used['latest'][t])} |")
+    return "\n".join(rows)
+
+
 def on_page_markdown(markdown: str, page, config, files) -> str:
-    return markdown.replace(MARKER, config_tables()) if MARKER in markdown else markdown
+    if MARKER in markdown:
+        markdown = markdown.replace(MARKER, config_tables())
+    if TIMELINE in markdown:
+        markdown = markdown.replace(TIMELINE, timeline_table())
+    return markdown
 
 
 def on_files(files, config):

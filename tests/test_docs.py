@@ -81,3 +81,28 @@ def test_the_docs_examples_run():
     assert accounts["used"] > 0 and accounts["generated"] == (
         accounts["used"] + accounts["late"] + accounts["unused_at_episode_end"]
         + accounts["pending"])
+
+
+def test_the_timeline_picture_is_the_transforms_own_output():
+    """The timing contract's table is computed at build time: the conservative column is
+    s_{t-3} from t = 3, the normal one never goes back in generation order, and each state
+    a rule uses has arrived."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "hooks" / "docs_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    assert hooks.TIMELINE in (ROOT / "docs" / "transforms.md").read_text()
+    rows = [[c.strip() for c in row.strip("|").split("|")]
+            for row in hooks.timeline_table(steps=20).splitlines()[2:]]
+    arrived: set[str] = set()
+    last_normal = -1
+    for t, (step, _, arrivals, conservative, normal, latest) in enumerate(rows):
+        assert int(step) == t
+        arrived |= set(arrivals.split(", ")) - {"–"}
+        assert conservative == ("–" if t < 3 else f"s_{t - 3}")
+        for used in (conservative, normal, latest):
+            assert used == "–" or used in arrived
+        if normal != "–":
+            assert int(normal[2:]) >= last_normal
+            last_normal = int(normal[2:])
