@@ -42,6 +42,7 @@ labels:
   normal_sac: normal SAC
   conservative_sac: conservative-SAC
   conservative_bpql: conservative-BPQL (random)
+  conservative_td3_bpql: TD3-BPQL (examples/td3_bpql, random)
   bpql: BPQL (constant Δmax)
   bpql_authors: BPQL, the authors' code (constant 5)
   freeze_bpql: freeze (BPQL learner)

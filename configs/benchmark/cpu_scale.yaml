@@ -142,6 +142,17 @@ report:
       delay: uniform1-10
       agents: [conservative_bpql, conservative_sac, normal_sac, dcac]
       experiments: [bench_falls, bench_falls_reference, bench_falls_dcac]
+    # An agent defined outside the library (examples/td3_bpql), run as a cell like ours
+    # beside conservative-BPQL (the plugin_td3_bpql suite, on the library's defaults)
+    - title: "An agent from its own file: TD3-BPQL on InvertedPendulum-v5, uniform delays {1..5}, 30k steps"
+      slug: plugin_td3_bpql
+      suite: plugin_td3_bpql
+      env: InvertedPendulum-v5
+      frames: 30000
+      max_delay: 5
+      delay: uniform1-5
+      agents: [conservative_bpql, conservative_td3_bpql]
+      experiments: ["bench_plugin_td3_bpql -cd examples/td3_bpql/configs"]
   fig3:
     env: InvertedPendulum-v5
     frames: 30000
