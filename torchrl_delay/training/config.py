@@ -337,7 +337,7 @@ class TrainConfig:
         (Δmax states of x_t, whose size grows with Δmax) would be sized for nothing."""
         if self.algo.view == "none" or self.delay.kind == "none":
             return
-        delta = int(self.delay.process().max_delay)
+        delta = self.delay.max_delay
         if delta >= self.env.max_episode_steps:
             fail("delay", f"{self.delay.name} (Δmax {delta})",
                   f"Δmax below env.max_episode_steps ({self.env.max_episode_steps}): the "
@@ -403,15 +403,15 @@ SHARED_ALGO_DEFAULTS = {"dcac_target": "paper", "belief_width": 256, "belief_hea
                         "belief_layers": 3, "belief_dropout": 0.1, "kl_every": 1000}
 
 
+_ABSENT = object()
+
+
 def algo_values(algo: Mapping, schema: type[AlgoConfig]) -> dict:
     """``algo`` without the fields of :data:`SHARED_ALGO_DEFAULTS` that ``schema`` lacks and
     that hold their old default (a config saved before each agent had its own schema)."""
     own = {f.name for f in dataclasses.fields(schema)}
     return {key: value for key, value in algo.items()
             if key in own or SHARED_ALGO_DEFAULTS.get(key, _ABSENT) != value}
-
-
-_ABSENT = object()
 
 
 def train_config(cfg: Mapping) -> TrainConfig:

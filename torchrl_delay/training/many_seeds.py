@@ -30,7 +30,6 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from torchrl_delay.objectives.seed_stack import seed_stack_refusal
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.loop import (
     Run,
@@ -42,7 +41,7 @@ from torchrl_delay.training.loop import (
     save_checkpoint,
 )
 from torchrl_delay.training.run_lock import hold_run_lock
-from torchrl_delay.training.segments import run_stacked_segment
+from torchrl_delay.training.segments import run_stacked_segment, stack_refusal
 
 __all__ = ["SEED_KEYS", "configs_for_seeds", "train_seeds"]
 
@@ -110,7 +109,7 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
                 runs.append(opened[-1])
         for run in runs:
             run.take_own_rng()
-            why = seed_stack_refusal(run.loss)
+            why = stack_refusal(run)
             if why is not None:
                 raise ConfigError(f"seeds: algo {run.algo.name!r}'s loss cannot be "
                                   f"stacked ({why}); run its seeds separately")
