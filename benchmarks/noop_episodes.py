@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 RESULT = Path(__file__).parent / "results" / "noop_episodes.json"
-DEFAULT_ENVS = ["InvertedPendulum-v5", "HalfCheetah-v5"]
+DEFAULT_ENVS = ["InvertedPendulum-v5", "HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"]
 
 
 def noop_episode_lengths(env_id: str, episodes: int = 200, limit: int = 1000) -> list[int]:

@@ -95,13 +95,16 @@ def test_a_learning_curve_band_is_the_iqm_at_each_evaluation():
 
 def _record(algo: str, seed: int, curve: list[float], *, env: str = "InvertedPendulum-v5",
             delay: str = "uniform1-5", every: int = 5000, versions: dict | None = None,
-            loss: str = "sac", wall: float = 100.0, queue: dict | None = None) -> dict:
+            loss: str = "sac", wall: float = 100.0, queue: dict | None = None,
+            episodes: int | None = None) -> dict:
     evaluations = [{"frames": every * (i + 1), "mean": v, "returns": [v, v]}
                    for i, v in enumerate(curve)]
     total = every * len(curve)
     summary = {"seed": seed, "frames": total, "evaluations": evaluations, "wall_clock_s": wall,
                "max_delay": 5, "replay": {"excluded": total // 10}, "env": env,
                "final_eval_return": curve[-1], "finished": True}
+    if episodes is not None:
+        summary["episodes"] = episodes
     if versions is not None:
         summary["environment"] = {"cpu": "AMD EPYC", "versions": versions}
     record = {"experiment": "e", "summary": summary,
@@ -283,6 +286,95 @@ def test_the_early_return_is_set_beside_the_authors_curves(tmp_path, quick_boots
     assert found["improvement"]["early"]["verdict"] == stats.TOO_FEW_RUNS
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "## Sample efficiency against the authors' BPQL code" in text
+
+
+def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    suite.write_text(SUITE + """    - title: "a plug-in beside ours"
+      slug: plugin
+      suite: plugin_td3_bpql
+      references: another_suite
+      env: InvertedPendulum-v5
+      frames: 20000
+      max_delay: 5
+      delay: uniform1-5
+      agents: [conservative_bpql, td3]
+      experiments: [bench_plugin]
+""")
+    plugin = results / "plugin_td3_bpql"
+    for seed in range(3):  # the plug-in suite's own conservative-BPQL cell, not Table 1's
+        _write(plugin, _record("conservative_bpql", seed, [1.0, 2.0, 3.0, 500.0]))
+        _write(plugin, _record("td3", seed, [1.0, 2.0, 3.0, 100.0 * seed]))
+        _write(plugin, _record("sac", seed, [1.0, 2.0, 3.0, 5000.0],
+                               delay="none"))  # not the named references
+    (_, table) = report.build(suite, results, tmp_path / "out")["tables"]
+    rows = {row["agent"]: row for row in table["rows"]}
+    assert rows["sac"]["seeds"] == rows["random"]["seeds"] == [0, 1, 2]
+    assert rows["conservative_bpql"]["final"]["iqm"] == 500.0  # its own suite's, not Table 1's
+    low, high = np.mean([6.0, 16.0, 26.0]), np.mean([1000.0, 1010.0, 1020.0])
+    assert rows["td3"]["normalized_final"]["mean"] == pytest.approx(
+        (100.0 - low) / (high - low))
+    assert table["missing"] == [] and table["references"] == "another_suite"
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "the\n`another_suite` suite's runs" in text
+
+
+def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
+        tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    falls_table = SUITE.replace("frames: 20000", "frames: 20000\n      suite: falls")
+    suite.write_text(falls_table + """    - title: "no terminal steps"
+      slug: cheetah
+      env: HalfCheetah-v5
+      frames: 20000
+      max_delay: 5
+      delay: uniform1-5
+      agents: [normal_sac]
+      experiments: [bench_cheetah]
+    - title: "another delay"
+      slug: small10
+      suite: falls
+      env: InvertedPendulum-v5
+      frames: 20000
+      max_delay: 10
+      delay: uniform1-10
+      agents: [normal_sac]
+      experiments: [bench_small10]
+  ends_early:
+    agent: normal_sac
+    against: conservative_bpql
+    baseline: cheetah
+    tables: [small, small10]
+""")
+    falls = results / "falls"
+    (results / "another_suite").rename(falls)  # the small table's runs, now in its suite
+    for seed in range(3):
+        _write(falls, _record("conservative_bpql", seed, [1.0, 2.0, 3.0, 900.0],
+                              episodes=40 + seed))
+        _write(falls, _record("normal_sac", seed, [1.0, 2.0, 3.0, 14.0 + 10 * seed],
+                              episodes=400 + 100 * seed))
+        _write(falls, _record("normal_sac", seed, [1.0, 2.0, 3.0, 30.0], delay="uniform1-10",
+                              episodes=100))
+        for algo, final in (("random", 0.0), ("sac", 1000.0), ("normal_sac", 500.0 + seed)):
+            _write(results / "another_suite", _record(
+                algo, seed, [0.0, 0.0, 0.0, final], env="HalfCheetah-v5", episodes=20,
+                delay="none" if algo != "normal_sac" else "uniform1-5",
+                loss="none" if algo == "random" else "sac"))
+    found = report.build(suite, results, tmp_path / "out")["ends_early"]
+    small, small10 = found["rows"]
+    assert small["agent"]["episode_length"]["mean"] == pytest.approx(
+        np.mean([20000 / 400, 20000 / 500, 20000 / 600]))
+    assert small["against"]["episode_length"]["iqm"] == pytest.approx(
+        scipy.stats.trim_mean([20000 / 40, 20000 / 41, 20000 / 42], 0.25))
+    assert small["longer_episodes"]["p"] == 1.0  # every conservative episode run is longer
+    assert found["baseline"]["normalized"]["mean"] == pytest.approx(0.501)
+    # normal SAC on the small task: (14 + 10 k - 16) / (1010 - 16), all below 0.5
+    assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["verdict"] == stats.BETTER
+    assert small10["loses_more"] is None  # no HalfCheetah cell at Δmax 10
+    assert small10["agent"]["episode_length"]["iqm"] == 200.0
+    assert small10["against"]["episode_length"] is None and small10["longer_episodes"] is None
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "## Where episodes end early" in text and "| InvertedPendulum-v5 | 10 | 20k |" in text
 
 
 def test_runs_that_ran_side_by_side_are_the_only_wall_clock_pairs():

@@ -110,20 +110,48 @@ def cell_row(agent: str, cell: pd.DataFrame, references: dict | None, paper: dic
            "paper_normalized": paper.get(agent, [None, None])[1]}
     if references is not None and not cell.empty:
         for measure in ("final", "auc"):
-            low, high = references["random"][measure], references["sac"][measure]
-            row[f"normalized_{measure}"] = stats.interval((cell[measure] - low) / (high - low))
+            row[f"normalized_{measure}"] = stats.interval(normalized(cell, references, measure))
     return row
+
+
+def reference_cells(runs: pd.DataFrame, table: dict) -> dict[str, pd.DataFrame]:
+    """The table's delay-free references (random policy, delay-free SAC), from the suite
+    its ``references`` key names where it has one, else from its own runs."""
+    where = {"env": table["env"], "total_frames": table["frames"], "delay": "none"}
+    if "references" in table:
+        where["suite"] = table["references"]
+    return {a: select(runs, agent=a, **where) for a in ("random", "sac")}
+
+
+def reference_means(cells: dict[str, pd.DataFrame]) -> dict | None:
+    """The references' mean final return and AUC, the ends of the normalized score; None
+    where either reference has no run."""
+    if any(cells[a].empty for a in ("random", "sac")):
+        return None
+    return {a: {m: cells[a][m].mean() for m in ("final", "auc")} for a in ("random", "sac")}
+
+
+def normalized(cell: pd.DataFrame, references: dict | None, measure: str = "final") -> \
+        pd.Series | None:
+    """(J - J_random) / (J_delay-free - J_random) per run; None without the references."""
+    if references is None:
+        return None
+    low, high = references["random"][measure], references["sac"][measure]
+    return (cell[measure] - low) / (high - low)
+
+
+def table_runs(runs: pd.DataFrame, table: dict, suite: str) -> pd.DataFrame:
+    """The runs a table reads: its suite's, and its references' suite's."""
+    return runs[runs["suite"].isin({table.get("suite", suite), table.get("references")})]
 
 
 def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, spec: dict,
                   figures: Path) -> dict:
     where = {"env": table["env"], "total_frames": table["frames"]}
-    cells = {a: select(runs, agent=a, delay="none", **where) for a in ("random", "sac")}
-    cells |= {a: select(runs, agent=a, delay=table["delay"], **where) for a in table["agents"]}
-    references = None
-    if not (cells["random"].empty or cells["sac"].empty):
-        references = {a: {m: cells[a][m].mean() for m in ("final", "auc")}
-                      for a in ("random", "sac")}
+    own = runs[runs["suite"] != table["references"]] if "references" in table else runs
+    cells = reference_cells(runs, table)
+    cells |= {a: select(own, agent=a, delay=table["delay"], **where) for a in table["agents"]}
+    references = reference_means(cells)
     paper = PAPER["figures"].get(table["env"], {}).get(table["max_delay"], {})
     paper = {a: paper.get(PAPER["quoted_as"].get(a, a), [None, None]) for a in cells}
     rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
@@ -137,11 +165,13 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     found = {"title": table["title"], "slug": table["slug"], "rows": rows,
              "comparisons": comparisons, "max_delay": table["max_delay"],
              "missing": [label(a) for a, c in cells.items() if c.empty],
+             "references": table.get("references"),
              "commands": [f"python recipes/train.py -m experiment={e}"
                           for e in table["experiments"]]}
-    if not (cells["conservative_bpql"].empty or cells.get("bpql", pd.DataFrame()).empty):
+    empty = pd.DataFrame()
+    if not (cells.get("conservative_bpql", empty).empty or cells.get("bpql", empty).empty):
         found["identity"] = identity(cells["conservative_bpql"], cells["bpql"])
-    written = found["rows"][2]["written"]
+    written = next((r["written"] for r in rows if r["agent"] == "conservative_bpql"), None)
     if written is not None and written < 0.5:  # the delay warm-up ate most steps
         lengths = json.loads(NOOP_EPISODES.read_text())[table["env"]]
         found["warmup"] = {"written": written, "noop_median": statistics.median(lengths),
@@ -161,12 +191,12 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
     agents = set.intersection(*[set(t["agents"]) for t in tables]) if tables else set()
     for table in tables:
         where = {"env": table["env"], "total_frames": table["frames"]}
-        low = select(runs, agent="random", delay="none", **where)["final"].mean()
-        high = select(runs, agent="sac", delay="none", **where)["final"].mean()
+        references = reference_means(reference_cells(runs, table))
         for agent in agents:
             cell = select(runs, agent=agent, delay=table["delay"], **where)
-            matrices.setdefault(agent, []).append(((cell["final"] - low) / (high - low))
-                                                  .to_numpy())
+            scores = normalized(cell, references)
+            matrices.setdefault(agent, []).append(np.empty(0) if scores is None
+                                                  else scores.to_numpy())
     matrices = {a: m for a, m in matrices.items() if all(len(v) for v in m)}
     if not matrices:
         return None
@@ -180,6 +210,49 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
     return {"agents": list(scores), "tasks": [t["title"] for t in tables], "runs_per_task": n,
             "figure": figure,
             "above_half": {a: float(np.interp(0.5, taus, profiles[a])) for a in scores}}
+
+
+def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
+                       suite: str) -> dict:
+    """Where episodes end early: per task, the normal agent's normalized final score beside
+    the conservative agent's, how long each agent's training episodes last, and the normal
+    agent's score against its own on the task whose episodes never end early
+    (``spec["baseline"]``, at the same Δmax)."""
+    by_slug = {t["slug"]: t for t in tables}
+    noop = json.loads(NOOP_EPISODES.read_text())
+
+    def scores(table: dict, agent: str) -> tuple[pd.DataFrame, pd.Series | None]:
+        read = table_runs(runs, table, suite)
+        own = read[read["suite"] != table.get("references")]
+        cell = select(own, agent=agent, env=table["env"], delay=table["delay"],
+                      total_frames=table["frames"])
+        return cell, normalized(cell, reference_means(reference_cells(read, table)))
+
+    baseline = by_slug[spec["baseline"]]
+    _, baseline_scores = scores(baseline, spec["agent"])
+    rows = []
+    for slug in spec["tables"]:
+        table = by_slug[slug]
+        row = {"env": table["env"], "max_delay": table["max_delay"],
+               "frames": table["frames"], "noop_median": statistics.median(noop[table["env"]])
+               if table["env"] in noop else None}
+        cells = {role: scores(table, spec[role]) for role in ("agent", "against")}
+        for role, (cell, normal) in cells.items():
+            row[role] = {"label": label(spec[role]), "seeds": cell["seed"].tolist(),
+                         "normalized": None if normal is None else stats.interval(normal),
+                         "episode_length": stats.interval(cell["episode_length"].dropna())}
+        longer, shorter = (cells[r][0]["episode_length"].dropna() for r in ("against", "agent"))
+        row["longer_episodes"] = stats.improvement(longer.to_numpy(), shorter.to_numpy())
+        normal = cells["agent"][1]
+        row["loses_more"] = None if (normal is None or baseline_scores is None
+                                     or table["max_delay"] != baseline["max_delay"]) else \
+            stats.improvement(baseline_scores.to_numpy(), normal.to_numpy())
+        rows.append(row)
+    return {"rows": rows, "agent": label(spec["agent"]), "against": label(spec["against"]),
+            "baseline": {"env": baseline["env"], "max_delay": baseline["max_delay"],
+                         "frames": baseline["frames"],
+                         "normalized": None if baseline_scores is None
+                         else stats.interval(baseline_scores)}}
 
 
 def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) -> pd.DataFrame:
@@ -416,8 +489,9 @@ def versions_section(runs: pd.DataFrame) -> dict:
 SECTIONS = {"early_return": "Sample efficiency against the authors' code",
             "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
             "fig3": "Figure 3", "quantile": "Quantile cut-off",
-            "superseded": "Cells measured again"}
-MEASURES = {"final": "final return", "auc": "AUC", "early": "early return"}
+            "superseded": "Cells measured again", "ends_early": "Where episodes end early"}
+MEASURES = {"final": "final return", "auc": "AUC", "early": "early return",
+            "episode_length": "steps per training episode"}
 
 
 def changed_verdicts(found: Any, where: tuple[str, ...] = ()) -> list[dict]:
@@ -457,6 +531,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
         if key in spec:
             roots[spec[key]["suite"]] = results / spec[key]["suite"]
     roots |= {s["root"]: results / s["root"] for s in spec.get("superseded", [])}
+    roots |= {t["references"]: results / t["references"] for t in spec["tables"]
+              if "references" in t}
     runs, evaluations, problems = tidy.load(roots)
     figures = results / suite / "plots"
     main = runs[runs["suite"] == suite]
@@ -464,8 +540,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
                              "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
                              "min_runs": stats.MIN_RUNS,
                              "problems": [vars(p) for p in problems]}
-    found["tables"] = [table_section(t, runs[runs["suite"] == t.get("suite", suite)],
-                                     evaluations, spec, figures) for t in spec["tables"]]
+    found["tables"] = [table_section(t, table_runs(runs, t, suite), evaluations, spec, figures)
+                       for t in spec["tables"]]
     table1 = [t for t in spec["tables"] if "suite" not in t]
     found["profile"] = profile_section(table1, main, figures / "profile.png")
     if "early_return" in spec:
@@ -480,6 +556,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
         found["fig3"] = fig3_section(spec["fig3"], main, figures / "fig3.png")
     if "quantile" in spec:
         found["quantile"] = quantile_section(spec["quantile"], main)
+    if "ends_early" in spec:
+        found["ends_early"] = ends_early_section(spec["ends_early"], spec["tables"], runs, suite)
     found["superseded"] = [superseded_section(s, runs, main)
                            for s in spec.get("superseded", [])]
     found["wall_clock"] = wall_clock_section(table1, main)

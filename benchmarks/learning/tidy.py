@@ -7,8 +7,9 @@ the committed result files (``store.py``) alone:
   algo's name, and the variant where an experiment names one), ``env``, ``delay`` (the delay
   config's name), ``max_delay``, ``seed``, ``total_frames``, ``final`` (the mean return of the
   last evaluation), ``auc`` (the curve's time average), ``early`` (the mean of the
-  evaluations at 25k..40k steps), ``versions``, the machine's ``cpu`` and the run's
-  counters (``wall_clock_s``, ``written``, ``late_states``, ``frozen_steps``, ...).
+  evaluations at 25k..40k steps), ``episode_length`` (the training steps per training
+  episode), ``versions``, the machine's ``cpu`` and the run's counters (``wall_clock_s``,
+  ``written``, ``late_states``, ``frozen_steps``, ...).
 * ``evaluations``: one row per (run, evaluation): the run's keys, ``frames`` and ``return``.
 
 A result file that cannot be trusted is not averaged in; :func:`load` returns it as a
@@ -104,6 +105,8 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "written": (1 - replay["excluded"] / summary["frames"]) if replay else float("nan"),
         "late_states": summary.get("late_states", 0),
         "frozen_steps": summary.get("frozen_steps", 0),
+        "episode_length": summary["frames"] / summary["episodes"]
+                          if summary.get("episodes") else float("nan"),
         "arrivals_simulated": bool(summary.get("arrivals_simulated", False)),
         "process_seeds": len(summary.get("process_seeds") or [0]),
         "versions": _versions(summary),

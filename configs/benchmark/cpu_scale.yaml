@@ -152,6 +152,7 @@ report:
       max_delay: 5
       delay: uniform1-5
       agents: [conservative_bpql, conservative_td3_bpql]
+      references: cpu_scale     # the random policy and delay-free SAC of Table 1's cell
       experiments: ["bench_plugin_td3_bpql -cd examples/td3_bpql/configs"]
   fig3:
     env: InvertedPendulum-v5
@@ -168,6 +169,17 @@ report:
     process: {mu: 1.0, sigma: 0.75, cap: 30}
     quantiles: [0.9, 0.95, 0.99]
     experiments: [bench_quantile_cap_inverted_pendulum, bench_quantile_inverted_pendulum]
+  # Where episodes end early (a fall ends a Hopper, Walker2d or InvertedPendulum episode; a
+  # HalfCheetah episode always runs its 1000 steps): per task, the normal agent's normalized
+  # final score beside the conservative agent's and both agents' steps per training episode;
+  # and P(the normal agent's normalized score on the baseline task > on this task), at the
+  # baseline's Δmax.
+  ends_early:
+    agent: normal_sac
+    against: conservative_bpql
+    baseline: table1_half_cheetah
+    tables: [table1_inverted_pendulum_d5, table1_hopper_d5, table1_walker2d_d5,
+             table1_inverted_pendulum_d10, table1_hopper_d10, table1_walker2d_d10]
   # Cells measured again after a change to their agent; the earlier runs are kept under
   # benchmarks/results/learning/<root>/runs and shown beside the current ones.
   superseded:
