@@ -441,15 +441,44 @@ def test_stacked_seeds_replace_the_seed_sweep_with_seed_lists(tmp_path):
     path.write_text("blocks:\n  - [{experiment: bench_table1_half_cheetah, "
                     "only: {algo: conservative_bpql}}]\n")
     ((name, only, jobs),) = suites.load_suite(path)
-    units = sweep.processes(jobs, 2)
+    units = suites.processes(jobs, 2)
     assert [[job.seed for job in unit] for unit in units] == [[0, 1], [2]]
     args = sweep.command(name, only, units, "local", 2)
     assert args[3:] == ["experiment=bench_table1_half_cheetah", "hydra/launcher=local",
                         "hydra.launcher.n_jobs=2", "algo=conservative_bpql",
                         "~hydra.sweeper.params.seed", "seeds=[0,1],[2]"]
-    assert sweep.processes(jobs, 1) == [[job] for job in jobs]
+    assert suites.processes(jobs, 1) == [[job] for job in jobs]
     _, _, dcac = suites.entry_jobs("bench_dcac_inverted_pendulum", 0, "here")
-    assert all(len(unit) == 1 for unit in sweep.processes(dcac, 5))  # DC/AC does not stack
+    assert all(len(unit) == 1 for unit in suites.processes(dcac, 5))  # DC/AC does not stack
+
+
+@pytest.mark.parametrize("value", ["0", "two", "true", "[5]"])
+def test_a_bad_seeds_per_process_is_refused_naming_it(tmp_path, value):
+    path = tmp_path / "suite.yaml"
+    path.write_text(f"seeds_per_process: {value}\n"
+                    "blocks:\n  - [bench_reference_inverted_pendulum]\n")
+    with pytest.raises(suites.SuiteError, match=r"suite.yaml: seeds_per_process: got .*; "
+                                                r"allowed: an integer >= 1"):
+        suites.load_suite(path)
+
+
+def test_the_runs_left_are_costed_as_the_sweep_stacks_them(tmp_path, monkeypatch):
+    monkeypatch.setattr(suites, "frames_done", lambda job: 0)  # whatever this checkout ran
+    path = tmp_path / "stacked.yaml"
+    blocks = ("blocks:\n  - [{experiment: bench_table1_half_cheetah, only: {algo: "
+              "conservative_bpql}}]\n  - [{experiment: bench_dcac_half_cheetah, "
+              "only: {seed: [0, 1]}}]\n")
+    path.write_text("seeds_per_process: 2\n" + blocks)
+    results = tmp_path / "results"
+    (bpql, dcac) = report.remaining_section(path, results)["experiments"]
+    assert (bpql["runs"], bpql["processes"], bpql["seeds_per_process"]) == (3, 2, 2)
+    assert (dcac["runs"], dcac["processes"], dcac["seeds_per_process"]) == (2, 2, 1)
+    rate = suites.DEFAULT_RATE["learning"]  # nothing measured: the seeds one after the other
+    assert bpql["core_hours"] == pytest.approx(
+        ((1.1 * 100_000 / (rate / 2) + 30) + (1.1 * 100_000 / rate + 30)) / 3600)
+    path.write_text(blocks)  # no seeds_per_process: one seed a process
+    (bpql, _) = report.remaining_section(path, results)["experiments"]
+    assert (bpql["processes"], bpql["seeds_per_process"]) == (3, 1)
 
 
 def test_result_files_are_committable_and_run_folders_are_not():

@@ -145,7 +145,6 @@ def test_the_sweep_composes_its_benchmark_cell_from_the_agents_config_folder():
     sys.path.insert(0, str(ROOT / "benchmarks" / "learning"))
     try:
         import suites
-        import sweep
     finally:
         sys.path.pop(0)
     jobs = suites.suite_jobs("plugin_td3_bpql")
@@ -153,4 +152,4 @@ def test_the_sweep_composes_its_benchmark_cell_from_the_agents_config_folder():
         ("algo=conservative_bpql", True), ("algo=conservative_td3_bpql", False)}
     assert len(jobs) == 6
     td3 = [j for j in jobs if not j.stacks]
-    assert sweep.processes(td3, 3) == [[j] for j in td3]
+    assert suites.processes(td3, 3) == [[j] for j in td3]

@@ -29,12 +29,14 @@ from omegaconf import OmegaConf
 from store import REPO, RESULTS
 from suites import (
     SuiteError,
+    estimate_s,
     job_kind,
+    load_suite,
     measured_rates,
+    processes,
     report_spec,
-    single_rate,
-    suite_jobs,
     suite_path,
+    suite_seeds_per_process,
 )
 
 from torchrl_delay.training.records import VERSIONED
@@ -454,18 +456,26 @@ def cost_section(runs: pd.DataFrame, protocol: dict) -> dict:
 
 
 def remaining_section(suite: str | Path, results: Path) -> dict:
-    """The suite's runs without a result file, costed at the committed runs' speeds."""
-    results_root = results / suite_path(suite).stem
+    """The suite's runs without a result file, as the sweep would run them (the suite's
+    ``seeds_per_process``), costed at the committed runs' speeds (``suites.estimate_s``:
+    the frames a run folder's checkpoint has not done yet, at the speed measured for
+    processes of that many seeds)."""
+    path = suite_path(suite)
+    results_root = results / path.stem
     rates = measured_rates(results_root)
-    left: dict[str, list[float]] = {}
-    for job in suite_jobs(suite):
-        if not (results_root / "runs" / job.run_dir.relative_to(job.runs_root)).with_suffix(
-                ".json").exists():
-            left.setdefault(job.experiment, []).append(
-                job.frames / single_rate(job.env_id, job.kind, rates) / 3600)
-    return {"suite": suite_path(suite).stem, "core_hours": sum(map(sum, left.values())),
-            "experiments": [{"name": n, "runs": len(h), "core_hours": sum(h),
-                             "suite": suite_path(suite).stem} for n, h in left.items()]}
+    stack = suite_seeds_per_process(path)
+    experiments = []
+    for name, _, jobs in load_suite(path):
+        left = [job for job in jobs if not (results_root / "runs" / job.run_dir.relative_to(
+            job.runs_root)).with_suffix(".json").exists()]
+        if left:
+            units = processes(left, stack)
+            experiments.append({"name": name, "runs": len(left), "processes": len(units),
+                                "seeds_per_process": max(map(len, units)),
+                                "core_hours": sum(estimate_s(u, rates) for u in units) / 3600,
+                                "suite": path.stem})
+    return {"suite": path.stem, "core_hours": sum(e["core_hours"] for e in experiments),
+            "experiments": experiments}
 
 
 def locked_versions(path: Path = LOCK) -> str:

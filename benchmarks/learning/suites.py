@@ -27,9 +27,9 @@ UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
 #: losses whose update costs another order than the SAC family's: a kind of their own
 OWN_KINDS = ("dcac", "vdpo")
 
-__all__ = ["Job", "SuiteError", "expand", "job_kind", "load_suite", "measured_rates",
-           "report_spec", "searchpath_overrides", "single_rate", "suite_jobs", "suite_names",
-           "suite_path"]
+__all__ = ["Job", "SuiteError", "estimate_s", "expand", "frames_done", "job_kind",
+           "load_suite", "measured_rates", "processes", "report_spec", "searchpath_overrides",
+           "single_rate", "suite_jobs", "suite_names", "suite_path", "suite_seeds_per_process"]
 
 
 class SuiteError(ValueError):
@@ -157,15 +157,60 @@ def searchpath_overrides(path: Path) -> list[str]:
     return [f"hydra.searchpath=[{','.join(f'file://{(REPO / d).resolve()}' for d in dirs)}]"]
 
 
+def suite_seeds_per_process(path: Path) -> int:
+    """The suite's ``seeds_per_process`` (how many seeds of a SAC-family cell share one
+    process when the sweep is not told otherwise); 1 where it sets none."""
+    value = OmegaConf.load(path).get("seeds_per_process", 1)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise SuiteError(f"{path.name}: seeds_per_process: got {value!r}; allowed: an "
+                         "integer >= 1")
+    return value
+
+
+def processes(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
+    """The jobs as the multirun's processes: seeds that share all other overrides, up to
+    ``seeds_per_process`` to one, in the multirun's order; only agents whose seeds share
+    one stacked update (the SAC family) stack."""
+    if seeds_per_process == 1 or not all(job.stacks for job in jobs):
+        return [[job] for job in jobs]
+    groups: dict[tuple[str, ...], list[Job]] = {}
+    for job in jobs:
+        groups.setdefault(tuple(o for o in job.overrides if not o.startswith("seed=")),
+                          []).append(job)
+    return [group[i:i + seeds_per_process] for group in groups.values()
+            for i in range(0, len(group), seeds_per_process)]
+
+
+def frames_done(job: Job) -> int:
+    """Frames a resumable job has behind it, from its last checkpoint's progress file."""
+    from torchrl_delay.training.loop import PROGRESS_NAME
+
+    path = job.run_dir / PROGRESS_NAME
+    if not (path.exists() and (job.run_dir / "checkpoint.pt").exists()):
+        return 0
+    return int(json.loads(path.read_text())["frames"])
+
+
+def estimate_s(unit: list[Job], rates: dict[tuple[str, str, int], float]) -> float:
+    """Seconds one process takes: its frames left at the measured speed of processes of
+    that many seeds (else the single-seed speed, as if run one after the other)."""
+    job = unit[0]
+    rate = rates.get((job.env_id, job.kind, len(unit)))
+    rate = rate if rate is not None else single_rate(job.env_id, job.kind, rates) / len(unit)
+    return 1.1 * max(job.frames - frames_done(job) for job in unit) / rate + 30.0
+
+
 def load_suite(path: Path, extra: list[str] = ()
                ) -> list[tuple[str, dict[str, list[str]], list[Job]]]:
     """The suite's entries in order, each as (experiment, only, its jobs not listed
     earlier); ``extra``: overrides for every job (the suite's search path first)."""
     suite = OmegaConf.load(path)
-    unknown = sorted(set(suite) - {"blocks", "report", "config_dirs"})
+    unknown = sorted(set(suite) - {"blocks", "report", "config_dirs", "seeds_per_process"})
     if unknown:
         raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
-                         "blocks, report (what report.py reads), config_dirs")
+                         "blocks, report (what report.py reads), config_dirs, "
+                         "seeds_per_process")
+    suite_seeds_per_process(path)
     extra = [*searchpath_overrides(path), *extra]
     entries, seen = [], set()
     for index, block in enumerate(suite.blocks):

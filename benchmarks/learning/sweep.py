@@ -11,9 +11,10 @@ folder and resumes a killed one from its checkpoint, so running the sweep again 
 an entry whose runs have all finished is not launched. After each multirun every finished
 run of the suite becomes its result file (``store.export_run``), with what the sweep knows
 of it (``queue``: the frames it had at launch, the jobs of its multirun beside it when they
-all ran at once). ``--seeds-per-process K`` runs an entry's seeds K to a process
-(``seeds=[...]``, one stacked update, each seed in its own run folder) where the agent is
-of the SAC family; DC/AC, VDPO and random-policy entries run one seed a process. ``--list``
+all ran at once). ``--seeds-per-process K`` (default: the suite file's
+``seeds_per_process``, else 1) runs an entry's seeds K to a process (``seeds=[...]``, one
+stacked update, each seed in its own run folder) where the agent is of the SAC family;
+DC/AC, VDPO and random-policy entries run one seed a process. ``--list``
 prints each job's status and the time the rest of the suite should take at the finished
 runs' speed.
 """
@@ -21,7 +22,6 @@ runs' speed.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import subprocess
@@ -33,14 +33,16 @@ from suites import (
     CONFIGS,
     Job,
     SuiteError,
+    estimate_s,
+    frames_done,
     load_suite,
     measured_rates,
+    processes,
     searchpath_overrides,
-    single_rate,
     suite_path,
+    suite_seeds_per_process,
 )
 
-from torchrl_delay.training.loop import PROGRESS_NAME
 from torchrl_delay.training.run_lock import run_lock_holder
 
 LAUNCHERS = sorted(p.stem for p in (CONFIGS / "hydra" / "launcher").glob("*.yaml"))
@@ -58,28 +60,6 @@ def status(job: Job, results_root: Path) -> str:
     return "resumable" if (job.run_dir / "checkpoint.pt").exists() else "new"
 
 
-def frames_done(job: Job) -> int:
-    """Frames a resumable job has behind it, from its last checkpoint's progress file."""
-    path = job.run_dir / PROGRESS_NAME
-    if not (path.exists() and (job.run_dir / "checkpoint.pt").exists()):
-        return 0
-    return int(json.loads(path.read_text())["frames"])
-
-
-def processes(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
-    """The jobs as the multirun's processes: seeds that share all other overrides, up to
-    ``seeds_per_process`` to one, in the multirun's order; only agents whose seeds share
-    one stacked update (the SAC family) stack."""
-    if seeds_per_process == 1 or not all(job.stacks for job in jobs):
-        return [[job] for job in jobs]
-    groups: dict[tuple[str, ...], list[Job]] = {}
-    for job in jobs:
-        groups.setdefault(tuple(o for o in job.overrides if not o.startswith("seed=")),
-                          []).append(job)
-    return [group[i:i + seeds_per_process] for group in groups.values()
-            for i in range(0, len(group), seeds_per_process)]
-
-
 def command(name: str, only: dict[str, list[str]], units: list[list[Job]], launcher: str,
             parallel: int, extra: list[str] = ()) -> list[str]:
     """The entry's multirun command line."""
@@ -94,15 +74,6 @@ def command(name: str, only: dict[str, list[str]], units: list[list[Job]], launc
         seed_lists = {"[" + ",".join(str(job.seed) for job in unit) + "]" for unit in units}
         args += ["~hydra.sweeper.params.seed", f"seeds={','.join(sorted(seed_lists))}"]
     return args
-
-
-def estimate_s(unit: list[Job], rates: dict[tuple[str, str, int], float]) -> float:
-    """Seconds one process takes: its frames left at the measured speed of processes of
-    that many seeds (else the single-seed speed, as if run one after the other)."""
-    job = unit[0]
-    rate = rates.get((job.env_id, job.kind, len(unit)))
-    rate = rate if rate is not None else single_rate(job.env_id, job.kind, rates) / len(unit)
-    return 1.1 * max(job.frames - frames_done(job) for job in unit) / rate + 30.0
 
 
 def export_finished(jobs: list[Job], results_root: Path, queue: dict[str, dict]) -> None:
@@ -184,8 +155,9 @@ def main() -> int:
                         help="configs/benchmark/<suite>.yaml, or a suite file's path")
     parser.add_argument("--launcher", default="local", help="configs/hydra/launcher/<name>")
     parser.add_argument("--jobs", type=int, default=2, help="processes at once (local)")
-    parser.add_argument("--seeds-per-process", type=int, default=1,
-                        help="seeds of one cell per process (seeds=[...]); 1: each alone")
+    parser.add_argument("--seeds-per-process", type=int, default=None,
+                        help="seeds of one cell per process (seeds=[...]); 1: each alone "
+                        "(default: the suite file's seeds_per_process, else 1)")
     parser.add_argument("--results-root", type=Path, default=None,
                         help="where result files go (default benchmarks/results/learning/"
                         "<suite>); e.g. the main checkout's, from a git worktree")
@@ -196,10 +168,12 @@ def main() -> int:
     if args.launcher not in LAUNCHERS:
         parser.error(f"--launcher: got {args.launcher!r}; allowed: {', '.join(LAUNCHERS)}")
     for flag, value in (("--jobs", args.jobs), ("--seeds-per-process", args.seeds_per_process)):
-        if value < 1:
+        if value is not None and value < 1:
             parser.error(f"{flag}: got {value}; allowed: an integer >= 1")
     try:
         results_root = args.results_root or RESULTS / suite_path(args.suite).stem
+        if args.seeds_per_process is None:
+            args.seeds_per_process = suite_seeds_per_process(suite_path(args.suite))
         if args.list:
             list_jobs(args.suite, results_root, args.jobs, args.seeds_per_process,
                       args.overrides)

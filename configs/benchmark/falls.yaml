@@ -1,8 +1,9 @@
 # Table 1 on Hopper-v5 and Walker2d-v5 (tasks where an agent can fall), 100k steps, 5 seeds.
-# The references first (the normalized score needs them), then the SAC-family cells (which
-# stack seeds: --seeds-per-process 5), then DC/AC, one seed a process.
-#   python benchmarks/learning/sweep.py --suite falls --seeds-per-process 5
+# The references first (the normalized score needs them), then the SAC-family cells (five
+# seeds a process: seeds_per_process), then DC/AC, one seed a process.
+#   python benchmarks/learning/sweep.py --suite falls
 # The report (report.py, the cpu_scale suite's tables with `suite: falls`) reads them.
+seeds_per_process: 5
 blocks:
   - - {experiment: bench_falls_reference, only: {algo: sac}}       # stacks its seeds
     - {experiment: bench_falls_reference, only: {algo: random}}
