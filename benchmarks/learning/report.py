@@ -465,11 +465,12 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
     rates = measured_rates(results_root)
     stack = suite_seeds_per_process(path)
     experiments = []
-    for name, _, jobs in load_suite(path):
+    for name, only, jobs in load_suite(path):
         left = [job for job in jobs if not (results_root / "runs" / job.run_dir.relative_to(
             job.runs_root)).with_suffix(".json").exists()]
         if left:
             units = processes(left, stack)
+            name = " ".join([name, *(f"{k}={','.join(v)}" for k, v in only.items())])
             experiments.append({"name": name, "runs": len(left), "processes": len(units),
                                 "seeds_per_process": max(map(len, units)),
                                 "core_hours": sum(estimate_s(u, rates) for u in units) / 3600,
