@@ -155,12 +155,23 @@ def test_missing_evaluations_duplicated_seeds_and_mixed_versions_are_named(tmp_p
     twin = _write(root, _record("sac", 0, [1.0, 1000.0], versions=VERSIONS), "again.json")
     other = _write(root, _record("sac", 4, [1.0, 40.0],
                                  versions={**VERSIONS, "torchrl": "0.16.0"}))
+    resumed = _record("sac", 5, [1.0, 50.0], versions=VERSIONS)
+    resumed["summary"]["code_history"] = [
+        {"from_frames": 0, "git_commit": "a1", "environment": {"cpu": "x", "versions": VERSIONS}},
+        {"from_frames": 5000, "git_commit": "a1", "environment": {"cpu": "y",
+                                                                  "versions": VERSIONS}},
+        {"from_frames": 7000, "git_commit": "b2", "environment": {"cpu": "y",
+                                                                  "versions": VERSIONS}}]
+    resumed = _write(root, resumed)
     runs, evaluations, problems = tidy.load({"s": root})
     named = {Path(name).name: p.what for p in problems for name in p.file.split(", ")}
+    assert [p.what for p in problems if p.file == str(resumed)] == [
+        "trained on other code part of the way (from 7000 frames: git_commit: a1 -> b2): "
+        "kept"]  # the CPU's change is not one
     assert "missing at [5000]" in named[gapped.name] and "left out" in named[gapped.name]
     assert "seed 0 again, 2 files" in named[twin.name] and named["seed0.json"] == named[twin.name]
     assert "mixes versions" in named[other.name] and "torchrl 0.16.0" in named[other.name]
-    assert sorted(runs["final"]) == [20.0, 30.0, 40.0]  # not 99, nor either seed 0
+    assert sorted(runs["final"]) == [20.0, 30.0, 40.0, 50.0]  # not 99, nor either seed 0
     assert set(evaluations["file"]) == set(runs["file"])
 
 

@@ -14,11 +14,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from torchrl_delay.training import ConfigError, train
+from torchrl_delay.training import ConfigError, loop, train
 from torchrl_delay.training.evaluation import evaluate_saved_policy
 from torchrl_delay.training.records import (
     RecordError,
     check_same_run,
+    code_changes,
+    code_record,
     config_differences,
     environment,
 )
@@ -111,6 +113,44 @@ def test_a_refused_or_skipped_recipe_writes_nothing_into_the_run_folder(finished
     assert out.returncode == 2 and "lr: 0.001 recorded, 0.1 asked" in out.stderr
     assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == files
     assert not (run_dir / ".hydra").exists() and not (finished / ".hydra").exists()
+
+
+def test_a_resume_on_other_code_says_so_and_records_each_stretch(
+        finished, tmp_path, capsys, monkeypatch):
+    run_dir = _killed_copy(finished, tmp_path)
+    (stretch,) = torch.load(run_dir / "checkpoint.pt", weights_only=False)["code_history"]
+    assert stretch["from_frames"] == 0 and stretch["git_commit"] == code_record({})[
+        "git_commit"] and stretch["environment"]["versions"] == environment()["versions"]
+    train(_cfg(f"run_dir={_killed_copy(finished, tmp_path / 'same')}"))  # the same code
+    assert "other code" not in capsys.readouterr().out
+    other = {"git_commit": "0123abc", "environment": {
+        **environment(), "versions": {**environment()["versions"], "torch": "9.9.9"}}}
+    monkeypatch.setattr(loop, "code_record", lambda cfg: other)
+    summary = train(_cfg(f"run_dir={run_dir}", "total_frames=150"))
+    out = capsys.readouterr().out
+    torch_version = stretch["environment"]["versions"]["torch"]
+    assert f"{run_dir}: resumed on other code than its last stretch of training (git_commit: " \
+           f"{stretch['git_commit']} -> 0123abc; torch: {torch_version} -> 9.9.9)" in out
+    config = json.loads((run_dir / "config.json").read_text())
+    for history in (summary["code_history"], config["code_history"]):
+        assert [(s["from_frames"], s["git_commit"]) for s in history] == [
+            (0, stretch["git_commit"]), (100, "0123abc")]
+    assert config["git_commit"] == "0123abc"
+
+
+def test_code_changes_name_the_commit_versions_cpu_and_the_plugins_source(tmp_path):
+    plugin = tmp_path / "agent.py"
+    plugin.write_text("X = 1\n")
+    cfg = {"algo": {"plugin": str(plugin)}}
+    before = code_record(cfg)
+    assert before["plugin"]["file"] == str(plugin.resolve())
+    assert code_changes(before, code_record(cfg)) == []
+    plugin.write_text("X = 2\n")
+    (change,) = code_changes(before, code_record(cfg))
+    assert change.startswith(f"algo.plugin {plugin}: sha256 {before['plugin']['sha256'][:12]} ->")
+    moved = {**before, "environment": {**before["environment"], "cpu": "another CPU"}}
+    assert code_changes(before, moved) == [f"cpu: {before['environment']['cpu']} -> another CPU"]
+    assert "plugin" not in code_record({"algo": {"plugin": None}})
 
 
 def test_the_recipe_records_its_hydra_files_when_it_trains(tmp_path):

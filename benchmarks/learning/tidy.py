@@ -15,13 +15,15 @@ the committed result files (``store.py``) alone:
 A result file that cannot be trusted is not averaged in; :func:`load` returns it as a
 *problem* (which file, what is wrong): evaluations missing from its grid, or a seed that
 several files of one cell hold (all of them are left out: none can be told to be the right
-one); a cell whose runs recorded different package versions is kept and named.
+one); a cell whose runs recorded different package versions, and a run whose training went
+on under other code or versions part of the way (its ``code_history``), are kept and named.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +31,10 @@ import numpy as np
 import pandas as pd
 from store import REPO, load_results
 
-from torchrl_delay.training.records import VERSIONED  # the packages a run records
+from torchrl_delay.training.records import (  # VERSIONED: the packages a run records
+    VERSIONED,
+    code_changes,
+)
 
 #: the early-return window (steps): the first evaluations where BPQL's curve rises
 EARLY = (25_000, 40_000)
@@ -79,6 +84,18 @@ def _versions(summary: dict[str, Any]) -> str:
                      if name in versions)
 
 
+def _code_changes(history: list[dict[str, Any]]) -> list[str]:
+    """Where a run's training went on under other code or package versions than before
+    (its ``code_history``; a change of CPU or Python alone is not counted)."""
+    found = []
+    for before, now in pairwise(history):
+        changes = [c for c in code_changes(before, now)
+                   if not c.startswith(("cpu:", "python:"))]
+        if changes:
+            found.append(f"from {now['from_frames']} frames: {'; '.join(changes)}")
+    return found
+
+
 def _agent(config: dict[str, Any]) -> str:
     variant = config.get("variant")
     return config["algo"]["name"] if variant is None else f"{config['algo']['name']}:{variant}"
@@ -115,6 +132,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "commit": (config.get("git_commit") or "")[:7],
         "queue": record.get("queue"),
         "returns": tuple(tuple(e["returns"]) for e in evaluations),
+        "code_changes": _code_changes(summary.get("code_history") or []),
         "expected_evaluations": list(range(config["eval_every"], config["total_frames"] + 1,
                                            config["eval_every"])),
         "evaluated": frames,
@@ -155,6 +173,9 @@ def _check(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[Problem]]:
         problems.append(Problem(", ".join(twins["file"]), f"seed {twins['seed'].iloc[0]} "
                                 f"again, {len(twins)} files for one run: all left out"))
     runs = runs[~duplicated]
+    for _, run in runs[runs["code_changes"].map(bool)].iterrows():
+        problems.append(Problem(run["file"], "trained on other code part of the way ("
+                                f"{', '.join(run['code_changes'])}): kept"))
     recorded = runs[runs["versions"] != "not recorded"]
     for key, cell in recorded.groupby(CELL):
         if cell["versions"].nunique() > 1:

@@ -21,7 +21,7 @@ from hydra.core.config_store import ConfigStore
 from torchrl_delay.checks import ConfigError, fail
 from torchrl_delay.learners.base import AlgoConfig
 
-__all__ = ["LEARNERS", "import_plugin", "learner_schema", "register_learner"]
+__all__ = ["LEARNERS", "import_plugin", "learner_schema", "plugin_file", "register_learner"]
 
 #: the registered agents: ``algo.loss`` -> its config class
 LEARNERS: dict[str, type[AlgoConfig]] = {}
@@ -40,6 +40,15 @@ def register_learner(schema: type[AlgoConfig]) -> type[AlgoConfig]:
     LEARNERS[name] = schema
     ConfigStore.instance().store(group="algo", name=f"{name}_schema", node=schema)
     return schema
+
+
+def plugin_file(plugin: str) -> Path | None:
+    """The source file of an imported plugin (the ``.py`` path, or the module's file); None
+    for a module without one."""
+    if plugin.endswith(".py"):
+        return Path(plugin).resolve()
+    module = sys.modules.get(plugin) or importlib.import_module(plugin)
+    return Path(module.__file__) if getattr(module, "__file__", None) else None
 
 
 def import_plugin(plugin: str) -> None:

@@ -25,7 +25,6 @@ slower (``benchmarks/train_throughput.py``). The pieces are TorchRL's all the sa
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,7 +35,14 @@ import torch
 from torchrl_delay.training.builders import transforms_of
 from torchrl_delay.training.checkpoint import atomic_save, atomic_write_json
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
-from torchrl_delay.training.records import check_same_run, environment, read_json, read_torch
+from torchrl_delay.training.records import (
+    check_same_run,
+    code_record,
+    environment,
+    git_commit,
+    read_json,
+    read_torch,
+)
 from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.training.segments import (
@@ -56,21 +62,6 @@ __all__ = ["LOGGED_METRICS", "PROGRESS_NAME", "Run", "after_batch", "close_logge
 
 #: written beside each checkpoint: {"frames": ..., "total_frames": ...}
 PROGRESS_NAME = "progress.json"
-
-
-def _git_commit() -> str:
-    """HEAD of the code's checkout, with ``-dirty`` when its tracked files differ from it."""
-    where = Path(__file__).parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                              cwd=where, timeout=10).stdout.strip()
-        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                 capture_output=True, text=True, cwd=where, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    if not head:
-        return "unknown"
-    return f"{head}-dirty" if changed.stdout.strip() else head
 
 
 def make_logger(train: TrainConfig, run_dir: Path):
@@ -171,16 +162,24 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
             print(note)
     torch.set_num_threads(train.threads)
     run = Run(cfg)
-    atomic_write_json({**cfg, "git_commit": _git_commit(), "environment": environment()},
+    if state is not None:
+        run.load_state_dict(state)
+    code = code_record(cfg)
+    changes = run.record_code(code)
+    atomic_write_json({**cfg, "git_commit": code["git_commit"], "environment":
+                       code["environment"], "code_history": run.code_history},
                       run_dir / "config.json")
     for name, text in (extra_files or {}).items():
         (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
         (run_dir / name).write_text(text)
     if state is not None:
-        run.load_state_dict(state)
         _drop_csv_rows_after(run_dir / "logs", run.frames)
         atomic_write_json(run.evaluations, run_dir / "evaluations.json")
         print(f"{run_dir}: resumed at {run.frames} frames")
+        if changes:
+            print(f"{run_dir}: resumed on other code than its last stretch of training "
+                  f"({'; '.join(changes)}); config.json and summary.json list each stretch "
+                  "in code_history")
     return run
 
 
@@ -251,6 +250,6 @@ def _summary(run: Run) -> dict[str, Any]:
         "final_eval_return": None if last is None else last["mean"],
         "final_eval_std": None if last is None else last["std"],
         "evaluations": run.evaluations, "replay": run.writer.counts(), **delay_counts,
-        "wall_clock_s": run.wall_clock, "git_commit": _git_commit(),
-        "environment": environment(),
+        "wall_clock_s": run.wall_clock, "git_commit": git_commit(),
+        "environment": environment(), "code_history": run.code_history,
     }

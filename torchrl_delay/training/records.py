@@ -9,15 +9,21 @@ the keys of :data:`NEUTRAL_KEYS` (where the logs go, progress bars, thread count
 change freely.
 
 :func:`environment` is what a record says it ran on: the versions of the libraries that
-decide the numbers, and the CPU. :func:`read_json` and :func:`read_torch` read a record's
+decide the numbers, and the CPU. :func:`code_record` adds the code: the library's git commit
+and, for an agent defined outside the library, its file's SHA-256. A run keeps one such
+record per stretch of training (``code_history``: a resume on other code, versions or CPU
+starts a new entry, and says so), so a run trained on two code versions says which frames
+each trained. :func:`read_json` and :func:`read_torch` read a record's
 files and turn a truncated or foreign file into one line naming it and what to do.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
+import subprocess
 from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
@@ -27,14 +33,15 @@ import torch
 
 from torchrl_delay.training.config import ConfigError
 
-__all__ = ["NEUTRAL_KEYS", "VERSIONED", "RecordError", "check_same_run", "config_differences",
-           "cpu_model", "environment", "read_json", "read_torch"]
+__all__ = ["NEUTRAL_KEYS", "VERSIONED", "RecordError", "check_same_run", "code_changes",
+           "code_record", "config_differences", "cpu_model", "environment", "git_commit",
+           "read_json", "read_torch"]
 
 #: keys whose value does not change what a run trains: where it writes, how it reports,
 #: how many threads compute it, and what the recipe adds to the record
 NEUTRAL_KEYS = frozenset({"progress", "resume", "logger", "wandb_project", "threads",
                           "runs_root", "run_dir", "seeds", "variant", "variants", "git_commit",
-                          "environment"})
+                          "environment", "code_history"})
 #: the distributions whose versions a record holds (they decide the numbers)
 VERSIONED = ("torch", "torchrl", "tensordict", "gymnasium", "mujoco", "numpy")
 
@@ -136,3 +143,58 @@ def environment() -> dict[str, Any]:
             versions[name] = None
     return {"versions": versions, "python": platform.python_version(), "cpu": cpu_model(),
             "cpu_count": os.cpu_count()}
+
+
+def git_commit() -> str:
+    """HEAD of the library's checkout, with ``-dirty`` when its tracked files differ from
+    it; ``unknown`` outside a git checkout."""
+    where = Path(__file__).parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=where, timeout=10).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                 capture_output=True, text=True, cwd=where, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    if not head:
+        return "unknown"
+    return f"{head}-dirty" if changed.stdout.strip() else head
+
+
+def _plugin_source(plugin: str) -> dict[str, str | None]:
+    from torchrl_delay.learners.registry import plugin_file
+
+    path = plugin_file(plugin)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path and path.is_file() else None
+    return {"name": plugin, "file": None if path is None else str(path), "sha256": digest}
+
+
+def code_record(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """What the run's code is now: ``git_commit``, ``environment`` and, where
+    ``algo.plugin`` names an agent's file or module, ``plugin`` (its file and SHA-256)."""
+    record: dict[str, Any] = {"git_commit": git_commit(), "environment": environment()}
+    plugin = (cfg.get("algo") or {}).get("plugin")
+    if plugin:
+        record["plugin"] = _plugin_source(str(plugin))
+    return record
+
+
+def code_changes(before: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """What differs between two :func:`code_record` entries, each as ``what: old -> new``."""
+    changes = []
+    if before.get("git_commit") != now.get("git_commit"):
+        changes.append(f"git_commit: {before.get('git_commit')} -> {now.get('git_commit')}")
+    old_env, new_env = before.get("environment") or {}, now.get("environment") or {}
+    old_versions, new_versions = old_env.get("versions") or {}, new_env.get("versions") or {}
+    for name in VERSIONED:
+        if old_versions.get(name) != new_versions.get(name):
+            changes.append(f"{name}: {old_versions.get(name)} -> {new_versions.get(name)}")
+    for key in ("python", "cpu"):
+        if old_env.get(key) != new_env.get(key):
+            changes.append(f"{key}: {old_env.get(key)} -> {new_env.get(key)}")
+    old_plugin, new_plugin = before.get("plugin") or {}, now.get("plugin") or {}
+    if old_plugin.get("sha256") != new_plugin.get("sha256"):
+        changes.append(f"algo.plugin {new_plugin.get('name') or old_plugin.get('name')}: "
+                       f"sha256 {str(old_plugin.get('sha256'))[:12]} -> "
+                       f"{str(new_plugin.get('sha256'))[:12]}")
+    return changes

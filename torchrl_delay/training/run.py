@@ -31,6 +31,7 @@ from torchrl_delay.training.builders import (
 )
 from torchrl_delay.training.checkpoint import buffer_state, restore_buffer
 from torchrl_delay.training.config import resolve_device, validate
+from torchrl_delay.training.records import code_changes
 from torchrl_delay.transforms import SeededTransform
 
 __all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate"]
@@ -105,12 +106,24 @@ class Run:
         #: this run's torch RNG state while other runs of the process use the global one
         #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
         self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
+        #: one :func:`~torchrl_delay.training.records.code_record` per stretch of training,
+        #: each with the frame count it began at (``from_frames``)
+        self.code_history: list[dict[str, Any]] = []
 
     def close(self) -> None:
         """Closes the run's environments (its training and its evaluation env)."""
         for env in (self.env, self.eval_env):
             if not env.is_closed:
                 env.close()
+
+    def record_code(self, code: Mapping[str, Any]) -> list[str]:
+        """Starts a stretch of :attr:`code_history` at the current frames where ``code``
+        differs from the last stretch's (or there is none yet: a new run, or a checkpoint
+        from before the history was kept); returns what differs from the last stretch."""
+        changes = code_changes(self.code_history[-1], code) if self.code_history else []
+        if changes or not self.code_history:
+            self.code_history.append({"from_frames": self.frames, **code})
+        return changes
 
     def take_own_rng(self) -> None:
         """From now on the run keeps its own RNG stream (see :meth:`own_rng`)."""
@@ -136,6 +149,7 @@ class Run:
             "frames": self.frames, "updates": self.updates, "episodes": self.episodes,
             "evaluations": self.evaluations, "wall_clock": self.wall_clock,
             "config": dict(self.cfg),  # what this checkpoint trains (a resume compares to it)
+            "code_history": self.code_history,
             "loss": None if self.learner is None else self.learner.state_dict(),
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
             "buffer": buffer_state(self.buffer), "writer": self.writer.state_dict(),
@@ -158,6 +172,7 @@ class Run:
         self.frames, self.updates = state["frames"], state["updates"]
         self.episodes, self.evaluations = state["episodes"], list(state["evaluations"])
         self.wall_clock = state["wall_clock"]
+        self.code_history = list(state.get("code_history", []))
         if self.learner is not None:
             self.learner.load_state_dict(state["loss"])
             self.optimizer.load_state_dict(state["optimizer"])
