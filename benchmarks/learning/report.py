@@ -147,10 +147,16 @@ def table_runs(runs: pd.DataFrame, table: dict, suite: str) -> pd.DataFrame:
     return runs[runs["suite"].isin({table.get("suite", suite), table.get("references")})]
 
 
+def agent_runs(runs: pd.DataFrame, table: dict) -> pd.DataFrame:
+    """Of a table's runs, those its agents' cells are read from: not the references'
+    suite's."""
+    return runs[runs["suite"] != table["references"]] if "references" in table else runs
+
+
 def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, spec: dict,
                   figures: Path) -> dict:
     where = {"env": table["env"], "total_frames": table["frames"]}
-    own = runs[runs["suite"] != table["references"]] if "references" in table else runs
+    own = agent_runs(runs, table)
     cells = reference_cells(runs, table)
     cells |= {a: select(own, agent=a, delay=table["delay"], **where) for a in table["agents"]}
     references = reference_means(cells)
@@ -225,8 +231,7 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
 
     def scores(table: dict, agent: str) -> tuple[pd.DataFrame, pd.Series | None]:
         read = table_runs(runs, table, suite)
-        own = read[read["suite"] != table.get("references")]
-        cell = select(own, agent=agent, env=table["env"], delay=table["delay"],
+        cell = select(agent_runs(read, table), agent=agent, env=table["env"], delay=table["delay"],
                       total_frames=table["frames"])
         return cell, normalized(cell, reference_means(reference_cells(read, table)))
 
