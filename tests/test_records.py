@@ -135,7 +135,7 @@ def test_a_resume_on_other_code_says_so_and_records_each_stretch(
     for history in (summary["code_history"], config["code_history"]):
         assert [(s["from_frames"], s["git_commit"]) for s in history] == [
             (0, stretch["git_commit"]), (100, "0123abc")]
-    assert config["git_commit"] == "0123abc"
+    assert config["git_commit"] == summary["git_commit"] == "0123abc"
 
 
 def test_code_changes_name_the_commit_versions_cpu_and_the_plugins_source(tmp_path):

@@ -38,8 +38,6 @@ from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.records import (
     check_same_run,
     code_record,
-    environment,
-    git_commit,
     read_json,
     read_torch,
 )
@@ -233,6 +231,8 @@ def progress_bar(train: TrainConfig, initial: int, label: str | None = None):
 def _summary(run: Run) -> dict[str, Any]:
     train = run.train
     last = run.evaluations[-1] if run.evaluations else None
+    # the code this process imported: its last stretch's record, taken when the run opened
+    code = run.code_history[-1] if run.code_history else code_record(run.cfg)
     delay_counts = {
         name: int(getattr(t, name)) for t in transforms_of(run.env)
         for name in ("late_states", "skipped_states", "frozen_steps") if hasattr(t, name)
@@ -250,6 +250,6 @@ def _summary(run: Run) -> dict[str, Any]:
         "final_eval_return": None if last is None else last["mean"],
         "final_eval_std": None if last is None else last["std"],
         "evaluations": run.evaluations, "replay": run.writer.counts(), **delay_counts,
-        "wall_clock_s": run.wall_clock, "git_commit": git_commit(),
-        "environment": environment(), "code_history": run.code_history,
+        "wall_clock_s": run.wall_clock, "git_commit": code["git_commit"],
+        "environment": code["environment"], "code_history": run.code_history,
     }
