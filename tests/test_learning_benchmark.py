@@ -245,7 +245,7 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     (results / "another_suite" / "runs" / "sac" / "inverted_pendulum" / "none" /
      "seed0.json").unlink()
     (left,) = report.remaining_section(suite, results)["experiments"]
-    assert left["name"] == "bench_reference_inverted_pendulum" and left["runs"] == 1
+    assert left["name"] == "bench_reference_inverted_pendulum seed=0" and left["runs"] == 1
     text = (out / "BENCHMARKS.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert links and all((out / link).is_file() for link in links), links
@@ -471,6 +471,17 @@ def test_a_bad_seeds_per_process_is_refused_naming_it(tmp_path, value):
     with pytest.raises(suites.SuiteError, match=r"suite.yaml: seeds_per_process: got .*; "
                                                 r"allowed: an integer >= 1"):
         suites.load_suite(path)
+
+
+def test_a_runs_speed_is_the_median_of_its_stretches_so_a_pause_does_not_set_it():
+    evaluations = [{"frames": 5000 * k, "wall_clock": w}
+                   for k, w in enumerate([100.0, 200.0, 3800.0, 3900.0, 4000.0], start=1)]
+    summary = {"frames": 25000, "wall_clock_s": 4000.0, "evaluations": evaluations}
+    assert suites.run_rate(summary) == 50.0  # 5000 steps a 100 s, one stretch paused an hour
+    assert summary["frames"] / summary["wall_clock_s"] == 6.25  # what the whole run reads
+    del evaluations[2]["wall_clock"]  # an older record: the whole run's
+    assert suites.run_rate(summary) == 6.25
+    assert suites.run_rate({**summary, "wall_clock_s": 0.0, "evaluations": []}) is None
 
 
 def test_the_runs_left_are_costed_as_the_sweep_stacks_them(tmp_path, monkeypatch):
