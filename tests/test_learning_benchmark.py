@@ -477,11 +477,11 @@ def test_a_runs_speed_is_the_median_of_its_stretches_so_a_pause_does_not_set_it(
     evaluations = [{"frames": 5000 * k, "wall_clock": w}
                    for k, w in enumerate([100.0, 200.0, 3800.0, 3900.0, 4000.0], start=1)]
     summary = {"frames": 25000, "wall_clock_s": 4000.0, "evaluations": evaluations}
-    assert suites.run_rate(summary) == 50.0  # 5000 steps a 100 s, one stretch paused an hour
+    assert store.run_rate(summary) == 50.0  # 5000 steps a 100 s, one stretch paused an hour
     assert summary["frames"] / summary["wall_clock_s"] == 6.25  # what the whole run reads
     del evaluations[2]["wall_clock"]  # an older record: the whole run's
-    assert suites.run_rate(summary) == 6.25
-    assert suites.run_rate({**summary, "wall_clock_s": 0.0, "evaluations": []}) is None
+    assert store.run_rate(summary) == 6.25
+    assert store.run_rate({**summary, "wall_clock_s": 0.0, "evaluations": []}) is None
 
 
 def test_the_runs_left_are_costed_as_the_sweep_stacks_them(tmp_path, monkeypatch):

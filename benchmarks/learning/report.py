@@ -446,8 +446,7 @@ def wall_clock_section(tables: list[dict], runs: pd.DataFrame) -> dict:
 def cost_section(runs: pd.DataFrame, protocol: dict) -> dict:
     """Measured speeds per kind and env, and the paper's protocol at the SAC family's."""
     learning = runs[(runs["loss"] != "none") & (runs["process_seeds"] == 1)]
-    learning = learning.assign(kind=learning["loss"].map(job_kind),
-                               rate=learning["frames"] / learning["wall_clock_s"])
+    learning = learning.assign(kind=learning["loss"].map(job_kind))
     speeds = learning.groupby(["kind", "env"])["rate"].agg(["median", "min", "max", "count"])
     found = {"speeds": speeds.reset_index().to_dict("records")}
     sac = speeds.loc["learning"]["median"] if "learning" in speeds.index else None

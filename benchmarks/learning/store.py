@@ -14,6 +14,8 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +26,8 @@ from torchrl_delay.training.records import cpu_model
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = REPO / "benchmarks" / "results" / "learning"
 
-__all__ = ["REPO", "RESULTS", "export_run", "finished_summary", "load_results", "result_path"]
+__all__ = ["REPO", "RESULTS", "export_run", "finished_summary", "load_results", "result_path",
+           "run_rate"]
 
 
 def result_path(results_root: Path, runs_root: Path, run_dir: Path) -> Path:
@@ -79,3 +82,17 @@ def load_results(results_root: Path, with_paths: bool = False) -> list:
     paths = sorted((Path(results_root) / "runs").rglob("*.json"))
     records = [json.loads(path.read_text()) for path in paths]
     return list(zip(paths, records, strict=True)) if with_paths else records
+
+
+def run_rate(summary: dict[str, Any]) -> float | None:
+    """A finished run's steps/s: the median over its stretches between evaluations (each
+    evaluation records the run's wall clock so far), so that a stretch spent paused or
+    beside other work does not set the speed; the whole run's frames over its wall clock
+    where its evaluations hold no wall clock. None without a wall clock."""
+    points = [(0, 0.0)] + [(e["frames"], e["wall_clock"]) for e in summary["evaluations"]
+                           if e.get("wall_clock") is not None]
+    stretches = [(f1 - f0) / (w1 - w0) for (f0, w0), (f1, w1) in pairwise(points)
+                 if w1 > w0 and f1 > f0]
+    if len(points) == len(summary["evaluations"]) + 1 and stretches:
+        return statistics.median(stretches)
+    return summary["frames"] / summary["wall_clock_s"] if summary["wall_clock_s"] > 0 else None

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import OmegaConf
-from store import REPO, load_results
+from store import REPO, load_results, run_rate
 
 CONFIGS = REPO / "configs"
 #: steps/s assumed for a kind before any of its runs has finished
@@ -28,7 +28,7 @@ UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
 OWN_KINDS = ("dcac", "vdpo")
 
 __all__ = ["Job", "SuiteError", "estimate_s", "expand", "frames_done", "job_kind",
-           "load_suite", "measured_rates", "processes", "report_spec", "run_rate",
+           "load_suite", "measured_rates", "processes", "report_spec",
            "searchpath_overrides", "single_rate", "suite_jobs", "suite_names", "suite_path",
            "suite_seeds_per_process"]
 
@@ -236,22 +236,8 @@ def report_spec(suite: str | Path) -> dict[str, Any]:
     return spec
 
 
-def run_rate(summary: dict[str, Any]) -> float | None:
-    """A finished run's steps/s: the median over its stretches between evaluations (each
-    evaluation records the run's wall clock so far), so that a stretch spent paused or
-    beside other work does not set the speed; the whole run's frames over its wall clock
-    where its evaluations hold no wall clock. None without a wall clock."""
-    points = [(0, 0.0)] + [(e["frames"], e["wall_clock"]) for e in summary["evaluations"]
-                           if e.get("wall_clock") is not None]
-    stretches = [(f1 - f0) / (w1 - w0) for (f0, w0), (f1, w1) in itertools.pairwise(points)
-                 if w1 > w0 and f1 > f0]
-    if len(points) == len(summary["evaluations"]) + 1 and stretches:
-        return statistics.median(stretches)
-    return summary["frames"] / summary["wall_clock_s"] if summary["wall_clock_s"] > 0 else None
-
-
 def measured_rates(results_root: Path) -> dict[tuple[str, str, int], float]:
-    """Median steps/s (:func:`run_rate`) of each seed of the finished runs, per (env id,
+    """Median steps/s (``store.run_rate``) of each seed of the finished runs, per (env id,
     kind, seeds in its process): a seed stacked K at a time counts its process's wall
     clock."""
     rates: dict[tuple[str, str, int], list[float]] = {}

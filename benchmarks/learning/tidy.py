@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from store import REPO, load_results
+from store import REPO, load_results, run_rate
 
 from torchrl_delay.training.records import (  # VERSIONED: the packages a run records
     VERSIONED,
@@ -119,6 +119,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "auc": area_under_curve(frames, values) if values else float("nan"),
         "early": early_return(frames, values),
         "wall_clock_s": float(summary["wall_clock_s"]),
+        "rate": run_rate(summary),
         "written": (1 - replay["excluded"] / summary["frames"]) if replay else float("nan"),
         "late_states": summary.get("late_states", 0),
         "frozen_steps": summary.get("frozen_steps", 0),
