@@ -96,7 +96,7 @@ def test_a_learning_curve_band_is_the_iqm_at_each_evaluation():
 def _record(algo: str, seed: int, curve: list[float], *, env: str = "InvertedPendulum-v5",
             delay: str = "uniform1-5", every: int = 5000, versions: dict | None = None,
             loss: str = "sac", wall: float = 100.0, queue: dict | None = None,
-            episodes: int | None = None) -> dict:
+            episodes: int | None = None, config: dict | None = None) -> dict:
     evaluations = [{"frames": every * (i + 1), "mean": v, "returns": [v, v]}
                    for i, v in enumerate(curve)]
     total = every * len(curve)
@@ -110,7 +110,7 @@ def _record(algo: str, seed: int, curve: list[float], *, env: str = "InvertedPen
     record = {"experiment": "e", "summary": summary,
               "config": {"algo": {"name": algo, "loss": loss}, "env": {"id": env},
                          "delay": {"name": delay}, "total_frames": total, "eval_every": every,
-                         "seed": seed, "git_commit": "abcdef0123"}}
+                         "seed": seed, "git_commit": "abcdef0123", **(config or {})}}
     if queue is not None:
         record["queue"] = queue
     return record
@@ -366,11 +366,17 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
                               episodes=400 + 100 * seed))
         _write(falls, _record("normal_sac", seed, [1.0, 2.0, 3.0, 30.0], delay="uniform1-10",
                               episodes=100))
-        for algo, final in (("random", 0.0), ("sac", 1000.0), ("normal_sac", 500.0 + seed)):
-            _write(results / "another_suite", _record(
+        # HalfCheetah on other learner choices (Table 1's suite), and on the rows' (falls)
+        orthogonal = {"init": "orthogonal"}
+        for algo, final, root, config in (
+                ("random", 0.0, "another_suite", None),
+                ("sac", 1000.0, "another_suite", orthogonal),
+                ("normal_sac", -1000.0, "another_suite", orthogonal),
+                ("sac", 1000.0, "falls", None), ("normal_sac", 500.0 + seed, "falls", None)):
+            _write(results / root, _record(
                 algo, seed, [0.0, 0.0, 0.0, final], env="HalfCheetah-v5", episodes=20,
                 delay="none" if algo != "normal_sac" else "uniform1-5",
-                loss="none" if algo == "random" else "sac"))
+                loss="none" if algo == "random" else "sac", config=config))
     found = report.build(suite, results, tmp_path / "out")["ends_early"]
     small, small10 = found["rows"]
     assert small["agent"]["episode_length"]["mean"] == pytest.approx(
@@ -378,9 +384,11 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
     assert small["against"]["episode_length"]["iqm"] == pytest.approx(
         scipy.stats.trim_mean([20000 / 40, 20000 / 41, 20000 / 42], 0.25))
     assert small["longer_episodes"]["p"] == 1.0  # every conservative episode run is longer
-    assert found["baseline"]["normalized"]["mean"] == pytest.approx(0.501)
-    # normal SAC on the small task: (14 + 10 k - 16) / (1010 - 16), all below 0.5
+    # against HalfCheetah on the same choices (falls: 0.500..0.502, the random policy's from
+    # Table 1's suite), not on others (-1.0); normal SAC on the small task: (14 + 10 k - 16)
+    # / (1010 - 16), all below 0.5
     assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["verdict"] == stats.BETTER
+    assert small["baseline_suite"] == "falls" and small["choices"].startswith("init=default")
     assert small10["loses_more"] is None  # no HalfCheetah cell at Δmax 10
     assert small10["agent"]["episode_length"]["iqm"] == 200.0
     assert small10["against"]["episode_length"] is None and small10["longer_episodes"] is None

@@ -44,6 +44,13 @@ from torchrl_delay.training.records import VERSIONED
 HERE = Path(__file__).resolve().parent
 PAPER = OmegaConf.to_container(OmegaConf.load(HERE / "paper.yaml"))
 NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
+#: the named learner choices (configs/learner/*.yaml), as ``tidy.learner_choices`` words
+LEARNER_CHOICES = {
+    name: " ".join(f"{key}={values[key]}" for key in tidy.CHOICES)
+    for name, values in (
+        (name, OmegaConf.to_container(OmegaConf.load(REPO / "configs" / "learner" / file)))
+        for name, file in (("Table 4's", "table4.yaml"),
+                           ("the library's defaults", "bpql_code.yaml")))}
 LOCK = REPO / "requirements.lock"
 TORCH_PIN = "2.13.0"  # installed before the lock (scripts/setup.sh)
 #: the old rule, kept to say where the verdicts changed: two means apart when their gap
@@ -220,23 +227,55 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
             "above_half": {a: float(np.interp(0.5, taus, profiles[a])) for a in scores}}
 
 
+def learner_choices_label(choices: str | None) -> str:
+    """The name of a run's learner choices where a ``configs/learner`` file holds them."""
+    for name, text in LEARNER_CHOICES.items():
+        if choices == text:
+            return name
+    return choices or "–"
+
+
 def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                        suite: str) -> dict:
     """Where episodes end early: per task, the normal agent's normalized final score beside
     the conservative agent's, how long each agent's training episodes last, and the normal
     agent's score against its own on the task whose episodes never end early
-    (``spec["baseline"]``, at the same Δmax)."""
+    (``spec["baseline"]``), at the same Δmax and on the same learner choices (from whichever
+    suite holds that cell)."""
     by_slug = {t["slug"]: t for t in tables}
     noop = json.loads(NOOP_EPISODES.read_text())
 
     def scores(table: dict, agent: str) -> tuple[pd.DataFrame, pd.Series | None]:
         read = table_runs(runs, table, suite)
-        cell = select(agent_runs(read, table), agent=agent, env=table["env"], delay=table["delay"],
-                      total_frames=table["frames"])
+        cell = select(agent_runs(read, table), agent=agent, env=table["env"],
+                      delay=table["delay"], total_frames=table["frames"])
         return cell, normalized(cell, reference_means(reference_cells(read, table)))
 
     baseline = by_slug[spec["baseline"]]
-    _, baseline_scores = scores(baseline, spec["agent"])
+    where = {"env": baseline["env"], "total_frames": baseline["frames"]}
+
+    def on(cells: pd.DataFrame, choices: str | None, home: str | None = None) -> pd.DataFrame:
+        """The runs of ``cells`` on ``choices``, from one suite: ``home`` where it holds
+        some, else the first suite that does."""
+        cells = cells[cells["choices"].isna()] if choices is None else \
+            cells[cells["choices"] == choices]
+        suites = sorted(cells["suite"].unique(), key=lambda s: (s != home, s))
+        return cells[cells["suite"] == suites[0]] if suites else cells
+
+    def baseline_scores(choices: str) -> tuple[pd.Series | None, str | None]:
+        """The normal agent's normalized scores on the baseline task on ``choices`` and the
+        suite they are from; the references from that suite where it has them, else from
+        another (delay-free SAC on the same choices; the random policy)."""
+        cell = on(select(runs, agent=spec["agent"], delay=baseline["delay"], **where),
+                  choices)
+        if cell.empty:
+            return None, None
+        home = cell["suite"].iloc[0]
+        references = reference_means({
+            "random": on(select(runs, agent="random", delay="none", **where), None, home),
+            "sac": on(select(runs, agent="sac", delay="none", **where), choices, home)})
+        return normalized(cell, references), home
+
     rows = []
     for slug in spec["tables"]:
         table = by_slug[slug]
@@ -250,16 +289,19 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                          "episode_length": stats.interval(cell["episode_length"].dropna())}
         longer, shorter = (cells[r][0]["episode_length"].dropna() for r in ("against", "agent"))
         row["longer_episodes"] = stats.improvement(longer.to_numpy(), shorter.to_numpy())
-        normal = cells["agent"][1]
-        row["loses_more"] = None if (normal is None or baseline_scores is None
-                                     or table["max_delay"] != baseline["max_delay"]) else \
-            stats.improvement(baseline_scores.to_numpy(), normal.to_numpy())
+        agent_cell, normal = cells["agent"]
+        choices = agent_cell["choices"].unique()
+        row["choices"] = learner_choices_label(choices[0]) if len(choices) == 1 else None
+        row["loses_more"], row["baseline_suite"] = None, None
+        if normal is not None and len(choices) == 1 and \
+                table["max_delay"] == baseline["max_delay"]:
+            theirs, row["baseline_suite"] = baseline_scores(choices[0])
+            if theirs is not None:
+                row["loses_more"] = stats.improvement(theirs.to_numpy(), normal.to_numpy())
         rows.append(row)
     return {"rows": rows, "agent": label(spec["agent"]), "against": label(spec["against"]),
             "baseline": {"env": baseline["env"], "max_delay": baseline["max_delay"],
-                         "frames": baseline["frames"],
-                         "normalized": None if baseline_scores is None
-                         else stats.interval(baseline_scores)}}
+                         "frames": baseline["frames"]}}
 
 
 def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) -> pd.DataFrame:

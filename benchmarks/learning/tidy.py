@@ -8,8 +8,9 @@ the committed result files (``store.py``) alone:
   config's name), ``max_delay``, ``seed``, ``total_frames``, ``final`` (the mean return of the
   last evaluation), ``auc`` (the curve's time average), ``early`` (the mean of the
   evaluations at 25k..40k steps), ``episode_length`` (the training steps per training
-  episode), ``versions``, the machine's ``cpu`` and the run's counters (``wall_clock_s``,
-  ``written``, ``late_states``, ``frozen_steps``, ...).
+  episode), ``choices`` (its learner choices, :func:`learner_choices`), ``versions``, the
+  machine's ``cpu``, the run's speed (``rate``, ``store.run_rate``) and its counters
+  (``wall_clock_s``, ``written``, ``late_states``, ``frozen_steps``, ...).
 * ``evaluations``: one row per (run, evaluation): the run's keys, ``frames`` and ``return``.
 
 A result file that cannot be trusted is not averaged in; :func:`load` returns it as a
@@ -31,18 +32,23 @@ import numpy as np
 import pandas as pd
 from store import REPO, load_results, run_rate
 
+from torchrl_delay.training.config import complete
 from torchrl_delay.training.records import (  # VERSIONED: the packages a run records
     VERSIONED,
     code_changes,
 )
+
+#: the learner choices that tell the paper's Table 4 apart from BPQL's code's (the
+#: library's defaults): configs/learner/*.yaml
+CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
 
 #: the early-return window (steps): the first evaluations where BPQL's curve rises
 EARLY = (25_000, 40_000)
 #: the keys that name a cell: its runs differ in their seed only
 CELL = ["suite", "agent", "env", "delay", "total_frames"]
 
-__all__ = ["CELL", "EARLY", "Problem", "anchor_frames", "area_under_curve", "early_return",
-           "evaluation_frame", "load", "run_rows"]
+__all__ = ["CELL", "CHOICES", "EARLY", "Problem", "anchor_frames", "area_under_curve",
+           "early_return", "evaluation_frame", "learner_choices", "load", "run_rows"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +102,15 @@ def _code_changes(history: list[dict[str, Any]]) -> list[str]:
     return found
 
 
+def learner_choices(config: dict[str, Any]) -> str | None:
+    """A run's :data:`CHOICES` as ``key=value`` words (a config saved before a key existed
+    holds the value of its time); None for the random policy, which learns nothing."""
+    if config["algo"].get("loss") == "none":
+        return None
+    config = complete(config)
+    return " ".join(f"{key}={config.get(key)}" for key in CHOICES)
+
+
 def _agent(config: dict[str, Any]) -> str:
     variant = config.get("variant")
     return config["algo"]["name"] if variant is None else f"{config['algo']['name']}:{variant}"
@@ -120,6 +135,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "early": early_return(frames, values),
         "wall_clock_s": float(summary["wall_clock_s"]),
         "rate": run_rate(summary),
+        "choices": learner_choices(config),
         "written": (1 - replay["excluded"] / summary["frames"]) if replay else float("nan"),
         "late_states": summary.get("late_states", 0),
         "frozen_steps": summary.get("frozen_steps", 0),
