@@ -328,6 +328,7 @@ def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bo
     assert table["missing"] == [] and table["references"] == "another_suite"
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "the\n`another_suite` suite's runs" in text
+    assert table["references_choices"].startswith("init=default")  # named where no file is
 
 
 def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(

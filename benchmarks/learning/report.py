@@ -181,6 +181,8 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
              "comparisons": comparisons, "max_delay": table["max_delay"],
              "missing": [label(a) for a, c in cells.items() if c.empty],
              "references": table.get("references"),
+             "references_choices": ", ".join(sorted(
+                 learner_choices_label(c) for c in cells["sac"]["choices"].dropna().unique())),
              "commands": [f"python recipes/train.py -m experiment={e}"
                           for e in table["experiments"]]}
     empty = pd.DataFrame()
