@@ -46,11 +46,9 @@ PAPER = OmegaConf.to_container(OmegaConf.load(HERE / "paper.yaml"))
 NOOP_EPISODES = REPO / "benchmarks" / "results" / "noop_episodes.json"
 #: the named learner choices (configs/learner/*.yaml), as ``tidy.learner_choices`` words
 LEARNER_CHOICES = {
-    name: " ".join(f"{key}={values[key]}" for key in tidy.CHOICES)
-    for name, values in (
-        (name, OmegaConf.to_container(OmegaConf.load(REPO / "configs" / "learner" / file)))
-        for name, file in (("Table 4's", "table4.yaml"),
-                           ("the library's defaults", "bpql_code.yaml")))}
+    name: tidy.learner_choices({"algo": {"loss": "sac"}, **OmegaConf.to_container(
+        OmegaConf.load(REPO / "configs" / "learner" / file))})
+    for name, file in (("Table 4's", "table4.yaml"), ("the library's defaults", "bpql_code.yaml"))}
 LOCK = REPO / "requirements.lock"
 TORCH_PIN = "2.13.0"  # installed before the lock (scripts/setup.sh)
 #: the old rule, kept to say where the verdicts changed: two means apart when their gap
