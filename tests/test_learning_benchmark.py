@@ -355,7 +355,7 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
   ends_early:
     agent: normal_sac
     against: conservative_bpql
-    baseline: cheetah
+    baseline: {env: HalfCheetah-v5, frames: 20000}
     tables: [small, small10]
 """)
     falls = results / "falls"
@@ -373,11 +373,14 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
                 ("random", 0.0, "another_suite", None),
                 ("sac", 1000.0, "another_suite", orthogonal),
                 ("normal_sac", -1000.0, "another_suite", orthogonal),
-                ("sac", 1000.0, "falls", None), ("normal_sac", 500.0 + seed, "falls", None)):
+                ("sac", 1000.0, "falls", None), ("normal_sac", 500.0 + seed, "falls", None),
+                ("normal_sac10", 10.0, "falls", None),
+                ("normal_sac10", 1000.0, "another_suite", orthogonal)):
+            delay = {"normal_sac": "uniform1-5", "normal_sac10": "uniform1-10"}.get(algo, "none")
             _write(results / root, _record(
-                algo, seed, [0.0, 0.0, 0.0, final], env="HalfCheetah-v5", episodes=20,
-                delay="none" if algo != "normal_sac" else "uniform1-5",
-                loss="none" if algo == "random" else "sac", config=config))
+                algo.removesuffix("10"), seed, [0.0, 0.0, 0.0, final], env="HalfCheetah-v5",
+                episodes=20, delay=delay, loss="none" if algo == "random" else "sac",
+                config=config))
     found = report.build(suite, results, tmp_path / "out")["ends_early"]
     small, small10 = found["rows"]
     assert small["agent"]["episode_length"]["mean"] == pytest.approx(
@@ -390,7 +393,9 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
     # / (1010 - 16), all below 0.5
     assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["verdict"] == stats.BETTER
     assert small["baseline_suite"] == "falls" and small["choices"].startswith("init=default")
-    assert small10["loses_more"] is None  # no HalfCheetah cell at Δmax 10
+    # Δmax 10 against HalfCheetah under uniform {1..10} on the same choices (0.010), not
+    # under the Δmax 5 row's delays (0.5) nor on other choices: below the small task's 0.014
+    assert small10["loses_more"]["p"] == 0.0 and small10["loses_more"]["verdict"] == stats.WORSE
     assert small10["agent"]["episode_length"]["iqm"] == 200.0
     assert small10["against"]["episode_length"] is None and small10["longer_episodes"] is None
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()

@@ -240,8 +240,8 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
     """Where episodes end early: per task, the normal agent's normalized final score beside
     the conservative agent's, how long each agent's training episodes last, and the normal
     agent's score against its own on the task whose episodes never end early
-    (``spec["baseline"]``), at the same Δmax and on the same learner choices (from whichever
-    suite holds that cell)."""
+    (``spec["baseline"]``: its env and step budget), under the row's delays and on the same
+    learner choices (from whichever suite holds that cell)."""
     by_slug = {t["slug"]: t for t in tables}
     noop = json.loads(NOOP_EPISODES.read_text())
 
@@ -251,7 +251,7 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                       delay=table["delay"], total_frames=table["frames"])
         return cell, normalized(cell, reference_means(reference_cells(read, table)))
 
-    baseline = by_slug[spec["baseline"]]
+    baseline = spec["baseline"]
     where = {"env": baseline["env"], "total_frames": baseline["frames"]}
 
     def on(cells: pd.DataFrame, choices: str | None, home: str | None = None) -> pd.DataFrame:
@@ -262,12 +262,11 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         suites = sorted(cells["suite"].unique(), key=lambda s: (s != home, s))
         return cells[cells["suite"] == suites[0]] if suites else cells
 
-    def baseline_scores(choices: str) -> tuple[pd.Series | None, str | None]:
-        """The normal agent's normalized scores on the baseline task on ``choices`` and the
-        suite they are from; the references from that suite where it has them, else from
-        another (delay-free SAC on the same choices; the random policy)."""
-        cell = on(select(runs, agent=spec["agent"], delay=baseline["delay"], **where),
-                  choices)
+    def baseline_scores(choices: str, delay: str) -> tuple[pd.Series | None, str | None]:
+        """The normal agent's normalized scores on the baseline task under ``delay`` on
+        ``choices`` and the suite they are from; the references from that suite where it
+        has them, else from another (delay-free SAC on the same choices; the random policy)."""
+        cell = on(select(runs, agent=spec["agent"], delay=delay, **where), choices)
         if cell.empty:
             return None, None
         home = cell["suite"].iloc[0]
@@ -293,15 +292,13 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         choices = agent_cell["choices"].unique()
         row["choices"] = learner_choices_label(choices[0]) if len(choices) == 1 else None
         row["loses_more"], row["baseline_suite"] = None, None
-        if normal is not None and len(choices) == 1 and \
-                table["max_delay"] == baseline["max_delay"]:
-            theirs, row["baseline_suite"] = baseline_scores(choices[0])
+        if normal is not None and len(choices) == 1:
+            theirs, row["baseline_suite"] = baseline_scores(choices[0], table["delay"])
             if theirs is not None:
                 row["loses_more"] = stats.improvement(theirs.to_numpy(), normal.to_numpy())
         rows.append(row)
     return {"rows": rows, "agent": label(spec["agent"]), "against": label(spec["against"]),
-            "baseline": {"env": baseline["env"], "max_delay": baseline["max_delay"],
-                         "frames": baseline["frames"]}}
+            "baseline": {"env": baseline["env"], "frames": baseline["frames"]}}
 
 
 def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) -> pd.DataFrame:

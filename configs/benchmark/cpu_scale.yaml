@@ -172,12 +172,12 @@ report:
   # Where episodes end early (a fall ends a Hopper, Walker2d or InvertedPendulum episode; a
   # HalfCheetah episode always runs its 1000 steps): per task, the normal agent's normalized
   # final score beside the conservative agent's and both agents' steps per training episode;
-  # and P(the normal agent's normalized score on the baseline task > on this task), at the
-  # baseline's Δmax.
+  # and P(the normal agent's normalized score on the baseline task > on this task), under
+  # the row's delays, on the row's learner choices, at the baseline's step budget.
   ends_early:
     agent: normal_sac
     against: conservative_bpql
-    baseline: table1_half_cheetah
+    baseline: {env: HalfCheetah-v5, frames: 100000}
     tables: [table1_inverted_pendulum_d5, table1_hopper_d5, table1_walker2d_d5,
              table1_inverted_pendulum_d10, table1_hopper_d10, table1_walker2d_d10]
   # Cells measured again after a change to their agent; the earlier runs are kept under
