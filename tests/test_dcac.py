@@ -307,6 +307,46 @@ def test_the_actor_gradient_flows_through_the_resampled_buffer():
     assert sum(g.abs().sum() for g in grads) > 0
 
 
+@pytest.mark.parametrize("target", ["paper", "rlrd"])
+def test_the_chain_stops_where_no_term_reads_it(target):
+    """The loss resamples step i of a sample only while a term reads it (i < n; i <= n for
+    the authors' recursion): its terms and gradients are those of the full chain up to the
+    matrix products' summation order (fewer rows), and it draws the same noise."""
+    loss, batch = _loss(target), _batch()
+    params = [loss.log_alpha, *loss.actor_network_params.values(True, True),
+              *loss.value_network_params.values(True, True)]
+
+    def terms(full: bool):
+        if full:  # the whole chain, every step of every sample
+            loss.__dict__["_resample"] = lambda td, needed=None: DCACLoss._resample(loss, td)
+        torch.manual_seed(7)
+        out = loss(batch.clone())
+        loss.__dict__.pop("_resample", None)
+        grads = torch.autograd.grad(out["loss_value"] + out["loss_actor"] + out["loss_alpha"],
+                                    params)
+        return out, grads, torch.randn(4)  # what the generator draws next
+
+    (partial, partial_grads, after), (full, full_grads, full_after) = terms(False), terms(True)
+    for key in ("loss_value", "loss_actor", "loss_alpha", "entropy", "steps_used"):
+        torch.testing.assert_close(partial[key], full[key], rtol=1e-6, atol=1e-7)
+    for mine, theirs in zip(partial_grads, full_grads, strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-6, atol=1e-7)
+    assert torch.equal(after, full_after)
+    # and the steps left out are those no term reads: zeros where the full chain acts
+    ns = torch.tensor([3, 1, 1, 1, 2, 1, 1, 2])
+    needed = ns if target == "paper" else (ns + 1).clamp(max=H)
+    torch.manual_seed(7)
+    new, log_prob = loss._resample(batch, needed)
+    torch.manual_seed(7)
+    new_full, log_prob_full = loss._resample(batch)
+    steps = torch.arange(H)
+    kept = steps < needed.unsqueeze(-1)
+    torch.testing.assert_close(log_prob[kept], log_prob_full[kept], rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(new[kept], new_full[kept], rtol=1e-6, atol=1e-7)
+    assert not new[~kept].any()
+    assert not log_prob[~kept].any() and log_prob_full[~kept].all()
+
+
 def test_usable_steps_by_hand():
     age = torch.tensor([[1, 2, 3], [1, 1, 1], [3, 3, 3], [2, 2, 2], [3, 3, 3], [3, 3, 3]])
     real = torch.tensor([[1, 1, 1], [1, 1, 1], [1, 0, 0], [1, 1, 1], [1, 1, 1], [1, 1, 1]],

@@ -201,17 +201,39 @@ class DCACLoss(LossModule):
         return self.log_alpha.detach().exp()
 
     # ----------------------------------------------------------------- the update
-    def _resample(self, tensordict: TensorDictBase):
-        """ã_i ~ π(· | x̃_i) along the slice: (new actions (B, H, A), log π(ã_i | x̃_i) (B, T))."""
+    def _resample(self, tensordict: TensorDictBase, needed: torch.Tensor | None = None):
+        """ã_i ~ π(· | x̃_i) along the slice: (new actions (B, H, A), log π(ã_i | x̃_i) (B, T)).
+
+        ``needed`` (B,): resample step i of a sample only while i < needed; its later steps
+        hold zeros, which no term reads. The chain is sequential (x̃_i holds ã_0..ã_{i-1}),
+        and n is about 3 at Δmax 10, so most of a full chain's actor passes would be unused.
+        The noise is drawn for every sample and step all the same, one (B, A) draw a step, so
+        that the draws and what follows them do not depend on ``needed``.
+        """
         layout, x = self.layout, tensordict.get(self.tensor_keys.state)
-        steps = x.shape[-2]
+        batch, steps = x.shape[0], x.shape[-2]
         actions, log_probs = [], []
         with self.actor_network_params.to_module(self.actor_network):
             for i in range(steps):  # each x̃_i holds ã_0..ã_{i-1}: a sequential chain
-                x_i = x[..., i, :]
+                noise = x.new_empty(batch, layout.action_size).normal_()
+                rows = None if needed is None or i == 0 else (needed > i).nonzero().squeeze(-1)
+                if rows is not None and rows.numel() == batch:
+                    rows = None
+                if rows is not None and rows.numel() == 0:
+                    actions.append(noise.new_zeros(batch, layout.action_size))
+                    log_probs.append(noise.new_zeros(batch))
+                    continue
+                x_i = x[..., i, :] if rows is None else x[rows, i, :]
                 if i:
-                    x_i = layout.with_last_actions(x_i, torch.stack(actions, -2), i)
-                action, log_prob = self._policy.sample(x_i)
+                    earlier = torch.stack(actions, -2)
+                    x_i = layout.with_last_actions(
+                        x_i, earlier if rows is None else earlier[rows], i)
+                action, log_prob = self._policy.sample(
+                    x_i, noise if rows is None else noise[rows])
+                if rows is not None:
+                    action = noise.new_zeros(batch, layout.action_size).index_copy(
+                        0, rows, action)
+                    log_prob = noise.new_zeros(batch).index_copy(0, rows, log_prob)
                 actions.append(action)
                 log_probs.append(log_prob)
         new = torch.stack(actions, -2)
@@ -246,7 +268,9 @@ class DCACLoss(LossModule):
         terminal = terminated[rows, n - 1]
         length = real.long().cumprod(-1).sum(-1).clamp(min=1)
         slice_terminal = terminated[rows, length - 1]
-        new, log_prob = self._resample(tensordict)
+        # the steps a term reads: i < n (the authors' recursion also adds step n)
+        needed = n if self.target == "paper" else (n + 1).clamp(max=tensordict.shape[-1])
+        new, log_prob = self._resample(tensordict, needed)
         x_n = self._bootstrap_state(tensordict, new, n)
         alpha = self._alpha
         out = {"alpha": alpha, "entropy": -log_prob[..., 0].detach().mean(),
