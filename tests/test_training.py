@@ -50,8 +50,10 @@ def test_every_agent_trains_and_fills_its_run_folder(algo, tmp_path):
     assert json.loads((tmp_path / "progress.json").read_text()) == {
         "frames": 200, "total_frames": 200}
     assert run_lock_holder(tmp_path) is None  # released when train returns
-    assert [e["frames"] for e in json.loads((tmp_path / "evaluations.json").read_text())] == [
-        100, 200]
+    evaluations = json.loads((tmp_path / "evaluations.json").read_text())
+    assert [e["frames"] for e in evaluations] == [100, 200]
+    assert all(len(e["lengths"]) == len(e["returns"]) == 1 and 1 <= e["lengths"][0] <= 40
+               for e in evaluations)
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["algo"]["name"] == algo and config["seed"] == 0 and "git_commit" in config
     assert list((tmp_path / "logs").rglob("*.csv")), "the CSV logger wrote nothing"
@@ -478,3 +480,35 @@ def test_every_loss_has_its_target_updater_before_its_targets_are_read(algo, tmp
         run = Run(cfg)
     assert run.updater is not None and run.updater.loss_module is run.loss
     run.close()
+
+
+def test_an_evaluation_episode_lasts_as_many_steps_as_a_step_by_step_loop_takes():
+    """evaluate_episodes' step counts against stepping the env by hand until it is done:
+    under a constant push InvertedPendulum falls within the step cap (terminal), and at a
+    cap below its fall the episode lasts the cap."""
+    from torchrl.envs.utils import step_mdp
+
+    from torchrl_delay.training.builders import make_env, seed_env
+    from torchrl_delay.training.run import derived_seed, evaluate_episodes
+
+    train_cfg = validate(_cfg("algo=normal_sac", "run_dir=unused", *TINY))
+    env = make_env(train_cfg, 0)
+
+    def push(td):
+        return td.set("action", torch.full(env.action_spec.shape, 0.8))
+
+    def by_hand(seed: int, cap: int) -> tuple[float, int]:
+        seed_env(env, derived_seed(seed, "episode", 0))
+        td, total, steps = env.reset(), 0.0, 0
+        while steps < cap:
+            td = env.step(push(td))
+            total, steps = total + float(td["next", "reward"].sum()), steps + 1
+            if td["next", "done"].any():
+                break
+            td = step_mdp(td)
+        return total, steps
+
+    for cap in (1000, 3):
+        (found,) = evaluate_episodes(env, push, 1, seed=5, max_steps=cap)
+        assert found == by_hand(5, cap)
+        assert (found[1] < cap) == (cap == 1000)  # it fell well before 1000 steps

@@ -34,7 +34,7 @@ from torchrl_delay.training.config import resolve_device, validate
 from torchrl_delay.training.records import code_changes
 from torchrl_delay.transforms import SeededTransform
 
-__all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate"]
+__all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate", "evaluate_episodes"]
 
 
 def derived_seed(seed: int, *tags: Any) -> int:
@@ -51,14 +51,23 @@ def evaluate(
 
     ``on_step(episode, env)`` runs after every step (e.g. to render a frame).
     """
-    returns = []
+    return [ret for ret, _ in evaluate_episodes(env, policy, episodes, seed, max_steps, on_step)]
+
+
+def evaluate_episodes(
+    env: EnvBase, policy, episodes: int, seed: int, max_steps: int,
+    on_step: Callable[[int, EnvBase], None] | None = None,
+) -> list[tuple[float, int]]:
+    """(undiscounted return, steps) of each of ``episodes`` deterministic episodes: an
+    episode shorter than ``max_steps`` ended on a terminal step (the agent fell)."""
+    episodes_run = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for episode in range(episodes):
             seed_env(env, derived_seed(seed, "episode", episode))
             callback = None if on_step is None else (lambda e, _td, k=episode: on_step(k, e))
             rollout = env.rollout(max_steps, policy, break_when_any_done=True, callback=callback)
-            returns.append(float(rollout["next", "reward"].sum()))
-    return returns
+            episodes_run.append((float(rollout["next", "reward"].sum()), rollout.shape[-1]))
+    return episodes_run
 
 
 #: the update's metrics a run logs, where its learner reports them

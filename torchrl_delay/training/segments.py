@@ -23,7 +23,7 @@ from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_r
 from torchrl_delay.training.builders import seed_env
 from torchrl_delay.training.checkpoint import atomic_write_json
 from torchrl_delay.training.config import ConfigError
-from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate
+from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate_episodes
 
 __all__ = ["LOGGED", "after_batch", "end_of_batch", "run_segment", "run_stacked_segment",
            "segment_frames", "stack_refusal", "stacked_updates", "start_collector"]
@@ -107,13 +107,15 @@ def end_of_batch(run: Run, logger, metrics: dict[str, float]) -> None:
 
 
 def _evaluate(run: Run) -> dict[str, float]:
-    returns = evaluate(run.eval_env, run.policy, run.train.eval_episodes,
-                       derived_seed(run.seed, "eval", run.frames), run.train.env.max_episode_steps)
+    episodes = evaluate_episodes(run.eval_env, run.policy, run.train.eval_episodes,
+                                 derived_seed(run.seed, "eval", run.frames),
+                                 run.train.env.max_episode_steps)
+    returns, lengths = [ret for ret, _ in episodes], [steps for _, steps in episodes]
     mean = sum(returns) / len(returns)
     std = (sum((r - mean) ** 2 for r in returns) / len(returns)) ** 0.5
     wall_clock = run.wall_clock + time.perf_counter() - run.segment_start
     run.evaluations.append({"frames": run.frames, "mean": mean, "std": std, "returns": returns,
-                            "updates": run.updates, "wall_clock": wall_clock})
+                            "lengths": lengths, "updates": run.updates, "wall_clock": wall_clock})
     atomic_write_json(run.evaluations, run.run_dir / "evaluations.json")
     return {"eval/return": mean, "eval/return_std": std}
 
