@@ -570,6 +570,20 @@ def test_the_sweep_runs_a_multirun_stacks_seeds_exports_and_skips_finished_runs(
     assert "running" not in capsys.readouterr().out  # nothing left: no multirun launched
 
 
+def test_a_run_becomes_its_result_file_while_its_multirun_goes_on(tmp_path, monkeypatch):
+    """One process at a time: seed 0's result file, with its queue record, is written
+    before seed 1's run finishes, not when the multirun ends."""
+    monkeypatch.setattr(sweep, "EXPORT_EVERY_S", 0.1)
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1], algo: sac}")
+    results = tmp_path / "results"
+    assert sweep.sweep(suite, results, "local", 1, 1, extra) == 0
+    (job0, job1) = [j for _, _, jobs in suites.load_suite(suite, extra) for j in jobs]
+    exported = store.result_path(results, job0.runs_root, job0.run_dir)
+    assert exported.stat().st_mtime < (job1.run_dir / "summary.json").stat().st_mtime
+    record = json.loads(exported.read_text())
+    assert record["queue"]["process"] == [job0.name] and record["queue"]["started_at_frames"] == 0
+
+
 def _alive_with(text: str) -> list[str]:
     found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):

@@ -11,21 +11,23 @@ folder and resumes a killed one from its checkpoint, so running the sweep again 
 an entry whose runs have all finished is not launched. After each multirun every finished
 run of the suite becomes its result file (``store.export_run``), with what the sweep knows
 of it (``queue``: the frames it had at launch, the jobs of its multirun beside it when they
-all ran at once). ``--seeds-per-process K`` (default: the suite file's
-``seeds_per_process``, else 1) runs an entry's seeds K to a process (``seeds=[...]``, one
-stacked update, each seed in its own run folder) where the agent is of the SAC family;
-DC/AC, VDPO and random-policy entries run one seed a process. ``--list``
-prints each job's status and the time the rest of the suite should take at the finished
-runs' speed.
+all ran at once); while a multirun runs, its runs are exported as they finish.
+``--seeds-per-process K`` (default: the suite file's ``seeds_per_process``, else 1) runs an
+entry's seeds K to a process (``seeds=[...]``, one stacked update, each seed in its own run
+folder) where the agent is of the SAC family; DC/AC, VDPO and random-policy entries run one
+seed a process. ``--list`` prints each job's status and the time the rest of the suite
+should take at the finished runs' speed.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from store import REPO, RESULTS, export_run, finished_summary, result_path
@@ -45,6 +47,9 @@ from suites import (
 
 from torchrl_delay.training.run_lock import run_lock_holder
 
+#: how often a running multirun's finished runs become result files, each with its queue
+#: record (a multirun of many processes outlasts a work period; its runs finish in turns)
+EXPORT_EVERY_S = 60.0
 LAUNCHERS = sorted(p.stem for p in (CONFIGS / "hydra" / "launcher").glob("*.yaml"))
 
 
@@ -84,15 +89,21 @@ def export_finished(jobs: list[Job], results_root: Path, queue: dict[str, dict])
             print(f"exported {destination}", flush=True)
 
 
-def run_multirun(args: list[str], log: Path) -> int:
+def run_multirun(args: list[str], log: Path, while_running: Callable[[], None] = lambda: None
+                 ) -> int:
     """One multirun as a child process group, reaped on every exit: Ctrl-C or SIGTERM stop
-    its jobs too (they resume from their checkpoints next time)."""
+    its jobs too (they resume from their checkpoints next time). ``while_running`` is called
+    every :data:`EXPORT_EVERY_S` seconds until it ends."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a") as out:
         child = subprocess.Popen(args, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
                                  start_new_session=True)
         try:
-            return child.wait()
+            while True:
+                try:
+                    return child.wait(timeout=EXPORT_EVERY_S)
+                except subprocess.TimeoutExpired:
+                    while_running()
         finally:
             if child.poll() is None:
                 os.killpg(child.pid, signal.SIGTERM)
@@ -125,7 +136,8 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
         args = command(name, only, units, launcher, parallel, extra)
         print(f"running {' '.join(args[2:])} ({len(left)} of {len(jobs)} runs left)",
               flush=True)
-        code = run_multirun(args, jobs[0].runs_root / f"sweep-{name}.log")
+        code = run_multirun(args, jobs[0].runs_root / f"sweep-{name}.log",
+                            functools.partial(export_finished, jobs, results_root, queue))
         export_finished(jobs, results_root, queue)
         if code != 0:
             failed = 1
