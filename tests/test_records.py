@@ -150,6 +150,7 @@ def test_code_changes_name_the_commit_versions_cpu_and_the_plugins_source(tmp_pa
     assert change.startswith(f"algo.plugin {plugin}: sha256 {before['plugin']['sha256'][:12]} ->")
     moved = {**before, "environment": {**before["environment"], "cpu": "another CPU"}}
     assert code_changes(before, moved) == [f"cpu: {before['environment']['cpu']} -> another CPU"]
+    assert code_changes(before, moved, ignore=("cpu", "python")) == []
     assert "plugin" not in code_record({"algo": {"plugin": None}})
 
 

@@ -95,8 +95,7 @@ def _code_changes(history: list[dict[str, Any]]) -> list[str]:
     (its ``code_history``; a change of CPU or Python alone is not counted)."""
     found = []
     for before, now in pairwise(history):
-        changes = [c for c in code_changes(before, now)
-                   if not c.startswith(("cpu:", "python:"))]
+        changes = code_changes(before, now, ignore=("cpu", "python"))
         if changes:
             found.append(f"from {now['from_frames']} frames: {'; '.join(changes)}")
     return found

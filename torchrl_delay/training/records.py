@@ -24,7 +24,7 @@ import json
 import os
 import platform
 import subprocess
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -179,21 +179,24 @@ def code_record(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return record
 
 
-def code_changes(before: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
-    """What differs between two :func:`code_record` entries, each as ``what: old -> new``."""
+def code_changes(before: Mapping[str, Any], now: Mapping[str, Any],
+                 ignore: Collection[str] = ()) -> list[str]:
+    """What differs between two :func:`code_record` entries, each as ``what: old -> new``,
+    but for the keys in ``ignore`` (``git_commit``, a package of :data:`VERSIONED`,
+    ``python``, ``cpu``, ``plugin``)."""
     changes = []
-    if before.get("git_commit") != now.get("git_commit"):
+    if "git_commit" not in ignore and before.get("git_commit") != now.get("git_commit"):
         changes.append(f"git_commit: {before.get('git_commit')} -> {now.get('git_commit')}")
     old_env, new_env = before.get("environment") or {}, now.get("environment") or {}
     old_versions, new_versions = old_env.get("versions") or {}, new_env.get("versions") or {}
     for name in VERSIONED:
-        if old_versions.get(name) != new_versions.get(name):
+        if name not in ignore and old_versions.get(name) != new_versions.get(name):
             changes.append(f"{name}: {old_versions.get(name)} -> {new_versions.get(name)}")
     for key in ("python", "cpu"):
-        if old_env.get(key) != new_env.get(key):
+        if key not in ignore and old_env.get(key) != new_env.get(key):
             changes.append(f"{key}: {old_env.get(key)} -> {new_env.get(key)}")
     old_plugin, new_plugin = before.get("plugin") or {}, now.get("plugin") or {}
-    if old_plugin.get("sha256") != new_plugin.get("sha256"):
+    if "plugin" not in ignore and old_plugin.get("sha256") != new_plugin.get("sha256"):
         changes.append(f"algo.plugin {new_plugin.get('name') or old_plugin.get('name')}: "
                        f"sha256 {str(old_plugin.get('sha256'))[:12]} -> "
                        f"{str(new_plugin.get('sha256'))[:12]}")
