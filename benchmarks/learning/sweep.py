@@ -48,7 +48,7 @@ from suites import (
 from torchrl_delay.training.run_lock import run_lock_holder
 
 #: how often a running multirun's finished runs become result files, each with its queue
-#: record (a multirun of many processes outlasts a work period; its runs finish in turns)
+#: record (a multirun of many processes may run for days; its runs finish in turns)
 EXPORT_EVERY_S = 60.0
 LAUNCHERS = sorted(p.stem for p in (CONFIGS / "hydra" / "launcher").glob("*.yaml"))
 
