@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 import torch
-from update_cost import _run
+from update_cost import ROOT, _run
 
 from torchrl_delay.objectives import DCACLoss
 
@@ -89,6 +89,9 @@ def main() -> None:
     for name in ("repeats", "updates"):
         if getattr(args, name) < 1:
             parser.error(f"--{name}: got {getattr(args, name)}; allowed: an integer >= 1")
+    envs = sorted(path.stem for path in (ROOT / "configs" / "env").glob("*.yaml"))
+    if args.env not in envs:
+        parser.error(f"--env: got {args.env!r}; allowed: {', '.join(envs)}")
     torch.set_num_threads(1)
     rows = [measure(args.env, delta, args.repeats, args.updates) for delta in (5, 10)]
     meta = {"benchmark": "dcac_chain", "hidden": [256, 256], "batch_size": 256, "threads": 1,
