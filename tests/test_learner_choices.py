@@ -248,3 +248,16 @@ def test_the_learner_choice_files_hold_table4s_and_bpql_codes_choices():
         written = {line.split(":")[0] for line in path.read_text().splitlines()
                    if "${variants." not in line}  # the ablation's variants are its subject
         assert not written & set(CHOICES), f"{path.name} writes the learner choices out"
+
+
+def test_every_dcac_benchmark_cell_trains_on_its_authors_codes_temperature_and_step():
+    """DC/AC's code fixes α at 0.2 and takes one summed step from PyTorch's default init; a
+    DC/AC experiment that sets fixed_alpha on the train defaults (α₀ = 1) would fix α at 1."""
+    experiments = [path.stem for path in sorted((ROOT / "configs" / "experiment").glob("*.yaml"))
+                   if "override /algo: dcac" in path.read_text()]
+    assert {"bench_dcac_half_cheetah", "bench_falls_dcac"} <= set(experiments)
+    for name in experiments:
+        cfg = _cfg(f"experiment={name}")
+        assert cfg["algo"]["name"] == "dcac", name
+        assert (cfg["fixed_alpha"], cfg["alpha_init"], cfg["update_order"], cfg["init"]) == (
+            True, 0.2, "joint", "default"), name

@@ -1,8 +1,13 @@
 # @package _global_
-# DC/AC's cells of the Hopper-v5 and Walker2d-v5 rows (bench_falls), one seed a process; its
-# fixed temperature as in its authors' code.
+# DC/AC's cells of the Hopper-v5 and Walker2d-v5 rows (bench_falls), one seed a process, on
+# its authors' code's learner choices where the train defaults differ from them: PyTorch's
+# default initialisation, one summed optimiser step and α fixed at 0.2 (its entropy_scale 1
+# over reward_scale 5). Table 4's file holds the first two and α₀ = 0.2, which
+# fixed_alpha keeps; the train defaults' α₀ = 1 would fix α at 1. The same choices as the
+# DC/AC cells of the HalfCheetah-v5 and InvertedPendulum-v5 tables.
 #   python recipes/train.py -m experiment=bench_falls_dcac
 defaults:
+  - /learner: table4   # configs/learner/table4.yaml: init default, α₀ 0.2, joint step
   - override /algo: dcac
   - override /env: hopper
   - override /delay: uniform
