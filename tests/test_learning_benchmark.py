@@ -315,10 +315,11 @@ def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bo
     plugin = results / "plugin_td3_bpql"
     for seed in range(3):  # the plug-in suite's own conservative-BPQL cell, not Table 1's
         _write(plugin, _record("conservative_bpql", seed, [1.0, 2.0, 3.0, 500.0]))
-        _write(plugin, _record("td3", seed, [1.0, 2.0, 3.0, 100.0 * seed]))
+        _write(plugin, _record("td3", seed, [1.0, 2.0, 3.0, 100.0 * seed],
+                               config={"init": "orthogonal"}))
         _write(plugin, _record("sac", seed, [1.0, 2.0, 3.0, 5000.0],
                                delay="none"))  # not the named references
-    (_, table) = report.build(suite, results, tmp_path / "out")["tables"]
+    (first_table, table) = report.build(suite, results, tmp_path / "out")["tables"]
     rows = {row["agent"]: row for row in table["rows"]}
     assert rows["sac"]["seeds"] == rows["random"]["seeds"] == [0, 1, 2]
     assert rows["conservative_bpql"]["final"]["iqm"] == 500.0  # its own suite's, not Table 1's
@@ -329,6 +330,12 @@ def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bo
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "the\n`another_suite` suite's runs" in text
     assert table["references_choices"].startswith("init=default")  # named where no file is
+    # TD3 on other learner choices than the rest of its table: said, naming the cells
+    (default, orthogonal) = sorted(table["choices"], key=lambda c: c["choices"])
+    assert default["choices"].startswith("init=default") and orthogonal["agents"] == ["td3"]
+    assert set(default["agents"]) == {"delay-free SAC", "conservative-BPQL (random)"}
+    assert "The cells are not all on one set of learner choices" in text
+    assert first_table["choices"] is None  # Table 1's cells share theirs
 
 
 def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(

@@ -158,6 +158,18 @@ def agent_runs(runs: pd.DataFrame, table: dict) -> pd.DataFrame:
     return runs[runs["suite"] != table["references"]] if "references" in table else runs
 
 
+def choices_within(cells: dict[str, pd.DataFrame]) -> list[dict] | None:
+    """Which cells of a table are on which learner choices (named where a ``configs/learner``
+    file holds them), where they are not all on one; None where they are."""
+    agents_on: dict[str, list[str]] = {}
+    for agent, cell in cells.items():
+        for choices in cell["choices"].dropna().unique():
+            agents_on.setdefault(learner_choices_label(choices), []).append(label(agent))
+    if len(agents_on) < 2:
+        return None
+    return [{"choices": choices, "agents": agents} for choices, agents in agents_on.items()]
+
+
 def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, spec: dict,
                   figures: Path) -> dict:
     where = {"env": table["env"], "total_frames": table["frames"]}
@@ -178,6 +190,7 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     found = {"title": table["title"], "slug": table["slug"], "rows": rows,
              "comparisons": comparisons, "max_delay": table["max_delay"],
              "missing": [label(a) for a, c in cells.items() if c.empty],
+             "choices": choices_within(cells),
              "references": table.get("references"),
              "references_choices": ", ".join(sorted(
                  learner_choices_label(c) for c in cells["sac"]["choices"].dropna().unique())),
