@@ -206,7 +206,8 @@ class DCACLoss(LossModule):
 
         ``needed`` (B,): resample step i of a sample only while i < needed; its later steps
         hold zeros, which no term reads. The chain is sequential (x̃_i holds ã_0..ã_{i-1}),
-        and n is about 3 at Δmax 10, so most of a full chain's actor passes would be unused.
+        and n is small (a mean of about 3 at Δmax 10 on Hopper-v5), so most of a full
+        chain's actor passes would go unused (``benchmarks/dcac_chain.py``).
         The noise is drawn for every sample and step all the same, one (B, A) draw a step, so
         that the draws and what follows them do not depend on ``needed``.
         """
