@@ -630,9 +630,6 @@ def test_killing_the_sweep_stops_its_multirun_and_a_rerun_resumes_it(tmp_path):
     assert record["summary"]["frames"] == 3000 and record["queue"]["started_at_frames"] > 0
 
 
-CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
-
-
 def _config(job: suites.Job) -> dict:
     return OmegaConf.to_container(suites._compose(job.overrides), resolve=True)
 
@@ -650,7 +647,7 @@ def test_each_ablation_variant_is_the_config_its_name_says_and_has_its_own_run_f
     for job in jobs:
         cfg = _config(job)
         validate(cfg)
-        assert tuple(cfg[key] for key in CHOICES) == expected[cfg["variant"]]
+        assert tuple(cfg[key] for key in tidy.CHOICES) == expected[cfg["variant"]]
         assert (cfg["algo"]["name"], cfg["env"]["id"], cfg["delay"]["name"]) == (
             "bpql", "HalfCheetah-v5", "constant5")
         assert job.run_dir.parts[-5] == cfg["variant"]
@@ -664,7 +661,8 @@ def test_the_rerun_and_early_return_suites_run_on_train_yamls_learner_defaults()
         assert len(jobs) == count
         for job in jobs:
             cfg = _config(job)
-            assert tuple(cfg[key] for key in CHOICES) == tuple(defaults[key] for key in CHOICES)
+            assert tuple(cfg[key] for key in tidy.CHOICES) == tuple(
+                defaults[key] for key in tidy.CHOICES)
             assert cfg["total_frames"] == frames and cfg["hidden"] == [256, 256]
             assert name in str(job.run_dir)
     assert [job.seed for job in suites.suite_jobs("early_return")] == list(range(10))
@@ -674,5 +672,5 @@ def test_the_cpu_scale_suite_stays_on_the_learner_choices_its_runs_were_made_wit
     """Its finished runs used the paper's Table 4 choices; a job still to run must match."""
     jobs = suites.suite_jobs("cpu_scale")
     for job in jobs[:: max(len(jobs) // 12, 1)]:
-        assert tuple(_config(job)[key] for key in CHOICES) == (
+        assert tuple(_config(job)[key] for key in tidy.CHOICES) == (
             "default", 0.2, "log_alpha", "joint")
