@@ -480,8 +480,10 @@ def test_stacked_seeds_replace_the_seed_sweep_with_seed_lists(tmp_path):
                         "hydra.launcher.n_jobs=2", "algo=conservative_bpql",
                         "~hydra.sweeper.params.seed", "seeds=[0,1],[2]"]
     assert suites.processes(jobs, 1) == [[job] for job in jobs]
+    _, _, vdpo = suites.entry_jobs("bench_vdpo_inverted_pendulum", 0, "here")
+    assert all(len(unit) == 1 for unit in suites.processes(vdpo, 5))  # VDPO does not stack
     _, _, dcac = suites.entry_jobs("bench_dcac_inverted_pendulum", 0, "here")
-    assert all(len(unit) == 1 for unit in suites.processes(dcac, 5))  # DC/AC does not stack
+    assert sorted(len(unit) for unit in suites.processes(dcac, 5)) == [3, 3]  # DC/AC does
 
 
 @pytest.mark.parametrize("value", ["0", "two", "true", "[5]"])
@@ -509,13 +511,13 @@ def test_the_runs_left_are_costed_as_the_sweep_stacks_them(tmp_path, monkeypatch
     monkeypatch.setattr(suites, "frames_done", lambda job: 0)  # whatever this checkout ran
     path = tmp_path / "stacked.yaml"
     blocks = ("blocks:\n  - [{experiment: bench_table1_half_cheetah, only: {algo: "
-              "conservative_bpql}}]\n  - [{experiment: bench_dcac_half_cheetah, "
-              "only: {seed: [0, 1]}}]\n")
+              "conservative_bpql}}]\n  - [{experiment: bench_vdpo_half_cheetah, "
+              "only: {seed: [0, 1], algo: vdpo}}]\n")
     path.write_text("seeds_per_process: 2\n" + blocks)
     results = tmp_path / "results"
-    (bpql, dcac) = report.remaining_section(path, results)["experiments"]
+    (bpql, vdpo) = report.remaining_section(path, results)["experiments"]
     assert (bpql["runs"], bpql["processes"], bpql["seeds_per_process"]) == (3, 2, 2)
-    assert (dcac["runs"], dcac["processes"], dcac["seeds_per_process"]) == (2, 2, 1)
+    assert (vdpo["runs"], vdpo["processes"], vdpo["seeds_per_process"]) == (2, 2, 1)
     rate = suites.DEFAULT_RATE["learning"]  # nothing measured: the seeds one after the other
     assert bpql["core_hours"] == pytest.approx(
         ((1.1 * 100_000 / (rate / 2) + 30) + (1.1 * 100_000 / rate + 30)) / 3600)

@@ -48,10 +48,13 @@ def _max_difference(a: dict, b: dict) -> float:
 
 
 @pytest.mark.parametrize(("algo", "order"), [("conservative_bpql", "sequential"),
-                                             ("sac", "joint"), ("normal_bpql", "joint")])
+                                             ("sac", "joint"), ("normal_bpql", "joint"),
+                                             ("dcac", "joint"), ("dcac", "sequential")])
 def test_seed_k_of_a_k_seed_run_is_its_single_seed_run(algo, order, tmp_path):
     env = "env=pendulum" if algo == "sac" else "env=inverted_pendulum"
-    base = _cfg(f"algo={algo}", env, f"update_order={order}")
+    dcac = ["delay.low=1", "fixed_alpha=true"] if order == "joint" else ["delay.low=1"]
+    base = _cfg(f"algo={algo}", env, f"update_order={order}",
+                *(dcac if algo == "dcac" else []))
     seeds = [0, 1, 2]
     many = train_seeds(configs_for_seeds(base, seeds, lambda s: tmp_path / "many" / str(s)))
     for seed, summary in zip(seeds, many, strict=True):
@@ -161,9 +164,9 @@ def test_a_finished_seed_is_skipped_and_its_summary_returned(tmp_path):
     assert summaries[1]["frames"] == 200 and summaries[1]["process_seeds"] == [0, 1]
 
 
-@pytest.mark.parametrize("algo", ["random", "delayed_sac_conservative", "dcac", "vdpo"])
+@pytest.mark.parametrize("algo", ["random", "delayed_sac_conservative", "vdpo"])
 def test_agents_that_are_not_stacked_are_refused_naming_the_algo(algo, tmp_path):
-    base = _cfg(f"algo={algo}", *(["delay.low=1"] if algo == "dcac" else []))
+    base = _cfg(f"algo={algo}")
     with pytest.raises(ConfigError, match=f"algo '{algo}'.*separately"):
         train_seeds(configs_for_seeds(base, [0, 1], lambda s: tmp_path / str(s)))
     assert not any(tmp_path.iterdir())  # refused before any run folder was made

@@ -1,5 +1,5 @@
 # @package _global_
-# DC/AC's cells of the Hopper-v5 and Walker2d-v5 rows (bench_falls), one seed a process, on
+# DC/AC's cells of the Hopper-v5 and Walker2d-v5 rows (bench_falls), on
 # its authors' code's learner choices where the train defaults differ from them: PyTorch's
 # default initialisation, one summed optimiser step and α fixed at 0.2 (its entropy_scale 1
 # over reward_scale 5). Table 4's file holds the first two and α₀ = 0.2, which

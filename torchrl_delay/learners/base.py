@@ -27,6 +27,7 @@ from torchrl.objectives import LossModule, SoftUpdate
 
 from torchrl_delay.checks import check_choice, check_int, fail
 from torchrl_delay.objectives import initialise_
+from torchrl_delay.objectives.seed_stack import ParameterStack
 
 if TYPE_CHECKING:  # the train config holds the agent's config, never the other way round
     from torchrl_delay.training.config import TrainConfig
@@ -165,8 +166,12 @@ class AlgoConfig:
 
     #: the ``loss`` name this class is registered under (set by each subclass)
     learner: ClassVar[str] = ""
-    #: why several seeds cannot share one stacked update (None: they can)
-    unstacked: ClassVar[str | None] = "the seed stack updates the SAC family's losses only"
+    #: the seed stack that trains several seeds of the agent as one update
+    #: (:class:`~torchrl_delay.objectives.seed_stack.ParameterStack`'s subclass for its loss)
+    seed_stack: ClassVar[type[ParameterStack] | None] = None
+    #: why several seeds cannot share one stacked update (None: they can, by ``seed_stack``)
+    unstacked: ClassVar[str | None] = ("the seed stacks update the SAC family's and DC/AC's "
+                                       "losses only")
     #: why the agent cannot act across a live link (None: it can)
     unlinked: ClassVar[str | None] = None
     #: what the latest view delivers with each state beyond it (DC/AC: warm-up and return)

@@ -26,6 +26,7 @@ from torchrl_delay.learners.registry import register_learner
 from torchrl_delay.learners.sac import tanh_gaussian_actor
 from torchrl_delay.models import FastTanhActor, make_value
 from torchrl_delay.objectives import DCACLoss
+from torchrl_delay.objectives.dcac_stack import DCACSeedStack
 from torchrl_delay.transforms import ArrivedReward, DelayedStateVector
 
 if TYPE_CHECKING:
@@ -48,7 +49,8 @@ class DCACConfig(AlgoConfig):
     """
 
     learner: ClassVar[str] = "dcac"
-    unstacked: ClassVar[str | None] = "its sub-trajectory update is not stacked"
+    seed_stack: ClassVar[type | None] = DCACSeedStack
+    unstacked: ClassVar[str | None] = None
     unlinked: ClassVar[str | None] = ("it reads the rewards delivered with each state, which a "
                                       "link does not deliver yet")
     view_info: ClassVar[tuple[str, ...]] = ("warmup", "return")

@@ -20,6 +20,7 @@ from torchrl_delay.learners.base import (
 from torchrl_delay.learners.registry import register_learner
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss, SACFamilyLoss
+from torchrl_delay.objectives.seed_stack import SeedStack
 
 if TYPE_CHECKING:
     from torchrl_delay.training.config import TrainConfig
@@ -71,6 +72,7 @@ class SACConfig(AlgoConfig):
     with the SAC family's temperature and update choices)."""
 
     learner: ClassVar[str] = "sac"
+    seed_stack: ClassVar[type | None] = SeedStack
     unstacked: ClassVar[str | None] = None
 
     def build(self, train: TrainConfig, env: EnvBase) -> Learner:
@@ -86,6 +88,7 @@ class BPQLConfig(AlgoConfig):
     state (``critic_key``), :class:`~torchrl_delay.objectives.BPQLLoss`."""
 
     learner: ClassVar[str] = "bpql"
+    seed_stack: ClassVar[type | None] = SeedStack
     unstacked: ClassVar[str | None] = None
 
     def build(self, train: TrainConfig, env: EnvBase) -> Learner:

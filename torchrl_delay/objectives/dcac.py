@@ -43,6 +43,7 @@ to measure both, not as a default.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -54,7 +55,8 @@ from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
 from torchrl_delay.objectives.sac_family import check_temperature_loss
 from torchrl_delay.transforms.delayed_state import StateLayout
 
-__all__ = ["TARGETS", "DCACLoss", "dcac_targets", "usable_steps"]
+__all__ = ["TARGETS", "DCACLoss", "SliceSteps", "bootstrap_state", "dcac_targets",
+           "slice_steps", "usable_steps"]
 
 TARGETS = ("paper", "rlrd")
 
@@ -79,7 +81,8 @@ def dcac_targets(reward: torch.Tensor, log_prob: torch.Tensor, bootstrap: torch.
                  target: str = "paper", slice_terminal: torch.Tensor | None = None
                  ) -> torch.Tensor:
     """y per sample (B,) from r̃_i, log π(ã_i | x̃_i) (B, T), V(x̃_n) (B,), the terminal flag
-    of the transition out of x_{n-1} (B,) and n (B,).
+    of the transition out of x_{n-1} (B,) and n (B,); leading dimensions before B (a seed
+    stack's K) are kept, and α broadcasts against (..., B, T).
 
     ``target="rlrd"``: the authors' code, which (a) adds γ^n (r̃_n - α log π_n) for every
     sample whose n is below the batch's largest n (its backward recursion does not reset
@@ -92,11 +95,42 @@ def dcac_targets(reward: torch.Tensor, log_prob: torch.Tensor, bootstrap: torch.
     terms = reward - alpha * log_prob
     used = steps < n.unsqueeze(-1)
     y = (discount * terms * used).sum(-1)
-    if target == "rlrd":
-        extra = (steps == n.unsqueeze(-1)) & (n < n.max()).unsqueeze(-1)
+    if target == "rlrd":  # the batch's largest n: over the last batch dimension (per seed)
+        extra = (steps == n.unsqueeze(-1)) & (n < n.amax(-1, keepdim=True)).unsqueeze(-1)
         y = y + (discount * terms * extra).sum(-1)
         terminal = slice_terminal if slice_terminal is not None else terminal
     return y + gamma ** n.to(reward.dtype) * (~terminal).to(reward.dtype) * bootstrap
+
+
+class SliceSteps(NamedTuple):
+    """What a batch of slices (..., B, T) says about its steps, each (..., B)."""
+
+    n: torch.Tensor  #: the usable steps (:func:`usable_steps`)
+    terminal: torch.Tensor  #: whether the transition out of x_{n-1} is terminal
+    slice_terminal: torch.Tensor  #: whether the slice's last real transition is terminal
+    needed: torch.Tensor  #: the resampled steps a term reads: n (n + 1 for ``"rlrd"``)
+
+
+def slice_steps(next_age: torch.Tensor, real: torch.Tensor, done: torch.Tensor,
+                terminated: torch.Tensor, target: str) -> SliceSteps:
+    """:class:`SliceSteps` from (..., B, T) ages of x_1..x_T, real-step mask and end flags."""
+    n = usable_steps(next_age, real, done, terminated)
+    length = real.long().cumprod(-1).sum(-1).clamp(min=1)
+
+    def at(step: torch.Tensor) -> torch.Tensor:
+        return terminated.gather(-1, (step - 1).unsqueeze(-1)).squeeze(-1)
+
+    needed = n if target == "paper" else (n + 1).clamp(max=next_age.shape[-1])
+    return SliceSteps(n, at(n), at(length), needed)
+
+
+def bootstrap_state(layout: StateLayout, next_state: torch.Tensor, new: torch.Tensor,
+                    n: torch.Tensor) -> torch.Tensor:
+    """x̃_n (..., D): the next state of transition n - 1 (``next_state`` (..., T, D)) with
+    ã_0..ã_{n-1} (``new`` (..., H, A)) in its buffer."""
+    index = (n - 1).unsqueeze(-1).unsqueeze(-1).expand(*n.shape, 1, next_state.shape[-1])
+    x_n = next_state.gather(-2, index).squeeze(-2)
+    return layout.with_last_actions(x_n, new, n)
 
 
 class DCACLoss(LossModule):
@@ -246,10 +280,8 @@ class DCACLoss(LossModule):
     def _bootstrap_state(self, tensordict: TensorDictBase, new: torch.Tensor,
                          n: torch.Tensor) -> torch.Tensor:
         """x̃_n: the next state of transition n - 1 with ã_0..ã_{n-1} in its buffer."""
-        x_next = tensordict.get(("next", self.tensor_keys.state))
-        index = (n - 1).view(-1, 1, 1).expand(-1, 1, x_next.shape[-1])
-        x_n = x_next.gather(-2, index).squeeze(-2)
-        return self.layout.with_last_actions(x_n, new, n)
+        return bootstrap_state(self.layout, tensordict.get(("next", self.tensor_keys.state)),
+                               new, n)
 
     def _terms(self, tensordict: TensorDictBase, actor: bool, critic: bool) -> TensorDict:
         keys = self.tensor_keys
@@ -264,13 +296,8 @@ class DCACLoss(LossModule):
         terminated = next_td.get(keys.terminated).reshape(tensordict.shape)
         next_age = next_td.get(keys.age).reshape(tensordict.shape)
         reward = next_td.get(keys.reward).reshape(tensordict.shape)
-        n = usable_steps(next_age, real, done, terminated)
-        rows = torch.arange(n.shape[0], device=n.device)
-        terminal = terminated[rows, n - 1]
-        length = real.long().cumprod(-1).sum(-1).clamp(min=1)
-        slice_terminal = terminated[rows, length - 1]
-        # the steps a term reads: i < n (the authors' recursion also adds step n)
-        needed = n if self.target == "paper" else (n + 1).clamp(max=tensordict.shape[-1])
+        n, terminal, slice_terminal, needed = slice_steps(next_age, real, done, terminated,
+                                                          self.target)
         new, log_prob = self._resample(tensordict, needed)
         x_n = self._bootstrap_state(tensordict, new, n)
         alpha = self._alpha

@@ -22,9 +22,13 @@ Every linear layer of every seed and twin is one ``baddbmm``
 (:meth:`~torchrl_delay.objectives._fast.StackedMLP.grouped`): the per-op cost of a small
 update (about 15 µs an op on this CPU, most of a 64x64 update) is paid once for K seeds.
 
-:meth:`SeedStack.load` copies the K losses' parameters and Adam states in;
-:meth:`SeedStack.store` copies them back, so each seed's checkpoint keeps the single-seed
-format; :meth:`SeedStack.sync_actors` refreshes the per-seed actors that act in the envs.
+:class:`ParameterStack` holds what every seed stack shares (DC/AC's is
+:class:`~torchrl_delay.objectives.dcac_stack.DCACSeedStack`): the stacked parameters, one
+Adam, the soft update. :meth:`~ParameterStack.load` copies the K losses' parameters and Adam
+states in; :meth:`~ParameterStack.store` copies them back, so each seed's checkpoint keeps
+the single-seed format; :meth:`~ParameterStack.sync_actors` refreshes the per-seed actors
+that act in the envs. The train loop draws each seed's noise with
+:meth:`~ParameterStack.draw_noise`, in the order its own loss draws it.
 """
 
 from __future__ import annotations
@@ -34,13 +38,13 @@ from collections.abc import Mapping, Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.objectives import SACLoss
+from torchrl.objectives import LossModule, SACLoss
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
 from torchrl_delay.objectives.optim import fused_adam
 
-__all__ = ["SeedStack", "seed_stack_refusal"]
+__all__ = ["ParameterStack", "SeedStack", "seed_stack_refusal"]
 
 #: the per-seed metrics an update returns, each of shape (K,)
 METRICS = ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")
@@ -91,8 +95,14 @@ class _StackedActor:
         return self.head.squash(loc, scale, noise)
 
 
-class SeedStack:
-    """The losses of K seeds, trained as one (see the module docstring).
+class ParameterStack:
+    """K seeds' losses of one configuration, their parameters stacked on a leading seed
+    dimension: the actor's (K, ...), the critics' and their targets' (K, N, ...), log α (K,),
+    with one Adam over them (the per-seed Adam's three groups) and the soft update.
+
+    A subclass sets the loss attribute of its critics (:attr:`critic_network`), says which
+    losses it takes (:meth:`refusal`), what a batch must hold (:attr:`in_keys`), how a seed
+    draws its noise (:meth:`draw_noise`) and the update itself (:meth:`update`).
 
     Args:
         losses: K losses of one configuration (same class, keys, sizes and choices).
@@ -103,42 +113,77 @@ class SeedStack:
             on the updated critic (``True``), or one step on the summed terms.
     """
 
-    def __init__(self, losses: Sequence[SACLoss], lr: float, tau: float,
+    #: the loss attribute of the critics (its ``_params`` and ``target_..._params`` hold
+    #: their parameters and their targets')
+    critic_network: str = "qvalue_network"
+    #: the per-seed metrics :meth:`update` returns, each of shape (K,)
+    metrics: tuple[str, ...] = ()
+    #: whether a single-seed run takes its updates from the stack (K = 1) rather than from
+    #: its loss: where the stack at one seed is at least as fast as the loss
+    single_seed: bool = True
+
+    def __init__(self, losses: Sequence[LossModule], lr: float, tau: float,
                  sequential: bool) -> None:
         if not losses:
             raise ValueError("losses: at least one loss expected, got none")
         first = losses[0]
         for k, loss in enumerate(losses):
-            why = seed_stack_refusal(loss)
+            why = self.refusal(loss)
             if why is not None:
                 raise ValueError(f"losses[{k}]: cannot be stacked: {why}")
-            if type(loss) is not type(first) or loss.temperature_loss != first.temperature_loss:
-                raise ValueError(f"losses[{k}]: another class or temperature loss than "
-                                 "losses[0]; the stacked seeds must share one configuration")
+            if type(loss) is not type(first) or self._choices(loss) != self._choices(first):
+                raise ValueError(f"losses[{k}]: another class or choices than losses[0] "
+                                 f"({self._choices(loss)} against {self._choices(first)}); "
+                                 "the stacked seeds must share one configuration")
         self.seeds = len(losses)
         self.sequential = sequential
         self.temperature_loss = first.temperature_loss
         self.actor = _StackedActor(first)
-        self.critic = StackedMLP.from_module(first.qvalue_network)
-        self.critic_key: NestedKey = first.qvalue_network.in_keys[0]
-        keys = first.tensor_keys
-        self.action_key, self.reward_key = keys.action, keys.reward
-        self.terminated_key = keys.terminated
-        self.gamma = float(first.value_estimator.gamma)
-        self.target_entropy = float(first.target_entropy)
+        self.critic = StackedMLP.from_module(getattr(first, self.critic_network))
         # the soft update's weight, computed as TorchRL's SoftUpdate computes it
         self.soft_weight = 1 - (1 - tau)
 
-        def stacked(get) -> TensorDict:
-            return torch.stack([get(loss).data.clone() for loss in losses]).contiguous()
+        def stacked(name: str) -> TensorDict:
+            return torch.stack([getattr(loss, name).data.clone() for loss in losses]
+                               ).contiguous()
 
-        self.actor_params = stacked(lambda loss: loss.actor_network_params)
-        self.critic_params = stacked(lambda loss: loss.qvalue_network_params)
-        self.target_params = stacked(lambda loss: loss.target_qvalue_network_params)
+        self.actor_params = stacked("actor_network_params")
+        self.critic_params = stacked(f"{self.critic_network}_params")
+        self.target_params = stacked(f"target_{self.critic_network}_params")
         self.log_alpha = torch.stack([loss.log_alpha.detach().clone() for loss in losses])
         for leaf in self._trained():
             leaf.requires_grad_(True)
+        self.log_alpha.requires_grad_(first.log_alpha.requires_grad)  # False: α is fixed
         self.optimizer = fused_adam(self._groups(), lr=lr)  # as the train loop's per seed
+
+    # --- what a subclass says ----------------------------------------------------------
+    @staticmethod
+    def refusal(loss: LossModule) -> str | None:
+        """Why ``loss`` cannot be stacked (None when it can)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def _choices(loss: LossModule) -> tuple:
+        """The loss's choices that the stacked seeds must share."""
+        return (loss.temperature_loss,)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """The batch entries :meth:`update` reads, each stacked to (K, *batch, ...)."""
+        raise NotImplementedError
+
+    def draw_noise(self, batch_size: int, action_size: int,
+                   device: torch.device | None = None) -> torch.Tensor:
+        """One seed's standard-normal draws for one update, in the order its own loss draws
+        them (call it inside the seed's RNG stream)."""
+        raise NotImplementedError
+
+    def update(self, batch: Mapping[NestedKey, torch.Tensor],
+               noise: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One update of every seed: ``batch`` holds (K, ...) tensors by key (:attr:`in_keys`),
+        ``noise`` the seeds' :meth:`draw_noise` stacked on dimension 1. Returns the per-seed
+        :attr:`metrics`, each (K,)."""
+        raise NotImplementedError
 
     # --- parameters ------------------------------------------------------------------
     def _groups(self) -> list[dict]:
@@ -151,13 +196,13 @@ class SeedStack:
         return [p for group in self._groups() for p in group["params"]]
 
     @torch.no_grad()
-    def load(self, losses: Sequence[SACLoss],
+    def load(self, losses: Sequence[LossModule],
              optimizers: Sequence[torch.optim.Optimizer]) -> None:
         """Copies K losses' parameters and their Adams' states into the stack."""
         self._check(losses, optimizers)
         pairs = [(self.actor_params, "actor_network_params"),
-                 (self.critic_params, "qvalue_network_params"),
-                 (self.target_params, "target_qvalue_network_params")]
+                 (self.critic_params, f"{self.critic_network}_params"),
+                 (self.target_params, f"target_{self.critic_network}_params")]
         for stacked, name in pairs:
             for k, loss in enumerate(losses):
                 stacked[k].update_(getattr(loss, name).data)
@@ -179,15 +224,16 @@ class SeedStack:
             }
 
     @torch.no_grad()
-    def store(self, losses: Sequence[SACLoss],
+    def store(self, losses: Sequence[LossModule],
               optimizers: Sequence[torch.optim.Optimizer]) -> None:
         """Copies the stack back into the K losses and their Adams (the reverse of
         :meth:`load`), e.g. before each seed writes its checkpoint."""
         self._check(losses, optimizers)
         self.sync_actors(losses)
         for k, loss in enumerate(losses):
-            loss.qvalue_network_params.data.update_(self.critic_params[k])
-            loss.target_qvalue_network_params.data.update_(self.target_params[k])
+            getattr(loss, f"{self.critic_network}_params").data.update_(self.critic_params[k])
+            getattr(loss, f"target_{self.critic_network}_params").data.update_(
+                self.target_params[k])
             loss.log_alpha.data.copy_(self.log_alpha[k])
         stacked_state = self.optimizer.state
         for k, opt in enumerate(optimizers):
@@ -200,7 +246,7 @@ class SeedStack:
                                          "exp_avg_sq": state["exp_avg_sq"][k].clone()}
 
     @torch.no_grad()
-    def sync_actors(self, losses: Sequence[SACLoss]) -> None:
+    def sync_actors(self, losses: Sequence[LossModule]) -> None:
         """The stacked actor parameters into the K losses' actors (what acts in the envs)."""
         for k, loss in enumerate(losses):
             loss.actor_network_params.data.update_(self.actor_params[k])
@@ -209,6 +255,50 @@ class SeedStack:
         if len(losses) != self.seeds or len(optimizers) != self.seeds:
             raise ValueError(f"losses, optimizers: {self.seeds} of each expected (one per "
                              f"seed), got {len(losses)} and {len(optimizers)}")
+
+    def _step(self, total: torch.Tensor) -> None:
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.optimizer.step()
+
+    @torch.no_grad()
+    def _soft_update(self) -> None:
+        self.target_params.lerp_(self.critic_params, self.soft_weight)
+
+
+class SeedStack(ParameterStack):
+    """The SAC family's losses of K seeds (:class:`BPQLLoss` or :class:`SACFamilyLoss`),
+    trained as one (see the module docstring); the arguments are :class:`ParameterStack`'s.
+    """
+
+    metrics = METRICS
+
+    def __init__(self, losses: Sequence[SACLoss], lr: float, tau: float,
+                 sequential: bool) -> None:
+        super().__init__(losses, lr, tau, sequential)
+        first = losses[0]
+        self.critic_key: NestedKey = first.qvalue_network.in_keys[0]
+        keys = first.tensor_keys
+        self.action_key, self.reward_key = keys.action, keys.reward
+        self.terminated_key = keys.terminated
+        self.gamma = float(first.value_estimator.gamma)
+        self.target_entropy = float(first.target_entropy)
+
+    refusal = staticmethod(seed_stack_refusal)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        return list(dict.fromkeys([
+            self.actor.in_key, self.critic_key, self.action_key,
+            ("next", self.actor.in_key), ("next", self.critic_key),
+            ("next", self.reward_key), ("next", self.terminated_key)]))
+
+    def draw_noise(self, batch_size: int, action_size: int,
+                   device: torch.device | None = None) -> torch.Tensor:
+        """(2, B, A): the draws for a' (the target), then ã (the actor)."""
+        shape = (batch_size, action_size)
+        return torch.stack([torch.empty(shape, device=device).normal_(),
+                            torch.empty(shape, device=device).normal_()])
 
     # --- the update ------------------------------------------------------------------
     def critic_terms(self, batch: Mapping[NestedKey, torch.Tensor],
@@ -259,12 +349,3 @@ class SeedStack:
         self._soft_update()
         return {"loss_qvalue": loss_qvalue.detach(),
                 **{key: value.detach() for key, value in terms.items()}}
-
-    def _step(self, total: torch.Tensor) -> None:
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self.optimizer.step()
-
-    @torch.no_grad()
-    def _soft_update(self) -> None:
-        self.target_params.lerp_(self.critic_params, self.soft_weight)

@@ -1,10 +1,11 @@
 """The train loop: open a run (or resume it, or skip it), run its segments, checkpoint it,
 finish it.
 
-The SAC family's runs (the agents whose config allows it and whose loss the seed stack
-can batch, :func:`~torchrl_delay.training.segments.stack_refusal`) take the seed stack's
-update, the same for one seed as for ``seeds=[...]``; every other learner updates through
-its own losses. The segments are :mod:`~torchrl_delay.training.segments`'s, the run's
+The runs of an agent with a seed stack (whose config names one and whose loss it can
+batch, :func:`~torchrl_delay.training.segments.stack_refusal`) take the stack's update with
+``seeds=[...]``, and with one seed where the stack is as fast there
+(``ParameterStack.single_seed``: the SAC family's, not DC/AC's); every other run updates
+through its own losses. The segments are :mod:`~torchrl_delay.training.segments`'s, the run's
 objects :mod:`~torchrl_delay.training.run`'s.
 
 Training runs in *segments* of ``checkpoint_every`` frames. Each segment starts from
@@ -106,7 +107,8 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
     try:  # the envs and the logger are closed however the run ends
         logger = make_logger(run.train, run_dir)
         progress = progress_bar(run.train, run.frames)
-        stacked = stack_refusal(run) is None  # the SAC family: the seed stack's update
+        # the seed stack's update, where the agent has one that is as fast at one seed
+        stacked = stack_refusal(run) is None and run.algo.seed_stack.single_seed
         if stacked:
             run.take_own_rng()  # as one seed of seeds=[...] does: the same draws
         while run.frames < run.train.total_frames:

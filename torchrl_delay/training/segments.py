@@ -1,11 +1,13 @@
 """Segments: what advances runs from one checkpoint to the next.
 
 Each segment starts its collector from seeds derived from (seed, segment index), stores
-every collected batch causally, updates, evaluates when due and logs. The SAC family's
-runs take their updates from the seed stack (:class:`~torchrl_delay.objectives.seed_stack.
-SeedStack`), one run or several in lockstep (:func:`run_stacked_segment`): one batched
-forward, backward, Adam step and soft update for all. Every other learner updates through
-its own losses (:func:`run_segment`, :meth:`~torchrl_delay.training.run.Run.update`).
+every collected batch causally, updates, evaluates when due and logs. The runs of an agent
+with a seed stack (``AlgoConfig.seed_stack``: the SAC family's :class:`~torchrl_delay.
+objectives.seed_stack.SeedStack`, DC/AC's :class:`~torchrl_delay.objectives.dcac_stack.
+DCACSeedStack`) take their updates from it, one run or several in lockstep
+(:func:`run_stacked_segment`): one batched forward, backward, Adam step and soft update for
+all. Every other learner updates through its own losses (:func:`run_segment`,
+:meth:`~torchrl_delay.training.run.Run.update`).
 """
 
 from __future__ import annotations
@@ -19,18 +21,14 @@ from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
 
 from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, storage_leaves
-from torchrl_delay.objectives.seed_stack import METRICS, SeedStack, seed_stack_refusal
+from torchrl_delay.objectives.seed_stack import ParameterStack
 from torchrl_delay.training.builders import seed_env
 from torchrl_delay.training.checkpoint import atomic_write_json
 from torchrl_delay.training.config import ConfigError
 from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate_episodes
 
-__all__ = ["LOGGED", "after_batch", "end_of_batch", "run_segment", "run_stacked_segment",
+__all__ = ["after_batch", "end_of_batch", "run_segment", "run_stacked_segment",
            "segment_frames", "stack_refusal", "stacked_updates", "start_collector"]
-
-#: the update's metrics a stacked run logs (those a single-seed run logs, where the seed
-#: stack computes them)
-LOGGED = tuple(name for name in LOGGED_METRICS if name in METRICS)
 
 
 def stack_refusal(run: Run) -> str | None:
@@ -39,7 +37,9 @@ def stack_refusal(run: Run) -> str | None:
         return "it has no learner"
     if run.algo.unstacked is not None:
         return run.algo.unstacked
-    return seed_stack_refusal(run.loss)
+    if run.algo.seed_stack is None:
+        return "its config names no seed stack (AlgoConfig.seed_stack)"
+    return run.algo.seed_stack.refusal(run.loss)
 
 
 def show_progress(progress, run: Run, frames: int) -> None:
@@ -128,8 +128,8 @@ def run_stacked_segment(runs: list[Run], loggers: Mapping[int, Any], progress=No
     for run in runs:
         with run.own_rng():
             collectors.append(start_collector(run))
-    stack = SeedStack([run.loss for run in runs], lr=train.lr, tau=train.tau,
-                      sequential=train.update_order == "sequential")
+    stack = runs[0].algo.seed_stack([run.loss for run in runs], lr=train.lr, tau=train.tau,
+                                    sequential=train.update_order == "sequential")
     stack.load([run.loss for run in runs], [run.optimizer for run in runs])
     start = time.perf_counter()
     for run in runs:
@@ -164,49 +164,47 @@ def run_stacked_segment(runs: list[Run], loggers: Mapping[int, Any], progress=No
         run.writer.flush()
 
 
-def stacked_updates(stack: SeedStack, runs: list[Run], count: int) -> list[dict[str, float]]:
+def stacked_updates(stack: ParameterStack, runs: list[Run], count: int
+                    ) -> list[dict[str, float]]:
     """``count`` stacked updates; each seed samples its batch and draws its noise from its
-    own stream, in its single-seed order (indices, then a', then ã).
+    own stream, in its single-seed order (the batch, then :meth:`~torchrl_delay.objectives.
+    seed_stack.ParameterStack.draw_noise`'s draws).
 
-    The indices are ``buffer.sample()``'s own draw (:func:`~torchrl_delay._torchrl.
-    random_indices`), and the batch is gathered from the storage's tensors key by key:
-    0.08 ms a seed against 0.25 ms for ``sample()`` at 256 transitions (measured here), the
-    difference being TorchRL's per-call wrappers."""
+    From a flat uniform replay (the SAC family's) the indices are ``buffer.sample()``'s own
+    draw (:func:`~torchrl_delay._torchrl.random_indices`), and the batch is gathered from the
+    storage's tensors key by key: 0.08 ms a seed against 0.25 ms for ``sample()`` at 256
+    transitions (measured here), the difference being TorchRL's per-call wrappers. Any other
+    sampler (DC/AC's slices) is called as it is."""
     device = runs[0].device
     action_size = runs[0].env.full_action_spec[runs[0].env.action_key].shape[-1]
-    keys = list(dict.fromkeys([
-        stack.actor.in_key, stack.critic_key, stack.action_key,
-        ("next", stack.actor.in_key), ("next", stack.critic_key),
-        ("next", stack.reward_key), ("next", stack.terminated_key)]))
+    keys = stack.in_keys
     direct = all(draws_like_random_sampler(run.buffer) for run in runs)
     leaves = [storage_leaves(run.buffer, keys) for run in runs] if direct else None
-    totals = {name: torch.zeros(len(runs), device=device) for name in METRICS}
+    totals = {name: torch.zeros(len(runs), device=device) for name in stack.metrics}
     for _ in range(count):
         columns: list[list[torch.Tensor]] = [[] for _ in keys]
         noises = []
         for k, run in enumerate(runs):
-            batch_size = run.train.batch_size
             with run.own_rng():
                 if direct:
-                    index = random_indices(run.buffer, batch_size)
+                    index = random_indices(run.buffer, run.train.batch_size)
                 else:
                     sample = run.buffer.sample()
-                shape = (batch_size, action_size)
-                noises.append(torch.stack([torch.empty(shape, device=device).normal_(),
-                                           torch.empty(shape, device=device).normal_()]))
+                noises.append(stack.draw_noise(run.train.batch_size, action_size, device))
             rows = ([leaf[index] for leaf in leaves[k]] if direct
                     else [sample.get(key) for key in keys])
             for column, row in zip(columns, rows, strict=True):
                 column.append(row)
         batch = {key: torch.stack(column) for key, column in zip(keys, columns, strict=True)}
         terms = stack.update(batch, torch.stack(noises, 1))
-        for name in METRICS:
+        for name in stack.metrics:
             totals[name] += terms[name]
     stack.sync_actors([run.loss for run in runs])
     for run in runs:
         run.updates += count
-    means = {name: (totals[name] / count).tolist() for name in LOGGED}
-    return [{name: means[name][k] for name in LOGGED} for k in range(len(runs))]
+    logged = [name for name in LOGGED_METRICS if name in stack.metrics]  # a single seed's
+    means = {name: (totals[name] / count).tolist() for name in logged}
+    return [{name: means[name][k] for name in logged} for k in range(len(runs))]
 
 
 def _refuse_split(runs: list[Run], ready: list[bool]) -> None:
