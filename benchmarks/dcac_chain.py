@@ -14,19 +14,15 @@ and the mean n. Writes ``benchmarks/results/dcac_chain.json`` and ``.md`` (media
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
 import statistics
 import time
 from pathlib import Path
 
 import torch
-from update_cost import ROOT, _run
+from one_thread import filled_run, parse, write
 
 from torchrl_delay.objectives import DCACLoss
 
-RESULTS = Path(__file__).parent / "results"
 TERMS = ("loss_value", "loss_actor", "loss_alpha")
 CHAINS = ("full", "cut at n")
 
@@ -45,7 +41,7 @@ def _loss_and_backward(loss: DCACLoss, batch, seed: int):
 
 
 def measure(env: str, max_delay: int, repeats: int, updates: int) -> dict:
-    run = _run(["algo=dcac", f"delay.high={max_delay}", f"env={env}"],
+    run = filled_run(["algo=dcac", f"delay.high={max_delay}", f"env={env}"],
                Path(f"/tmp/torchrl_delay_dcac_chain/{env}{max_delay}"), 3000)
     loss, batch = run.learner.loss, run.buffer.sample()
     results = {}
@@ -79,39 +75,19 @@ def measure(env: str, max_delay: int, repeats: int, updates: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--updates", type=int, default=10)
-    parser.add_argument("--env", default="hopper", help="configs/env/<name> (default hopper)")
-    parser.add_argument("--context", default="",
-                        help="what else ran on the machine, written beside the numbers")
-    args = parser.parse_args()
-    for name in ("repeats", "updates"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name}: got {getattr(args, name)}; allowed: an integer >= 1")
-    envs = sorted(path.stem for path in (ROOT / "configs" / "env").glob("*.yaml"))
-    if args.env not in envs:
-        parser.error(f"--env: got {args.env!r}; allowed: {', '.join(envs)}")
-    torch.set_num_threads(1)
+    args = parse(__doc__.split("\n\n")[0], {"repeats": 7, "updates": 10}, env="hopper")
     rows = [measure(args.env, delta, args.repeats, args.updates) for delta in (5, 10)]
-    meta = {"benchmark": "dcac_chain", "hidden": [256, 256], "batch_size": 256, "threads": 1,
-            "repeats": args.repeats, "updates": args.updates, "torch": torch.__version__,
-            "machine": platform.processor() or platform.machine(), "context": args.context}
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "dcac_chain.json").write_text(json.dumps({"meta": meta, "rows": rows},
-                                                        indent=1) + "\n")
     lines = [f"DC/AC's loss and backward pass on one replayed batch ({rows[0]['env']}, "
              "256x256, batch 256, one thread), the resampling chain cut at n against the "
              f"full chain; medians of {args.repeats} interleaved repeats of {args.updates} "
-             "(`python benchmarks/dcac_chain.py`)."
-             + (f" Context: {args.context}." if args.context else ""), "",
+             "(`python benchmarks/dcac_chain.py`).", "",
              "| Δmax | mean n | full chain, ms | cut at n, ms | full / cut | terms: max abs "
              "difference | gradients: max abs difference |", "|---:|---:|---:|---:|---:|---:|---:|"]
     lines += [f"| {r['max_delay']} | {r['mean_n']:.2f} | {r['median_ms']['full']:.1f} | "
               f"{r['median_ms']['cut at n']:.1f} | {r['full / cut']:.2f} | "
               f"{r['terms_max_abs_diff']:.1e} | {r['grads_max_abs_diff']:.1e} |" for r in rows]
-    (RESULTS / "dcac_chain.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write("dcac_chain", {"repeats": args.repeats, "updates": args.updates}, rows, lines,
+          args.context)
 
 
 if __name__ == "__main__":

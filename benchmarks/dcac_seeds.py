@@ -19,24 +19,18 @@ update is the time of one update over the seeds it updates).
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
 import statistics
 import time
 from pathlib import Path
 
-import torch
-from update_cost import ROOT, _run
+from one_thread import filled_run, parse, write
 
 from torchrl_delay.objectives.dcac_stack import DCACSeedStack
 from torchrl_delay.training.segments import stacked_updates
 
-RESULTS = Path(__file__).parent / "results"
-
 
 def measure(env: str, max_delay: int, seeds: int, repeats: int, updates: int) -> list[dict]:
-    runs = [_run(["algo=dcac", "+learner=table4", "fixed_alpha=true", f"env={env}",
+    runs = [filled_run(["algo=dcac", "+learner=table4", "fixed_alpha=true", f"env={env}",
                   f"delay.high={max_delay}", f"seed={k}"],
                  Path(f"/tmp/torchrl_delay_dcac_seeds/{env}{max_delay}/{k}"), 3000)
             for k in range(seeds)]
@@ -74,41 +68,21 @@ def measure(env: str, max_delay: int, seeds: int, repeats: int, updates: int) ->
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=10)
-    parser.add_argument("--env", default="hopper", help="configs/env/<name> (default hopper)")
-    parser.add_argument("--context", default="",
-                        help="what else ran on the machine, written beside the numbers")
-    args = parser.parse_args()
-    for name in ("seeds", "repeats", "updates"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name}: got {getattr(args, name)}; allowed: an integer >= 1")
-    envs = sorted(path.stem for path in (ROOT / "configs" / "env").glob("*.yaml"))
-    if args.env not in envs:
-        parser.error(f"--env: got {args.env!r}; allowed: {', '.join(envs)}")
-    torch.set_num_threads(1)
+    args = parse(__doc__.split("\n\n")[0], {"seeds": 5, "repeats": 5, "updates": 10},
+                 env="hopper")
     rows = [row for delta in (5, 10)
             for row in measure(args.env, delta, args.seeds, args.repeats, args.updates)]
-    meta = {"benchmark": "dcac_seeds", "hidden": [256, 256], "batch_size": 256, "threads": 1,
-            "repeats": args.repeats, "updates": args.updates, "torch": torch.__version__,
-            "machine": platform.processor() or platform.machine(), "context": args.context}
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "dcac_seeds.json").write_text(json.dumps({"meta": meta, "rows": rows},
-                                                        indent=1) + "\n")
     lines = [f"DC/AC's update on {rows[0]['env']} (256x256, batch 256, one thread, the falls "
              "suite's learner choices): through its loss, and through the seed stack at 1 and "
              f"{args.seeds} seeds; medians of {args.repeats} interleaved repeats of "
-             f"{args.updates} updates (`python benchmarks/dcac_seeds.py`)."
-             + (f" Context: {args.context}." if args.context else ""), "",
+             f"{args.updates} updates (`python benchmarks/dcac_seeds.py`).", "",
              "| Δmax | update | seeds | ms an update | ms a seed's update | seed updates/s "
              "against the loss |", "|---:|---|---:|---:|---:|---:|"]
     lines += [f"| {r['max_delay']} | {r['path']} | {r['seeds']} | {r['ms_per_update']:.1f} | "
               f"{r['ms_per_seed_update']:.1f} | {r['seed_updates_per_s_vs_loss']:.2f} |"
               for r in rows]
-    (RESULTS / "dcac_seeds.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write("dcac_seeds", {"repeats": args.repeats, "updates": args.updates}, rows, lines,
+          args.context)
 
 
 if __name__ == "__main__":
