@@ -98,7 +98,7 @@ def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) ->
     return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
                env_id=cfg.env.id, kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
-               block=block, stacks=learner_schema(cfg.algo).unstacked is None)
+               block=block, stacks=learner_schema(cfg.algo).seed_stack is not None)
 
 
 def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:

@@ -169,9 +169,8 @@ class AlgoConfig:
     #: the seed stack that trains several seeds of the agent as one update
     #: (:class:`~torchrl_delay.objectives.seed_stack.ParameterStack`'s subclass for its loss)
     seed_stack: ClassVar[type[ParameterStack] | None] = None
-    #: why several seeds cannot share one stacked update (None: they can, by ``seed_stack``)
-    unstacked: ClassVar[str | None] = ("the seed stacks update the SAC family's and DC/AC's "
-                                       "losses only")
+    #: why several seeds cannot share one stacked update, where ``seed_stack`` is None
+    unstacked: ClassVar[str] = "the seed stacks update the SAC family's and DC/AC's losses only"
     #: why the agent cannot act across a live link (None: it can)
     unlinked: ClassVar[str | None] = None
     #: what the latest view delivers with each state beyond it (DC/AC: warm-up and return)

@@ -50,7 +50,6 @@ class DCACConfig(AlgoConfig):
 
     learner: ClassVar[str] = "dcac"
     seed_stack: ClassVar[type | None] = DCACSeedStack
-    unstacked: ClassVar[str | None] = None
     unlinked: ClassVar[str | None] = ("it reads the rewards delivered with each state, which a "
                                       "link does not deliver yet")
     view_info: ClassVar[tuple[str, ...]] = ("warmup", "return")

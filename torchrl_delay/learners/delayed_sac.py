@@ -28,7 +28,7 @@ class DelayedSACConfig(AlgoConfig):
     rolls the dynamics model over x_t's actions (``actor_key: augmented_state``)."""
 
     learner: ClassVar[str] = "delayed_sac"
-    unstacked: ClassVar[str | None] = "its dynamics model is not stacked"
+    unstacked: ClassVar[str] = "its dynamics model is not stacked"
 
     def check(self) -> None:
         if self.actor_key != "augmented_state" or self.view not in ("normal", "conservative"):

@@ -59,7 +59,7 @@ class NoLearnerConfig(AlgoConfig):
     """The random policy: uniform actions, no learner (the normalized score's zero)."""
 
     learner: ClassVar[str] = "none"
-    unstacked: ClassVar[str | None] = "it has no learner"
+    unstacked: ClassVar[str] = "it has no learner"
 
     def build(self, train: TrainConfig, env: EnvBase) -> None:
         return None
@@ -73,7 +73,6 @@ class SACConfig(AlgoConfig):
 
     learner: ClassVar[str] = "sac"
     seed_stack: ClassVar[type | None] = SeedStack
-    unstacked: ClassVar[str | None] = None
 
     def build(self, train: TrainConfig, env: EnvBase) -> Learner:
         actor = tanh_gaussian_actor(train, env, self.actor_key)
@@ -89,7 +88,6 @@ class BPQLConfig(AlgoConfig):
 
     learner: ClassVar[str] = "bpql"
     seed_stack: ClassVar[type | None] = SeedStack
-    unstacked: ClassVar[str | None] = None
 
     def build(self, train: TrainConfig, env: EnvBase) -> Learner:
         actor = tanh_gaussian_actor(train, env, self.actor_key)

@@ -40,7 +40,7 @@ class VDPOConfig(AlgoConfig):
     """
 
     learner: ClassVar[str] = "vdpo"
-    unstacked: ClassVar[str | None] = "its delayed policy is not stacked"
+    unstacked: ClassVar[str] = "its delayed policy is not stacked"
 
     belief_width: int = 256
     belief_heads: int = 1

@@ -3,9 +3,11 @@
 Each seed is the run its single-seed command makes (``seed=k``): its own envs, delay
 streams, network initialisation, replay buffer, causal writer, torch RNG stream, run
 folder (the same files, lock and resume) and logger. What the seeds share is the update:
-their losses' parameters are stacked on a leading seed dimension
-(:class:`~torchrl_delay.objectives.seed_stack.SeedStack`), so every layer of every seed
-and twin is one batched matrix product and the per-op overhead is paid once.
+their losses' parameters are stacked on a leading seed dimension (the agent's
+``AlgoConfig.seed_stack``: :class:`~torchrl_delay.objectives.seed_stack.SeedStack` for the
+SAC family, :class:`~torchrl_delay.objectives.dcac_stack.DCACSeedStack` for DC/AC), so every
+layer of every seed and twin is one batched matrix product and the per-op overhead is paid
+once.
 
 Lockstep: the seeds collect a batch each, in turn, then take one stacked update per
 collected frame. Each seed's draws (the collector's actions, its replay indices, the
@@ -88,7 +90,7 @@ def _check(cfgs: Sequence[Mapping]) -> list[TrainConfig]:
     if len(set(run_dirs)) != len(run_dirs):
         raise ConfigError("run_dir: two seeds share a run folder; run_dir must depend on "
                           "${seed} (train.yaml's does)")
-    if algo.unstacked is not None:
+    if algo.seed_stack is None:
         raise ConfigError(
             f"seeds: algo {algo.name!r} (loss {algo.loss!r}) runs one seed per "
             f"process: {algo.unstacked}; run its seeds separately "

@@ -35,10 +35,8 @@ def stack_refusal(run: Run) -> str | None:
     """Why the run's updates cannot come from the seed stack (None: they can)."""
     if run.learner is None:
         return "it has no learner"
-    if run.algo.unstacked is not None:
-        return run.algo.unstacked
     if run.algo.seed_stack is None:
-        return "its config names no seed stack (AlgoConfig.seed_stack)"
+        return run.algo.unstacked
     return run.algo.seed_stack.refusal(run.loss)
 
 
