@@ -3,6 +3,7 @@ result files, and the sweep as Hydra multiruns."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import signal
@@ -472,18 +473,68 @@ def test_stacked_seeds_replace_the_seed_sweep_with_seed_lists(tmp_path):
     path = tmp_path / "suite.yaml"
     path.write_text("blocks:\n  - [{experiment: bench_table1_half_cheetah, "
                     "only: {algo: conservative_bpql}}]\n")
-    ((name, only, jobs),) = suites.load_suite(path)
+    ((name, _, jobs),) = suites.load_suite(path)
     units = suites.processes(jobs, 2)
     assert [[job.seed for job in unit] for unit in units] == [[0, 1], [2]]
-    args = sweep.command(name, only, units, "local", 2)
+    (multirun,) = sweep.multiruns(units, stacked=True)
+    args = sweep.command(name, multirun, True, "local", 2)
     assert args[3:] == ["experiment=bench_table1_half_cheetah", "hydra/launcher=local",
-                        "hydra.launcher.n_jobs=2", "algo=conservative_bpql",
-                        "~hydra.sweeper.params.seed", "seeds=[0,1],[2]"]
+                        "hydra.launcher.n_jobs=2", "~hydra.sweeper.params.seed",
+                        "algo=conservative_bpql", "seeds=[0,1],[2]"]
     assert suites.processes(jobs, 1) == [[job] for job in jobs]
     _, _, vdpo = suites.entry_jobs("bench_vdpo_inverted_pendulum", 0, "here")
     assert all(len(unit) == 1 for unit in suites.processes(vdpo, 5))  # VDPO does not stack
     _, _, dcac = suites.entry_jobs("bench_dcac_inverted_pendulum", 0, "here")
     assert sorted(len(unit) for unit in suites.processes(dcac, 5)) == [3, 3]  # DC/AC does
+
+
+def _launched(args: list[str]) -> set[frozenset[str]]:
+    """The processes a multirun command line launches: the product of its swept values."""
+    swept = [a for a in args[3:] if "=" in a and not a.startswith(("hydra", "experiment"))]
+    choices = [[f"{key}={value}" for value in re.split(r",(?![^\[]*\])", values)]
+               for key, values in (a.split("=", 1) for a in swept)]
+    return {frozenset(combo) for combo in itertools.product(*choices)}
+
+
+@pytest.mark.parametrize("stacked", [True, False])
+@pytest.mark.parametrize("done", [set(), {0}, {5}, {0, 1, 2}, {1, 4, 6, 9, 11, 16},
+                                  set(range(1, 18)), set(range(0, 18, 2))])
+def test_the_multiruns_launch_exactly_the_runs_left(done, stacked):
+    """bench_falls' Hopper cells (3 agents x 2 Δmax x 3 seeds) with some runs done: the
+    commands launch every run left once and no run that is done."""
+    _, _, jobs = suites.entry_jobs({"experiment": "bench_falls", "only": {
+        "env": "hopper", "seed": [0, 1, 2]}}, 0, "here")
+    assert len(jobs) == 18
+    left = [job for i, job in enumerate(jobs) if i not in done]
+    units = suites.processes(left, 2 if stacked else 1)
+    groups = sweep.multiruns(units, stacked)
+    assert sorted(map(id, (u for g in groups for u in g))) == sorted(map(id, units))
+    launched = [_launched(sweep.command("bench_falls", group, stacked, "local", 2))
+                for group in groups]
+    want = {frozenset(f"{key}={value}" for key, value in
+                      sweep.process_values(unit, stacked).items()) for unit in units}
+    assert sum(map(len, launched)) == len(units)  # no process twice
+    assert set().union(*launched) == want
+    if not done:
+        assert len(groups) == 1  # a full grid is one multirun
+
+
+def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(tmp_path):
+    """Seed 1's result file is there, its run folder is not (a fresh clone): the sweep
+    trains seeds 0 and 2 only, and leaves seed 1's result file as it was."""
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
+    results = tmp_path / "results"
+    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
+    kept = store.result_path(results, jobs[1].runs_root, jobs[1].run_dir)
+    kept.parent.mkdir(parents=True)
+    kept.write_text('{"kept": true}')
+    assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    assert [job.run_dir.exists() for job in jobs] == [True, False, True]
+    assert json.loads(kept.read_text()) == {"kept": True}
+    records = [r for r in store.load_results(results) if "summary" in r]
+    assert sorted(r["summary"]["seed"] for r in records) == [0, 2]
+    assert all(sorted(r["queue"]["beside"] + [r["queue"]["job"]]) == sorted(
+        [jobs[0].name, jobs[2].name]) for r in records)
 
 
 @pytest.mark.parametrize("value", ["0", "two", "true", "[5]"])

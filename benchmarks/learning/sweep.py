@@ -3,26 +3,28 @@
 ``python benchmarks/learning/sweep.py [--suite cpu_scale] [--launcher local] [--jobs 2]
 [--seeds-per-process K] [--list]``
 
-Each entry of the suite file (``suites.py``) is one Hydra multirun, ``recipes/train.py -m
-experiment=<name> hydra/launcher=<launcher>`` with the entry's ``only`` as sweep overrides:
-the launcher runs its jobs (``local``, joblib: ``--jobs`` at once on this machine;
-``slurm``, submitit: an array job on a cluster). The train recipe skips a finished run
-folder and resumes a killed one from its checkpoint, so running the sweep again resumes it;
-an entry whose runs have all finished is not launched. After each multirun every finished
-run of the suite becomes its result file (``store.export_run``), with what the sweep knows
-of it (``queue``: the frames it had at launch, the jobs of its multirun beside it when they
-all ran at once); while a multirun runs, its runs are exported as they finish.
+Each entry of the suite file (``suites.py``) runs as Hydra multiruns, ``recipes/train.py -m
+experiment=<name> hydra/launcher=<launcher>`` with the entry's runs that have work left as
+sweep overrides (a run with a result file is never launched again, even where its run folder
+is gone, as in a fresh clone; :func:`multiruns`): the launcher runs its jobs (``local``,
+joblib: ``--jobs`` at once on this machine; ``slurm``, submitit: an array job on a cluster).
+The train recipe resumes a killed run from its checkpoint, so running the sweep again
+resumes it; an entry whose runs have all finished is not launched. After each multirun every
+finished run of the suite becomes its result file (``store.export_run``), with what the
+sweep knows of it (``queue``: the frames it had at launch, the jobs of its multirun beside it
+when they all ran at once); while a multirun runs, its runs are exported as they finish.
 ``--seeds-per-process K`` (default: the suite file's ``seeds_per_process``, else 1) runs an
 entry's seeds K to a process (``seeds=[...]``, one stacked update, each seed in its own run
-folder) where the agent is of the SAC family; DC/AC, VDPO and random-policy entries run one
-seed a process. ``--list`` prints each job's status and the time the rest of the suite
-should take at the finished runs' speed.
+folder) where the agent's config names a seed stack (the SAC family, DC/AC); VDPO,
+delayed-SAC and random-policy entries run one seed a process. ``--list`` prints each job's
+status and the time the rest of the suite should take at the finished runs' speed.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import itertools
 import os
 import signal
 import subprocess
@@ -65,20 +67,57 @@ def status(job: Job, results_root: Path) -> str:
     return "resumable" if (job.run_dir / "checkpoint.pt").exists() else "new"
 
 
-def command(name: str, only: dict[str, list[str]], units: list[list[Job]], launcher: str,
-            parallel: int, extra: list[str] = ()) -> list[str]:
-    """The entry's multirun command line."""
+def process_values(unit: list[Job], stacked: bool) -> dict[str, str]:
+    """One process's sweep overrides as key -> value (``experiment`` left out); where the
+    entry stacks seeds, its seeds as one ``seeds`` list in place of ``seed``."""
+    values = dict(o.split("=", 1) for o in unit[0].overrides[1:])
+    if stacked:
+        del values["seed"]
+        values["seeds"] = "[" + ",".join(str(job.seed) for job in unit) + "]"
+    return values
+
+
+def multiruns(units: list[list[Job]], stacked: bool) -> list[list[list[Job]]]:
+    """The processes as Hydra multiruns, each exactly the cartesian product of its keys'
+    values (a basic-sweeper multirun launches nothing else), in the processes' order.
+
+    Two groups that differ in one key's values alone are merged (their union is again a
+    product) until none do; a full grid becomes one multirun. Only processes with work left
+    are passed in: a fresh checkout has the result files of finished runs but not their run
+    folders, and the train recipe would train such a run again."""
+    groups = [({key: [value] for key, value in process_values(unit, stacked).items()},
+               [unit]) for unit in units]
+    merged = True
+    while merged:
+        merged = False
+        for (_, (a, units_a)), (j, (b, units_b)) in itertools.combinations(
+                enumerate(groups), 2):
+            differ = [key for key in a if set(a[key]) != set(b[key])]
+            if len(differ) == 1:
+                a[differ[0]] += b[differ[0]]
+                units_a += units_b
+                del groups[j]
+                merged = True
+                break
+    return [sorted(group, key=units.index) for _, group in groups]
+
+
+def command(name: str, units: list[list[Job]], stacked: bool, launcher: str, parallel: int,
+            extra: list[str] = ()) -> list[str]:
+    """The command line of the multirun that runs ``units`` (one group of
+    :func:`multiruns`): every swept key set to its values, seeds as lists where stacked."""
     args = [sys.executable, str(REPO / "recipes" / "train.py"), "-m", f"experiment={name}",
             f"hydra/launcher={launcher}", *extra]
     if launcher == "local":
         args.append(f"hydra.launcher.n_jobs={parallel}")
-    stacked = max(len(unit) for unit in units) > 1
-    args += [f"{key}={','.join(values)}" for key, values in only.items()
-             if not (stacked and key == "seed")]
+    values: dict[str, list[str]] = {}
+    for unit in units:
+        for key, value in process_values(unit, stacked).items():
+            if value not in values.setdefault(key, []):
+                values[key].append(value)
     if stacked:
-        seed_lists = {"[" + ",".join(str(job.seed) for job in unit) + "]" for unit in units}
-        args += ["~hydra.sweeper.params.seed", f"seeds={','.join(sorted(seed_lists))}"]
-    return args
+        args.append("~hydra.sweeper.params.seed")
+    return args + [f"{key}={','.join(chosen)}" for key, chosen in values.items()]
 
 
 def export_finished(jobs: list[Job], results_root: Path, queue: dict[str, dict]) -> None:
@@ -121,28 +160,31 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
     failed = 0
     entries = load_suite(suite_path(suite), extra)
     extra = [*searchpath_overrides(suite_path(suite)), *extra]
-    for name, only, jobs in entries:
+    for name, _, jobs in entries:
         export_finished(jobs, results_root, {})
         left = [job for job in jobs if status(job, results_root) in ("new", "resumable")]
         if not left:
             continue
-        units = processes(jobs, seeds_per_process)
-        together = len(units) <= parallel and launcher == "local"
-        queue = {job.name: {"job": job.name, "started_at_frames": frames_done(job),
-                            "beside": sorted(o.name for o in jobs if o is not job)
-                            if together else None,
-                            "process": [o.name for o in unit]}
-                 for unit in units for job in unit}
-        args = command(name, only, units, launcher, parallel, extra)
-        print(f"running {' '.join(args[2:])} ({len(left)} of {len(jobs)} runs left)",
-              flush=True)
-        code = run_multirun(args, jobs[0].runs_root / f"sweep-{name}.log",
-                            functools.partial(export_finished, jobs, results_root, queue))
-        export_finished(jobs, results_root, queue)
-        if code != 0:
-            failed = 1
-            print(f"FAILED ({code}): {' '.join(args[2:])}; log: "
-                  f"{jobs[0].runs_root / f'sweep-{name}.log'}", flush=True)
+        units = processes(left, seeds_per_process)
+        stacked = seeds_per_process > 1 and all(job.stacks for job in left)
+        log = jobs[0].runs_root / f"sweep-{name}.log"
+        for group in multiruns(units, stacked):
+            group_jobs = [job for unit in group for job in unit]
+            together = len(group) <= parallel and launcher == "local"
+            queue = {job.name: {"job": job.name, "started_at_frames": frames_done(job),
+                                "beside": sorted(o.name for o in group_jobs if o is not job)
+                                if together else None,
+                                "process": [o.name for o in unit]}
+                     for unit in group for job in unit}
+            args = command(name, group, stacked, launcher, parallel, extra)
+            print(f"running {' '.join(args[2:])} ({len(group_jobs)} of the {len(left)} "
+                  f"runs left of {len(jobs)})", flush=True)
+            code = run_multirun(args, log, functools.partial(export_finished, group_jobs,
+                                                             results_root, queue))
+            export_finished(group_jobs, results_root, queue)
+            if code != 0:
+                failed = 1
+                print(f"FAILED ({code}): {' '.join(args[2:])}; log: {log}", flush=True)
     return failed
 
 
