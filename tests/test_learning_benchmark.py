@@ -519,20 +519,24 @@ def test_the_multiruns_launch_exactly_the_runs_left(done, stacked):
         assert len(groups) == 1  # a full grid is one multirun
 
 
-def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(tmp_path):
+@pytest.mark.parametrize("seeds_per_process", [1, 2])
+def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(
+        tmp_path, seeds_per_process):
     """Seed 1's result file is there, its run folder is not (a fresh clone): the sweep
-    trains seeds 0 and 2 only, and leaves seed 1's result file as it was."""
+    trains seeds 0 and 2 only (two processes, or one of both stacked), and leaves seed 1's
+    result file as it was."""
     suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
     results = tmp_path / "results"
     jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
     kept = store.result_path(results, jobs[1].runs_root, jobs[1].run_dir)
     kept.parent.mkdir(parents=True)
     kept.write_text('{"kept": true}')
-    assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    assert sweep.sweep(suite, results, "local", 2, seeds_per_process, extra) == 0
     assert [job.run_dir.exists() for job in jobs] == [True, False, True]
     assert json.loads(kept.read_text()) == {"kept": True}
     records = [r for r in store.load_results(results) if "summary" in r]
     assert sorted(r["summary"]["seed"] for r in records) == [0, 2]
+    assert all(len(r["queue"]["process"]) == seeds_per_process for r in records)
     assert all(sorted(r["queue"]["beside"] + [r["queue"]["job"]]) == sorted(
         [jobs[0].name, jobs[2].name]) for r in records)
 
