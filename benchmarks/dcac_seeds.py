@@ -1,12 +1,13 @@
-"""DC/AC's update through its loss against the seed stack at 1 and K seeds, side by side.
+"""DC/AC's update through its loss against the seed stack at 1, 2 and K seeds, side by side.
 
 ``python benchmarks/dcac_seeds.py [--seeds 5] [--repeats 5] [--updates 10] [--env hopper]``
 
-Three ways to take DC/AC's update on the same replay buffers, each on one thread:
+The ways to take DC/AC's update on the same replay buffers, each on one thread:
 
 - ``loss``: :class:`~torchrl_delay.objectives.DCACLoss` through ``Run.update`` (one seed);
 - ``stack``: :class:`~torchrl_delay.objectives.dcac_stack.DCACSeedStack` at one seed (what
-  a single-seed run takes) and at K seeds (``seeds=[...]``: one stacked update for all),
+  a single-seed run does not take: the cost of stacking itself), at two and at K seeds
+  (``seeds=[...]``: one stacked update for all),
   through the train loop's ``stacked_updates``, sampling and noise draws included.
 
 The runs are the falls suite's DC/AC cells (``configs/experiment/bench_falls_dcac.yaml``:
@@ -19,6 +20,7 @@ update is the time of one update over the seeds it updates).
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from pathlib import Path
@@ -44,10 +46,10 @@ def measure(env: str, max_delay: int, seeds: int, repeats: int, updates: int) ->
         built.load([run.loss for run in members], [run.optimizer for run in members])
         return built
 
-    one, every = stack(runs[:1]), stack(runs)
-    ways = {("loss", 1): lambda n: runs[0].update(n),
-            ("stack", 1): lambda n: stacked_updates(one, runs[:1], n),
-            ("stack", seeds): lambda n: stacked_updates(every, runs, n)}
+    ways = {("loss", 1): lambda n: runs[0].update(n)}
+    for count in sorted({1, min(2, seeds), seeds}):
+        ways[("stack", count)] = functools.partial(stacked_updates, stack(runs[:count]),
+                                                   runs[:count])
     for way in ways.values():  # warm-up
         way(1)
     times: dict[tuple[str, int], list[float]] = {key: [] for key in ways}
@@ -73,7 +75,7 @@ def main() -> None:
     rows = [row for delta in (5, 10)
             for row in measure(args.env, delta, args.seeds, args.repeats, args.updates)]
     lines = [f"DC/AC's update on {rows[0]['env']} (256x256, batch 256, one thread, the falls "
-             "suite's learner choices): through its loss, and through the seed stack at 1 and "
+             "suite's learner choices): through its loss, and through the seed stack at 1, 2 and "
              f"{args.seeds} seeds; medians of {args.repeats} interleaved repeats of "
              f"{args.updates} updates (`python benchmarks/dcac_seeds.py`).", "",
              "| Δmax | update | seeds | ms an update | ms a seed's update | seed updates/s "
