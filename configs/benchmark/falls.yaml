@@ -4,9 +4,9 @@
 # early there: the baseline of the report's "Where episodes end early"), then DC/AC.
 #   python benchmarks/learning/sweep.py --suite falls
 # The report (report.py, the cpu_scale suite's tables with `suite: falls`) reads them.
-# Two seeds a process: on one thread, processes of 2 and of 5 stacked seeds train at 78.1 and
-# 79.5 seed-steps/s (benchmarks/results/train_throughput_seeds.md, 256x256), and a process of
-# two ends in under an hour on a 2-core machine, so a machine that stops loses less.
+# Two seeds a process: DC/AC's seed at 0.88x (Δmax 5) and 0.79x (Δmax 10) of its single-seed
+# update time (benchmarks/results/dcac_seeds.md; five seeds save little more), and a process
+# of two ends within about an hour on a 2-core machine, so a machine that stops loses less.
 seeds_per_process: 2
 blocks:
   - - {experiment: bench_falls_reference, only: {algo: sac}}       # stacks its seeds
