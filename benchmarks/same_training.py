@@ -173,7 +173,7 @@ def grouped(paths: list[str]) -> str:
 
 def table(meta: dict[str, Any], rows: list[dict[str, Any]]) -> list[str]:
     commit, head = meta["commit"][:12], meta["checkout"][:12]
-    lines = [f"Training at commit {commit} against this checkout ({head}, with its "
+    lines = [f"Training of {commit} (--commit) against this checkout ({head}, with its "
              f"uncommitted changes): {' '.join(meta['run'])}, {meta['frames']} frames, side by "
              "side; the final checkpoints compared leaf by leaf "
              "(`python benchmarks/same_training.py`).", "",
