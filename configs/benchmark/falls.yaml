@@ -6,7 +6,7 @@
 # The report (report.py, the cpu_scale suite's tables with `suite: falls`) reads them.
 # Two seeds a process: DC/AC's seed at 0.88x (Δmax 5) and 0.79x (Δmax 10) of its single-seed
 # update time (benchmarks/results/dcac_seeds.md; five seeds save little more), and a process
-# of two SAC-family seeds took 1.5 h on a 2-core machine (five: 2.4 h), so a machine that
+# of two SAC-family seeds took 1.5 h on a 2-core machine (five: 2.5 to 2.9 h), so a machine that
 # stops loses less.
 seeds_per_process: 2
 blocks:
