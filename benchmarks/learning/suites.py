@@ -29,8 +29,8 @@ OWN_KINDS = ("dcac", "vdpo")
 
 __all__ = ["Job", "SuiteError", "estimate_s", "expand", "frames_done", "job_kind",
            "load_suite", "measured_rates", "processes", "report_spec",
-           "searchpath_overrides", "single_rate", "suite_jobs", "suite_names", "suite_path",
-           "suite_seeds_per_process"]
+           "searchpath_overrides", "single_rate", "stacks", "suite_jobs", "suite_names",
+           "suite_path", "suite_seeds_per_process"]
 
 
 class SuiteError(ValueError):
@@ -168,11 +168,17 @@ def suite_seeds_per_process(path: Path) -> int:
     return value
 
 
+def stacks(jobs: list[Job], seeds_per_process: int) -> bool:
+    """Whether these jobs' seeds share processes (``seeds=[...]``): more than one seed a
+    process is asked for and every job's agent names a seed stack."""
+    return seeds_per_process > 1 and all(job.stacks for job in jobs)
+
+
 def processes(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
     """The jobs as the multirun's processes: seeds that share all other overrides, up to
     ``seeds_per_process`` to one, in the multirun's order; only agents whose seeds share
-    one stacked update (the SAC family) stack."""
-    if seeds_per_process == 1 or not all(job.stacks for job in jobs):
+    one stacked update (the SAC family, DC/AC) stack (:func:`stacks`)."""
+    if not stacks(jobs, seeds_per_process):
         return [[job] for job in jobs]
     groups: dict[tuple[str, ...], list[Job]] = {}
     for job in jobs:

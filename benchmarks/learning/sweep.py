@@ -43,6 +43,7 @@ from suites import (
     measured_rates,
     processes,
     searchpath_overrides,
+    stacks,
     suite_path,
     suite_seeds_per_process,
 )
@@ -90,8 +91,8 @@ def multiruns(units: list[list[Job]], stacked: bool) -> list[list[list[Job]]]:
     merged = True
     while merged:
         merged = False
-        for (_, (a, units_a)), (j, (b, units_b)) in itertools.combinations(
-                enumerate(groups), 2):
+        for i, j in itertools.combinations(range(len(groups)), 2):
+            (a, units_a), (b, units_b) = groups[i], groups[j]
             differ = [key for key in a if set(a[key]) != set(b[key])]
             if len(differ) == 1:
                 a[differ[0]] += b[differ[0]]
@@ -166,7 +167,7 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
         if not left:
             continue
         units = processes(left, seeds_per_process)
-        stacked = seeds_per_process > 1 and all(job.stacks for job in left)
+        stacked = stacks(left, seeds_per_process)
         log = jobs[0].runs_root / f"sweep-{name}.log"
         for group in multiruns(units, stacked):
             group_jobs = [job for unit in group for job in unit]
