@@ -1,7 +1,9 @@
 # Table 1 on Hopper-v5 and Walker2d-v5 (tasks where an agent can fall), 100k steps, 5 seeds.
-# The references first (the normalized score needs them), then the SAC-family cells, then
-# normal SAC on HalfCheetah-v5 under the same delays and learner choices (no episode ends
-# early there: the baseline of the report's "Where episodes end early"), then DC/AC.
+# The references first (the normalized score needs them), then every Hopper-v5 cell (the
+# SAC family, then DC/AC), then normal SAC on HalfCheetah-v5 under the same delays and
+# learner choices (no episode ends early there: the baseline of the report's "Where episodes
+# end early"), then Walker2d-v5's cells: a sweep that stops part way leaves one task whole,
+# with all its verdicts, rather than two tasks half done.
 #   python benchmarks/learning/sweep.py --suite falls
 # The report (report.py, the cpu_scale suite's tables with `suite: falls`) reads them.
 # Two seeds a process: DC/AC's seed at 0.88x (Δmax 5) and 0.79x (Δmax 10) of its single-seed
@@ -12,6 +14,8 @@ seeds_per_process: 2
 blocks:
   - - {experiment: bench_falls_reference, only: {algo: sac}}       # stacks its seeds
     - {experiment: bench_falls_reference, only: {algo: random}}
-  - [bench_falls]
+  - [{experiment: bench_falls, only: {env: hopper}}]
+  - [{experiment: bench_falls_dcac, only: {env: hopper}}]
   - [bench_falls_half_cheetah]
+  - [bench_falls]                                                   # Walker2d-v5's, the rest
   - [bench_falls_dcac]
