@@ -541,6 +541,43 @@ def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(
         [jobs[0].name, jobs[2].name]) for r in records)
 
 
+def test_the_sweep_resumes_the_runs_it_stopped_part_way_before_it_starts_any(
+        tmp_path, monkeypatch):
+    """Walker2d's Δmax-10 seed 1 has a checkpoint, two entries later in the suite than
+    Hopper's new runs: its process is launched first, alone, then the entries in order,
+    and no run twice."""
+    suite = tmp_path / "two.yaml"
+    suite.write_text("blocks:\n" + "".join(
+        f"  - [{{experiment: bench_falls, only: {{env: {env}, algo: normal_sac, "
+        "seed: [0, 1]}}]\n" for env in ("hopper", "walker2d")))
+    extra = [f"runs_root={tmp_path / 'runs'}"]
+    results = tmp_path / "results"
+    jobs = {frozenset(job.overrides[1:]): job
+            for _, _, entry in suites.load_suite(suite, extra) for job in entry}
+    stopped = jobs[frozenset({"seed=1", "env=walker2d", "delay.high=10", "algo=normal_sac"})]
+    stopped.run_dir.mkdir(parents=True)
+    (stopped.run_dir / "checkpoint.pt").write_bytes(b"")
+    launched = []
+
+    def run_multirun(args, log, while_running=lambda: None):
+        runs = [jobs[combo - {extra[0]}] for combo in _launched(args)]
+        launched.append({job.run_dir for job in runs})
+        for job in runs:  # what training them leaves: their result files
+            path = store.result_path(results, job.runs_root, job.run_dir)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("{}")
+        return 0
+
+    monkeypatch.setattr(sweep, "run_multirun", run_multirun)
+    assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    by_env = {env: {job.run_dir for job in jobs.values() if f"env={env}" in job.overrides}
+              for env in ("hopper", "walker2d")}
+    assert launched[:2] == [{stopped.run_dir}, by_env["hopper"]]
+    rest = launched[2:]  # Walker2d's other three: not one product, so more than one multirun
+    assert set().union(*rest) == by_env["walker2d"] - {stopped.run_dir}
+    assert sum(map(len, launched)) == len(jobs)
+
+
 @pytest.mark.parametrize("value", ["0", "two", "true", "[5]"])
 def test_a_bad_seeds_per_process_is_refused_naming_it(tmp_path, value):
     path = tmp_path / "suite.yaml"

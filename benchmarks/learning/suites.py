@@ -229,7 +229,8 @@ def load_suite(path: Path, extra: list[str] = ()
 
 
 def suite_jobs(suite: str | Path) -> list[Job]:
-    """Every job of a suite, in the order the sweep runs them."""
+    """Every job of a suite, in the suite's order (the sweep's, but for the runs it
+    resumes first)."""
     return [job for _, _, jobs in load_suite(suite_path(suite)) for job in jobs]
 
 

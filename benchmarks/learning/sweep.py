@@ -9,7 +9,10 @@ sweep overrides (a run with a result file is never launched again, even where it
 is gone, as in a fresh clone; :func:`multiruns`): the launcher runs its jobs (``local``,
 joblib: ``--jobs`` at once on this machine; ``slurm``, submitit: an array job on a cluster).
 The train recipe resumes a killed run from its checkpoint, so running the sweep again
-resumes it; an entry whose runs have all finished is not launched. After each multirun every
+resumes it: the processes of runs stopped part way go first, each entry's in a multirun of
+its own, then the entries in the suite's order (a machine that stops again loses least, and
+no run waits part done while others start); an entry whose runs have all finished is not
+launched. After each multirun every
 finished run of the suite becomes its result file (``store.export_run``), with what the
 sweep knows of it (``queue``: the frames it had at launch, the jobs of its multirun beside it
 when they all ran at once); while a multirun runs, its runs are exported as they finish.
@@ -161,12 +164,14 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
     failed = 0
     entries = load_suite(suite_path(suite), extra)
     extra = [*searchpath_overrides(suite_path(suite)), *extra]
-    for name, _, jobs in entries:
+    # first the processes of runs stopped part way (a checkpoint), then the suite's order
+    for resuming, (name, _, jobs) in itertools.product((True, False), entries):
         export_finished(jobs, results_root, {})
         left = [job for job in jobs if status(job, results_root) in ("new", "resumable")]
-        if not left:
+        units = [unit for unit in processes(left, seeds_per_process) if not resuming
+                 or any(status(job, results_root) == "resumable" for job in unit)]
+        if not units:
             continue
-        units = processes(left, seeds_per_process)
         stacked = stacks(left, seeds_per_process)
         log = jobs[0].runs_root / f"sweep-{name}.log"
         for group in multiruns(units, stacked):
