@@ -541,26 +541,41 @@ def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(
         [jobs[0].name, jobs[2].name]) for r in records)
 
 
+def _launched_runs(args: list[str]) -> set[frozenset[str]]:
+    """The runs a multirun command line trains: its processes, a ``seeds=[...]`` list
+    (one stacked process) read as one run a seed."""
+    runs = set()
+    for process in _launched(args):
+        seeds = [o for o in process if o.startswith("seeds=")]
+        rest = process - set(seeds)
+        for seed in (re.findall(r"\d+", seeds[0]) if seeds else [None]):
+            runs.add(rest | {f"seed={seed}"} if seed is not None else rest)
+    return runs
+
+
+@pytest.mark.parametrize("seeds_per_process", [1, 2])
 def test_the_sweep_resumes_the_runs_it_stopped_part_way_before_it_starts_any(
-        tmp_path, monkeypatch):
-    """Walker2d's Δmax-10 seed 1 has a checkpoint, two entries later in the suite than
-    Hopper's new runs: its process is launched first, alone, then the entries in order,
-    and no run twice."""
+        tmp_path, monkeypatch, seeds_per_process):
+    """Walker2d's Δmax-10 seed 1 has a checkpoint, one entry later in the suite than
+    Hopper's new runs: its process (with seed 0 where two seeds share one) is launched
+    first, then the entries in order, and no run twice."""
     suite = tmp_path / "two.yaml"
     suite.write_text("blocks:\n" + "".join(
         f"  - [{{experiment: bench_falls, only: {{env: {env}, algo: normal_sac, "
-        "seed: [0, 1]}}]\n" for env in ("hopper", "walker2d")))
+        "seed: [0, 1, 2]}}]\n" for env in ("hopper", "walker2d")))
     extra = [f"runs_root={tmp_path / 'runs'}"]
     results = tmp_path / "results"
     jobs = {frozenset(job.overrides[1:]): job
             for _, _, entry in suites.load_suite(suite, extra) for job in entry}
-    stopped = jobs[frozenset({"seed=1", "env=walker2d", "delay.high=10", "algo=normal_sac"})]
+    walker_10 = {seed: jobs[frozenset({f"seed={seed}", "env=walker2d", "delay.high=10",
+                                       "algo=normal_sac"})] for seed in (0, 1, 2)}
+    stopped = walker_10[1]
     stopped.run_dir.mkdir(parents=True)
     (stopped.run_dir / "checkpoint.pt").write_bytes(b"")
     launched = []
 
     def run_multirun(args, log, while_running=lambda: None):
-        runs = [jobs[combo - {extra[0]}] for combo in _launched(args)]
+        runs = [jobs[combo - {extra[0]}] for combo in _launched_runs(args)]
         launched.append({job.run_dir for job in runs})
         for job in runs:  # what training them leaves: their result files
             path = store.result_path(results, job.runs_root, job.run_dir)
@@ -569,12 +584,14 @@ def test_the_sweep_resumes_the_runs_it_stopped_part_way_before_it_starts_any(
         return 0
 
     monkeypatch.setattr(sweep, "run_multirun", run_multirun)
-    assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    assert sweep.sweep(suite, results, "local", 2, seeds_per_process, extra) == 0
     by_env = {env: {job.run_dir for job in jobs.values() if f"env={env}" in job.overrides}
               for env in ("hopper", "walker2d")}
-    assert launched[:2] == [{stopped.run_dir}, by_env["hopper"]]
-    rest = launched[2:]  # Walker2d's other three: not one product, so more than one multirun
-    assert set().union(*rest) == by_env["walker2d"] - {stopped.run_dir}
+    first = {stopped.run_dir} if seeds_per_process == 1 else {walker_10[0].run_dir,
+                                                               stopped.run_dir}
+    assert launched[:2] == [first, by_env["hopper"]]
+    rest = launched[2:]  # Walker2d's others: not one product, so more than one multirun
+    assert set().union(*rest) == by_env["walker2d"] - first
     assert sum(map(len, launched)) == len(jobs)
 
 
