@@ -167,13 +167,40 @@ def test_missing_evaluations_duplicated_seeds_and_mixed_versions_are_named(tmp_p
     runs, evaluations, problems = tidy.load({"s": root})
     named = {Path(name).name: p.what for p in problems for name in p.file.split(", ")}
     assert [p.what for p in problems if p.file == str(resumed)] == [
-        "trained on other code part of the way (from 7000 frames: git_commit: a1 -> b2): "
-        "kept"]  # the CPU's change is not one
+        "trained on other code part of the way (from 7000 frames: git_commit: a1 -> b2; "
+        "whether the training code differs, this clone cannot tell): kept"]  # not the CPU's
     assert "missing at [5000]" in named[gapped.name] and "left out" in named[gapped.name]
     assert "seed 0 again, 2 files" in named[twin.name] and named["seed0.json"] == named[twin.name]
     assert "mixes versions" in named[other.name] and "torchrl 0.16.0" in named[other.name]
     assert sorted(runs["final"]) == [20.0, 30.0, 40.0, 50.0]  # not 99, nor either seed 0
     assert set(evaluations["file"]) == set(runs["file"])
+
+
+def test_a_change_of_commit_says_whether_the_training_code_differs(tmp_path):
+    """A git repository of three commits: the second changes a suite file only (the same
+    training code), the third a module of the package."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              cwd=tmp_path, check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    git("init", "-q")
+    commits = []
+    for path, text in [("torchrl_delay/a.py", "x = 1\n"), ("configs/benchmark/s.yaml", "b\n"),
+                       ("torchrl_delay/a.py", "x = 2\n")]:
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text(text)
+        git("add", "-A")
+        git("commit", "-qm", path)
+        commits.append(git("rev-parse", "HEAD"))
+    history = [{"from_frames": f, "git_commit": c, "environment": {"versions": VERSIONS}}
+               for f, c in zip((0, 5000, 9000), commits, strict=True)]
+    assert tidy._code_changes(history, tmp_path) == [
+        f"from 5000 frames: git_commit: {commits[0]} -> {commits[1]}; the training code "
+        "(torchrl_delay/, recipes/, configs/ less its suite files) is the same at both",
+        f"from 9000 frames: git_commit: {commits[1]} -> {commits[2]}; the training code "
+        "differs in 1 file(s): torchrl_delay/a.py"]
+    assert tidy.training_code_diff(commits[0], "f" * 40, tmp_path) is None  # not in history
 
 
 # --- the report -------------------------------------------------------------------------------

@@ -17,11 +17,14 @@ A result file that cannot be trusted is not averaged in; :func:`load` returns it
 *problem* (which file, what is wrong): evaluations missing from its grid, or a seed that
 several files of one cell hold (all of them are left out: none can be told to be the right
 one); a cell whose runs recorded different package versions, and a run whose training went
-on under other code or versions part of the way (its ``code_history``), are kept and named.
+on under other code or versions part of the way (its ``code_history``; for a commit's
+change, whether the training code differs between the two), are kept and named.
 """
 
 from __future__ import annotations
 
+import functools
+import subprocess
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -90,12 +93,44 @@ def _versions(summary: dict[str, Any]) -> str:
                      if name in versions)
 
 
-def _code_changes(history: list[dict[str, Any]]) -> list[str]:
+#: What a run trains: the package, the recipes and the Hydra configs, less the sweep's suite
+#: files (``configs/benchmark``: which runs to launch, in what order), as git pathspecs.
+TRAINING_CODE = ("torchrl_delay", "recipes", "configs", ":(exclude)configs/benchmark")
+
+
+@functools.cache
+def training_code_diff(old: str, new: str, repo: Path = REPO) -> tuple[str, ...] | None:
+    """The files of :data:`TRAINING_CODE` that differ between two commits; None where this
+    clone cannot tell (no git, or a commit not in its history)."""
+    try:
+        diff = subprocess.run(["git", "diff", "--name-only", old, new, "--", *TRAINING_CODE],
+                              cwd=repo, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return tuple(diff.stdout.split())
+
+
+def _training_code_verdict(old: str, new: str, repo: Path = REPO) -> str:
+    files = training_code_diff(old, new, repo)
+    if files is None:
+        return "whether the training code differs, this clone cannot tell"
+    if not files:
+        return "the training code (torchrl_delay/, recipes/, configs/ less its suite files) " \
+               "is the same at both"
+    return f"the training code differs in {len(files)} file(s): {', '.join(files[:4])}" \
+           f"{' ...' if len(files) > 4 else ''}"
+
+
+def _code_changes(history: list[dict[str, Any]], repo: Path = REPO) -> list[str]:
     """Where a run's training went on under other code or package versions than before
-    (its ``code_history``; a change of CPU or Python alone is not counted)."""
+    (its ``code_history``; a change of CPU or Python alone is not counted), and, for a
+    change of commit, whether the training code itself differs (:func:`training_code_diff`)."""
     found = []
     for before, now in pairwise(history):
         changes = code_changes(before, now, ignore=("cpu", "python"))
+        if before.get("git_commit") != now.get("git_commit"):
+            changes.append(_training_code_verdict(str(before.get("git_commit")),
+                                                  str(now.get("git_commit")), repo))
         if changes:
             found.append(f"from {now['from_frames']} frames: {'; '.join(changes)}")
     return found
