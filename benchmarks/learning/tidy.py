@@ -104,8 +104,8 @@ def training_code_diff(old: str, new: str, repo: Path = REPO) -> tuple[str, ...]
     clone cannot tell (no git, or a commit not in its history)."""
     try:
         diff = subprocess.run(["git", "diff", "--name-only", old, new, "--", *TRAINING_CODE],
-                              cwd=repo, capture_output=True, text=True, check=True)
-    except (OSError, subprocess.CalledProcessError):
+                              cwd=repo, capture_output=True, text=True, check=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):  # as records.git_commit's git calls
         return None
     return tuple(diff.stdout.split())
 
