@@ -428,13 +428,16 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
     # / (1010 - 16), all below 0.5
     assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["verdict"] == stats.BETTER
     assert small["baseline_suite"] == "falls" and small["choices"].startswith("init=default")
+    assert small["baseline_normalized"]["iqm"] == pytest.approx(0.501)  # the scores it beats
     # Δmax 10 against HalfCheetah under uniform {1..10} on the same choices (0.010), not
     # under the Δmax 5 row's delays (0.5) nor on other choices: below the small task's 0.014
     assert small10["loses_more"]["p"] == 0.0 and small10["loses_more"]["verdict"] == stats.WORSE
+    assert small10["baseline_normalized"]["iqm"] == pytest.approx(0.010)
     assert small10["agent"]["episode_length"]["iqm"] == 200.0
     assert small10["against"]["episode_length"] is None and small10["longer_episodes"] is None
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "## Where episodes end early" in text and "| InvertedPendulum-v5 | 10 | 20k |" in text
+    assert "| 0.01 [0.01, 0.01] | 0.00 [0.00, 0.00], worse (`falls` suite) |" in text
 
 
 def test_runs_that_ran_side_by_side_are_the_only_wall_clock_pairs():

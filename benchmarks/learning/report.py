@@ -252,7 +252,8 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                        suite: str) -> dict:
     """Where episodes end early: per task, the normal agent's normalized final score beside
     the conservative agent's, how long each agent's training episodes last, and the normal
-    agent's score against its own on the task whose episodes never end early
+    agent's score (shown, and compared) against its own on the task whose episodes never end
+    early
     (``spec["baseline"]``: its env and step budget), under the row's delays and on the same
     learner choices (from whichever suite holds that cell)."""
     by_slug = {t["slug"]: t for t in tables}
@@ -304,10 +305,11 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         agent_cell, normal = cells["agent"]
         choices = agent_cell["choices"].unique()
         row["choices"] = learner_choices_label(choices[0]) if len(choices) == 1 else None
-        row["loses_more"], row["baseline_suite"] = None, None
+        row["loses_more"], row["baseline_suite"], row["baseline_normalized"] = None, None, None
         if normal is not None and len(choices) == 1:
             theirs, row["baseline_suite"] = baseline_scores(choices[0], table["delay"])
             if theirs is not None:
+                row["baseline_normalized"] = stats.interval(theirs)
                 row["loses_more"] = stats.improvement(theirs.to_numpy(), normal.to_numpy())
         rows.append(row)
     return {"rows": rows, "agent": label(spec["agent"]), "against": label(spec["against"]),
