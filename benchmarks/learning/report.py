@@ -253,9 +253,8 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
     """Where episodes end early: per task, the normal agent's normalized final score beside
     the conservative agent's, how long each agent's training episodes last, and the normal
     agent's score (shown, and compared) against its own on the task whose episodes never end
-    early
-    (``spec["baseline"]``: its env and step budget), under the row's delays and on the same
-    learner choices (from whichever suite holds that cell)."""
+    early (``spec["baseline"]``: its env and step budget), under the row's delays and on the
+    same learner choices (from whichever suite holds that cell)."""
     by_slug = {t["slug"]: t for t in tables}
     noop = json.loads(NOOP_EPISODES.read_text())
 
