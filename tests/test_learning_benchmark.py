@@ -28,6 +28,7 @@ import sweep
 import tidy
 
 from torchrl_delay.training.config import validate
+from torchrl_delay.training.run_lock import hold_run_lock
 
 # --- statistics -----------------------------------------------------------------------------
 
@@ -730,6 +731,24 @@ def test_a_run_becomes_its_result_file_while_its_multirun_goes_on(tmp_path, monk
     assert exported.stat().st_mtime < (job1.run_dir / "summary.json").stat().st_mtime
     record = json.loads(exported.read_text())
     assert record["queue"]["process"] == [job0.name] and record["queue"]["started_at_frames"] == 0
+
+
+def test_a_run_of_the_suite_training_in_another_process_leaves_beside_unknown(tmp_path):
+    """Seed 2 is held by another trainer (its run lock) while the sweep runs seeds 0 and 1
+    side by side: they did not run beside each other alone, so neither record names a
+    ``beside``; with nobody else training, the same multirun names each other."""
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
+    results = tmp_path / "results"
+    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
+    with hold_run_lock(jobs[2].run_dir):
+        assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    records = {r["summary"]["seed"]: r for r in store.load_results(results)}
+    assert sorted(records) == [0, 1]
+    assert [records[seed]["queue"]["beside"] for seed in (0, 1)] == [None, None]
+    queue = {job.name: {"job": job.name, "beside": [o.name for o in jobs[:2] if o is not job]}
+             for job in jobs[:2]}
+    sweep.watch_neighbours(jobs[2:], queue)  # lock released: nothing changes
+    assert [entry["beside"] for entry in queue.values()] == [[jobs[1].name], [jobs[0].name]]
 
 
 def _alive_with(text: str) -> list[str]:

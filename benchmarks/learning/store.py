@@ -58,8 +58,8 @@ def export_run(run_dir: Path, destination: Path, experiment: str,
 
     ``queue``: what the sweep that finished the run knows of it (``job``, its name;
     ``started_at_frames``, the frames behind it when that sweep launched it; ``beside``, the
-    jobs that ran next to it), stored as the record's ``queue`` entry so wall-clock times can
-    be read fairly.
+    jobs that ran next to it, None where not known), stored as the record's ``queue`` entry
+    so wall-clock times can be read fairly.
     """
     summary = finished_summary(run_dir)
     if summary is None:

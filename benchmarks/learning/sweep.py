@@ -15,7 +15,9 @@ no run waits part done while others start); an entry whose runs have all finishe
 launched. After each multirun every
 finished run of the suite becomes its result file (``store.export_run``), with what the
 sweep knows of it (``queue``: the frames it had at launch, the jobs of its multirun beside it
-when they all ran at once); while a multirun runs, its runs are exported as they finish.
+when they all ran at once, None where they did not or where a run of the suite outside the
+multirun, launched by another process, was seen training meanwhile); while a multirun runs,
+its runs are exported as they finish.
 ``--seeds-per-process K`` (default: the suite file's ``seeds_per_process``, else 1) runs an
 entry's seeds K to a process (``seeds=[...]``, one stacked update, each seed in its own run
 folder) where the agent's config names a seed stack (the SAC family, DC/AC); VDPO,
@@ -26,7 +28,6 @@ status and the time the rest of the suite should take at the finished runs' spee
 from __future__ import annotations
 
 import argparse
-import functools
 import itertools
 import os
 import signal
@@ -132,6 +133,16 @@ def export_finished(jobs: list[Job], results_root: Path, queue: dict[str, dict])
             print(f"exported {destination}", flush=True)
 
 
+def watch_neighbours(outside: list[Job], queue: dict[str, dict]) -> None:
+    """Sets every ``beside`` of ``queue`` to None (not known) once a run of ``outside`` (the
+    suite's runs not in this multirun) is training in another process: its jobs no longer
+    ran beside their own multirun's alone."""
+    if any(entry["beside"] is not None for entry in queue.values()) and any(
+            run_lock_holder(job.run_dir) is not None for job in outside):
+        for entry in queue.values():
+            entry["beside"] = None
+
+
 def run_multirun(args: list[str], log: Path, while_running: Callable[[], None] = lambda: None
                  ) -> int:
     """One multirun as a child process group, reaped on every exit: Ctrl-C or SIGTERM stop
@@ -163,6 +174,7 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     failed = 0
     entries = load_suite(suite_path(suite), extra)
+    suite_jobs = [job for _, _, jobs in entries for job in jobs]
     extra = [*searchpath_overrides(suite_path(suite)), *extra]
     # first the processes of runs stopped part way (a checkpoint), then the suite's order
     for resuming, (name, _, jobs) in itertools.product((True, False), entries):
@@ -182,12 +194,18 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
                                 if together else None,
                                 "process": [o.name for o in unit]}
                      for unit in group for job in unit}
+            outside = [job for job in suite_jobs if job not in group_jobs]
+            watch_neighbours(outside, queue)
             args = command(name, group, stacked, launcher, parallel, extra)
             print(f"running {' '.join(args[2:])} ({len(group_jobs)} of the {len(left)} "
                   f"runs left of {len(jobs)})", flush=True)
-            code = run_multirun(args, log, functools.partial(export_finished, group_jobs,
-                                                             results_root, queue))
-            export_finished(group_jobs, results_root, queue)
+
+            def export_watched(group_jobs=group_jobs, queue=queue, outside=outside) -> None:
+                watch_neighbours(outside, queue)
+                export_finished(group_jobs, results_root, queue)
+
+            code = run_multirun(args, log, export_watched)
+            export_watched()
             if code != 0:
                 failed = 1
                 print(f"FAILED ({code}): {' '.join(args[2:])}; log: {log}", flush=True)
