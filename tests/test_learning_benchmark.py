@@ -751,6 +751,24 @@ def test_a_run_of_the_suite_training_in_another_process_leaves_beside_unknown(tm
     assert [entry["beside"] for entry in queue.values()] == [[jobs[1].name], [jobs[0].name]]
 
 
+def test_the_list_counts_a_run_training_elsewhere_apart_from_the_done_ones(
+        tmp_path, capsys, monkeypatch):
+    """Seed 0 has its result file, seed 1 is held by another trainer, seed 2 is new."""
+    monkeypatch.setattr(sweep, "measured_rates", lambda results_root: {})
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
+    results = tmp_path / "results"
+    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
+    kept = store.result_path(results, jobs[0].runs_root, jobs[0].run_dir)
+    kept.parent.mkdir(parents=True)
+    kept.write_text("{}")
+    with hold_run_lock(jobs[1].run_dir):
+        sweep.list_jobs(suite, results, 2, 1, extra)
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("bench_reference_inverted_pendulum: 1 of 3 done, "
+                             "1 training in another process; ")
+    assert [line.split()[0] for line in out[1:4]] == ["done", "running", "new"]
+
+
 def _alive_with(text: str) -> list[str]:
     found = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):

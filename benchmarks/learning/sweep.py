@@ -217,13 +217,17 @@ def list_jobs(suite: str | Path, results_root: Path, parallel: int, seeds_per_pr
     rates = measured_rates(results_root)
     total = 0.0
     for name, _, jobs in load_suite(suite_path(suite), extra):
-        left = [job for job in jobs if status(job, results_root) in ("new", "resumable")]
+        states = {job.name: status(job, results_root) for job in jobs}
+        left = [job for job in jobs if states[job.name] in ("new", "resumable")]
         seconds = sum(estimate_s(unit, rates) for unit in processes(left, seeds_per_process))
         total += seconds
-        print(f"{name}: {len(jobs) - len(left)} of {len(jobs)} done; "
+        done = sum(state in ("done", "finished") for state in states.values())
+        running = sum(state == "running" for state in states.values())
+        print(f"{name}: {done} of {len(jobs)} done"
+              f"{f', {running} training in another process' if running else ''}; "
               f"~{seconds / 3600:.1f} process-hours left")
         for job in jobs:
-            print(f"  {status(job, results_root):9s} {job.name}")
+            print(f"  {states[job.name]:9s} {job.name}")
     print(f"about {total / 3600 / parallel:.1f} h left at {parallel} processes at once")
 
 
