@@ -550,18 +550,29 @@ def test_the_multiruns_launch_exactly_the_runs_left(done, stacked):
         assert len(groups) == 1  # a full grid is one multirun
 
 
+def _three_seeds(tmp_path: Path, with_result: int | None = None
+                 ) -> tuple[Path, list[str], Path, list[suites.Job], Path | None]:
+    """The tiny suite with seeds 0, 1 and 2: (suite, overrides, results folder, jobs, the
+    result file of seed ``with_result``, already there and holding ``{"kept": true}``)."""
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
+    results = tmp_path / "results"
+    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
+    kept = None
+    if with_result is not None:
+        job = jobs[with_result]
+        kept = store.result_path(results, job.runs_root, job.run_dir)
+        kept.parent.mkdir(parents=True)
+        kept.write_text('{"kept": true}')
+    return suite, extra, results, jobs, kept
+
+
 @pytest.mark.parametrize("seeds_per_process", [1, 2])
 def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(
         tmp_path, seeds_per_process):
     """Seed 1's result file is there, its run folder is not (a fresh clone): the sweep
     trains seeds 0 and 2 only (two processes, or one of both stacked), and leaves seed 1's
     result file as it was."""
-    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
-    results = tmp_path / "results"
-    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
-    kept = store.result_path(results, jobs[1].runs_root, jobs[1].run_dir)
-    kept.parent.mkdir(parents=True)
-    kept.write_text('{"kept": true}')
+    suite, extra, results, jobs, kept = _three_seeds(tmp_path, with_result=1)
     assert sweep.sweep(suite, results, "local", 2, seeds_per_process, extra) == 0
     assert [job.run_dir.exists() for job in jobs] == [True, False, True]
     assert json.loads(kept.read_text()) == {"kept": True}
@@ -737,9 +748,7 @@ def test_a_run_of_the_suite_training_in_another_process_leaves_beside_unknown(tm
     """Seed 2 is held by another trainer (its run lock) while the sweep runs seeds 0 and 1
     side by side: they did not run beside each other alone, so neither record names a
     ``beside``; with nobody else training, the same multirun names each other."""
-    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
-    results = tmp_path / "results"
-    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
+    suite, extra, results, jobs, _ = _three_seeds(tmp_path)
     with hold_run_lock(jobs[2].run_dir):
         assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
     records = {r["summary"]["seed"]: r for r in store.load_results(results)}
@@ -755,12 +764,7 @@ def test_the_list_counts_a_run_training_elsewhere_apart_from_the_done_ones(
         tmp_path, capsys, monkeypatch):
     """Seed 0 has its result file, seed 1 is held by another trainer, seed 2 is new."""
     monkeypatch.setattr(sweep, "measured_rates", lambda results_root: {})
-    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1, 2], algo: sac}")
-    results = tmp_path / "results"
-    jobs = [j for _, _, js in suites.load_suite(suite, extra) for j in js]
-    kept = store.result_path(results, jobs[0].runs_root, jobs[0].run_dir)
-    kept.parent.mkdir(parents=True)
-    kept.write_text("{}")
+    suite, extra, results, jobs, _ = _three_seeds(tmp_path, with_result=0)
     with hold_run_lock(jobs[1].run_dir):
         sweep.list_jobs(suite, results, 2, 1, extra)
     out = capsys.readouterr().out.splitlines()
