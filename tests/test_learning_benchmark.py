@@ -568,11 +568,13 @@ def _three_seeds(tmp_path: Path, with_result: int | None = None
 
 @pytest.mark.parametrize("seeds_per_process", [1, 2])
 def test_a_fresh_checkout_does_not_train_a_run_that_has_its_result_file(
-        tmp_path, seeds_per_process):
+        tmp_path, monkeypatch, seeds_per_process):
     """Seed 1's result file is there, its run folder is not (a fresh clone): the sweep
     trains seeds 0 and 2 only (two processes, or one of both stacked), and leaves seed 1's
     result file as it was."""
     suite, extra, results, jobs, kept = _three_seeds(tmp_path, with_result=1)
+    # nothing else trains here (a sweep beside the tests would leave ``beside`` unknown)
+    monkeypatch.setattr(sweep, "other_trainers", lambda own_group, proc: False)
     assert sweep.sweep(suite, results, "local", 2, seeds_per_process, extra) == 0
     assert [job.run_dir.exists() for job in jobs] == [True, False, True]
     assert json.loads(kept.read_text()) == {"kept": True}
@@ -744,20 +746,47 @@ def test_a_run_becomes_its_result_file_while_its_multirun_goes_on(tmp_path, monk
     assert record["queue"]["process"] == [job0.name] and record["queue"]["started_at_frames"] == 0
 
 
-def test_a_run_of_the_suite_training_in_another_process_leaves_beside_unknown(tmp_path):
-    """Seed 2 is held by another trainer (its run lock) while the sweep runs seeds 0 and 1
-    side by side: they did not run beside each other alone, so neither record names a
-    ``beside``; with nobody else training, the same multirun names each other."""
-    suite, extra, results, jobs, _ = _three_seeds(tmp_path)
-    with hold_run_lock(jobs[2].run_dir):
+def test_a_training_process_outside_the_multirun_leaves_beside_unknown(tmp_path):
+    """Another process with ``train.py`` on its command line runs while the sweep trains
+    seeds 0 and 1 side by side: they did not run beside each other alone, so neither record
+    names a ``beside``."""
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1], algo: sac}")
+    results = tmp_path / "results"
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)",
+                              "recipes/train.py"], start_new_session=True)
+    try:
         assert sweep.sweep(suite, results, "local", 2, 1, extra) == 0
+    finally:
+        other.kill()
+        other.wait()
     records = {r["summary"]["seed"]: r for r in store.load_results(results)}
     assert sorted(records) == [0, 1]
     assert [records[seed]["queue"]["beside"] for seed in (0, 1)] == [None, None]
-    queue = {job.name: {"job": job.name, "beside": [o.name for o in jobs[:2] if o is not job]}
-             for job in jobs[:2]}
-    sweep.watch_neighbours(jobs[2:], queue)  # lock released: nothing changes
-    assert [entry["beside"] for entry in queue.values()] == [[jobs[1].name], [jobs[0].name]]
+
+
+def _fake_proc(root: Path, processes: dict[int, tuple[list[str], int]]) -> Path:
+    """A ``/proc`` with each pid's ``cmdline`` (NUL-separated) and ``stat`` (its group)."""
+    for pid, (argv, group) in processes.items():
+        (root / str(pid)).mkdir(parents=True)
+        (root / str(pid) / "cmdline").write_bytes(b"\0".join(a.encode() for a in argv) + b"\0")
+        (root / str(pid) / "stat").write_text(f"{pid} (py thon) S 1 {group} {group} 0 -1\n")
+    (root / "self").mkdir(exist_ok=True)
+    return root
+
+
+def test_other_trainers_are_the_train_processes_outside_the_multiruns_group(tmp_path):
+    proc = _fake_proc(tmp_path / "proc", {
+        10: (["python", "recipes/train.py", "-m"], 10),            # the multirun
+        11: (["python", "-m", "joblib.externals.loky"], 10),       # its worker
+        20: (["python", "benchmarks/learning/report.py"], 20)})    # no training
+    assert not sweep.other_trainers(10, proc)
+    assert sweep.other_trainers(None, proc)  # before launch, the multirun is someone else's
+    _fake_proc(proc, {30: (["/usr/bin/python3", "/x/recipes/train.py", "seed=3"], 30)})
+    assert sweep.other_trainers(10, proc)
+    assert sweep.other_trainers(10, tmp_path / "missing")  # cannot tell: not known
+    queue = {"a": {"job": "a", "beside": ["b"]}, "b": {"job": "b", "beside": ["a"]}}
+    sweep.watch_neighbours(queue, 30, proc)  # pid 30 is its own; pid 10 is another's
+    assert [entry["beside"] for entry in queue.values()] == [None, None]
 
 
 def test_the_list_counts_a_run_training_elsewhere_apart_from_the_done_ones(

@@ -15,9 +15,8 @@ no run waits part done while others start); an entry whose runs have all finishe
 launched. After each multirun every
 finished run of the suite becomes its result file (``store.export_run``), with what the
 sweep knows of it (``queue``: the frames it had at launch, the jobs of its multirun beside it
-when they all ran at once, None where they did not or where a run of the suite outside the
-multirun, launched by another process, was seen training meanwhile); while a multirun runs,
-its runs are exported as they finish.
+when they all ran at once and no other training process was seen on the machine meanwhile,
+None where not known); while a multirun runs, its runs are exported as they finish.
 ``--seeds-per-process K`` (default: the suite file's ``seeds_per_process``, else 1) runs an
 entry's seeds K to a process (``seeds=[...]``, one stacked update, each seed in its own run
 folder) where the agent's config names a seed stack (the SAC family, DC/AC); VDPO,
@@ -133,21 +132,44 @@ def export_finished(jobs: list[Job], results_root: Path, queue: dict[str, dict])
             print(f"exported {destination}", flush=True)
 
 
-def watch_neighbours(outside: list[Job], queue: dict[str, dict]) -> None:
-    """Sets every ``beside`` of ``queue`` to None (not known) once a run of ``outside`` (the
-    suite's runs not in this multirun) is training in another process: its jobs no longer
-    ran beside their own multirun's alone."""
-    if any(entry["beside"] is not None for entry in queue.values()) and any(
-            run_lock_holder(job.run_dir) is not None for job in outside):
+def other_trainers(own_group: int | None, proc: Path = Path("/proc")) -> bool:
+    """Whether a training process (an argument ending in ``train.py``) outside process group
+    ``own_group`` (a multirun's, :func:`run_multirun`) runs on this machine: a hand-started
+    run, another sweep's or an orphaned multirun. True where it cannot be told (no ``proc``
+    folder, as off Linux)."""
+    if not proc.is_dir():
+        return True
+    for entry in proc.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            stat = (entry / "stat").read_text()
+        except OSError:  # it ended while being read
+            continue
+        if any(arg.endswith(b"train.py") for arg in argv):
+            group = int(stat.rsplit(")", 1)[1].split()[2])  # after state and ppid
+            if group != own_group:
+                return True
+    return False
+
+
+def watch_neighbours(queue: dict[str, dict], own_group: int | None = None,
+                     proc: Path = Path("/proc")) -> None:
+    """Sets every ``beside`` of ``queue`` to None (not known) once a training process outside
+    the multirun's process group ``own_group`` is seen (:func:`other_trainers`): its jobs no
+    longer ran beside their own multirun's alone."""
+    if any(entry["beside"] is not None for entry in queue.values()) and other_trainers(
+            own_group, proc):
         for entry in queue.values():
             entry["beside"] = None
 
 
-def run_multirun(args: list[str], log: Path, while_running: Callable[[], None] = lambda: None
-                 ) -> int:
+def run_multirun(args: list[str], log: Path,
+                 while_running: Callable[[int], None] = lambda group: None) -> int:
     """One multirun as a child process group, reaped on every exit: Ctrl-C or SIGTERM stop
     its jobs too (they resume from their checkpoints next time). ``while_running`` is called
-    every :data:`EXPORT_EVERY_S` seconds until it ends."""
+    with the group's id every :data:`EXPORT_EVERY_S` seconds until it ends."""
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a") as out:
         child = subprocess.Popen(args, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
@@ -157,7 +179,7 @@ def run_multirun(args: list[str], log: Path, while_running: Callable[[], None] =
                 try:
                     return child.wait(timeout=EXPORT_EVERY_S)
                 except subprocess.TimeoutExpired:
-                    while_running()
+                    while_running(child.pid)  # a new session's leader: its pid is its group
         finally:
             if child.poll() is None:
                 os.killpg(child.pid, signal.SIGTERM)
@@ -174,7 +196,6 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     failed = 0
     entries = load_suite(suite_path(suite), extra)
-    suite_jobs = [job for _, _, jobs in entries for job in jobs]
     extra = [*searchpath_overrides(suite_path(suite)), *extra]
     # first the processes of runs stopped part way (a checkpoint), then the suite's order
     for resuming, (name, _, jobs) in itertools.product((True, False), entries):
@@ -194,14 +215,14 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
                                 if together else None,
                                 "process": [o.name for o in unit]}
                      for unit in group for job in unit}
-            outside = [job for job in suite_jobs if job not in group_jobs]
-            watch_neighbours(outside, queue)
+            watch_neighbours(queue)  # before launch: any training process is another's
             args = command(name, group, stacked, launcher, parallel, extra)
             print(f"running {' '.join(args[2:])} ({len(group_jobs)} of the {len(left)} "
                   f"runs left of {len(jobs)})", flush=True)
 
-            def export_watched(group_jobs=group_jobs, queue=queue, outside=outside) -> None:
-                watch_neighbours(outside, queue)
+            def export_watched(group: int | None = None, group_jobs=group_jobs,
+                               queue=queue) -> None:
+                watch_neighbours(queue, group)  # None once it ended: its processes are gone
                 export_finished(group_jobs, results_root, queue)
 
             code = run_multirun(args, log, export_watched)
