@@ -179,7 +179,7 @@ def run_multirun(args: list[str], log: Path,
                 try:
                     return child.wait(timeout=EXPORT_EVERY_S)
                 except subprocess.TimeoutExpired:
-                    while_running(child.pid)  # a new session's leader: its pid is its group
+                    while_running(child.pid)  # it leads a process group: its pid is the group's
         finally:
             if child.poll() is None:
                 os.killpg(child.pid, signal.SIGTERM)
