@@ -283,6 +283,20 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     assert "P(X > Y)" in text and "1.00 [1.00, 1.00], better" in text
 
 
+def test_the_papers_delay_free_rows_are_quoted_at_every_max_delay():
+    """Table 1 prints random policy and delay-free SAC once, above its Δmax rows."""
+    agents = ["random", "sac", "conservative_bpql", "dcac_rlrd", "conservative_sac"]
+    at_5 = report.paper_figures("Walker2d-v5", 5, agents)
+    at_10 = report.paper_figures("Walker2d-v5", 10, agents)
+    assert at_5["sac"] == at_10["sac"] == [3305.5, None]
+    assert at_5["random"] == at_10["random"] == [1.9, None]
+    assert at_5["conservative_bpql"] == [2843.2, 0.85]
+    assert at_10["conservative_bpql"] == [2122.3, 0.64]
+    assert at_10["dcac_rlrd"] == [1492.5, None]  # quoted as DC/AC's
+    assert at_10["conservative_sac"] == [None, None]  # not in the paper
+    assert report.paper_figures("Ant-v5", 5, ["sac"]) == {"sac": [None, None]}
+
+
 def test_a_flawed_result_file_is_named_in_the_report(tmp_path, quick_bootstrap):
     suite, results = _fixture(tmp_path)
     flawed = _record("normal_sac", 5, [1.0, 2.0, 3.0, 4.0])

@@ -170,6 +170,14 @@ def choices_within(cells: dict[str, pd.DataFrame]) -> list[dict] | None:
     return [{"choices": choices, "agents": agents} for choices, agents in agents_on.items()]
 
 
+def paper_figures(env: str, max_delay: int, agents) -> dict:
+    """The paper's [final return, normalized score] per agent at `max_delay` (None: not given).
+
+    The random-policy and delay-free SAC rows are the same at every Δmax."""
+    figures = PAPER["references"].get(env, {}) | PAPER["figures"].get(env, {}).get(max_delay, {})
+    return {a: figures.get(PAPER["quoted_as"].get(a, a), [None, None]) for a in agents}
+
+
 def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, spec: dict,
                   figures: Path) -> dict:
     where = {"env": table["env"], "total_frames": table["frames"]}
@@ -177,8 +185,7 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     cells = reference_cells(runs, table)
     cells |= {a: select(own, agent=a, delay=table["delay"], **where) for a in table["agents"]}
     references = reference_means(cells)
-    paper = PAPER["figures"].get(table["env"], {}).get(table["max_delay"], {})
-    paper = {a: paper.get(PAPER["quoted_as"].get(a, a), [None, None]) for a in cells}
+    paper = paper_figures(table["env"], table["max_delay"], cells)
     rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
     comparisons = []
     for x, y in spec["comparisons"]:
