@@ -104,14 +104,14 @@ def test_the_last_actions_are_replaced_per_row_as_a_loop_would():
 H, S, A, GAMMA = 3, 2, 1, 0.9
 
 
-def _loss(target: str = "paper") -> DCACLoss:
+def _loss(target: str = "paper", temperature_loss: str = "alpha") -> DCACLoss:
     torch.manual_seed(0)
     layout = StateLayout(S, H, A)
     spec = Bounded(-2.0, 2.0, (A,))
     actor = make_actor("delayed_state", layout.size, spec, hidden=[8])
     value = make_value("delayed_state", layout.size, hidden=[8])
     loss = DCACLoss(actor, value, layout, alpha_init=0.5, action_spec=spec, gamma=GAMMA,
-                    target=target)
+                    target=target, temperature_loss=temperature_loss)
     with torch.no_grad():  # target critics unlike the online ones: mixing them up must show
         for param in loss.target_value_network_params.values(True, True):
             param.add_(torch.randn_like(param))
@@ -295,6 +295,31 @@ def test_gradients_reach_only_what_they_should():
     assert all(not p.requires_grad for p in target)
 
 
+@pytest.mark.parametrize("form", ["alpha", "log_alpha"])
+def test_the_temperature_loss_moves_alpha_toward_the_target_entropy(form):
+    """loss_alpha = -mean(α (log π(ã_0 | x_0) + H̄)), log α in α's place for ``"log_alpha"``,
+    written out on the batch; so a gradient step on it raises α when the entropy estimate
+    -log π(ã_0 | x_0) is below the target H̄, and lowers it when it is above."""
+    for target_entropy, raises in ((50.0, True), (-50.0, False)):
+        loss, batch = _loss(temperature_loss=form), _batch()
+        loss.target_entropy.fill_(target_entropy)
+        torch.manual_seed(7)
+        out = loss.actor_terms(batch)
+        torch.manual_seed(7)
+        log_prob = loss._resample(batch)[1][:, 0].detach()
+        entropy = -log_prob.mean()
+        assert (entropy < target_entropy) == raises
+        scale = loss.log_alpha if form == "log_alpha" else loss.log_alpha.exp()
+        expected = -sum(scale * (log_prob[b] + target_entropy) for b in range(B)) / B
+        torch.testing.assert_close(out["loss_alpha"], expected)
+        alpha = loss.log_alpha.exp().item()
+        optimizer = torch.optim.SGD([loss.log_alpha], lr=1e-3)
+        out["loss_alpha"].backward()
+        optimizer.step()
+        assert (loss.log_alpha.exp().item() > alpha) == raises
+        assert loss.log_alpha.exp().item() != alpha
+
+
 def test_the_actor_gradient_flows_through_the_resampled_buffer():
     """ã_0 enters x̃_1 and x̃_n: with the entropy terms off (α → 0), the actor still gets a
     gradient, through V(x̃_n) alone."""
@@ -391,6 +416,30 @@ def test_the_rlrd_target_is_the_authors_recursion_and_differs_from_the_paper_by_
     extra = torch.where(n < n.max(), 0.9 ** n * c[torch.arange(5), n.clamp(max=3)], 0.0)
     dropped = torch.where(slice_terminal & ~terminal, 0.9 ** n * bootstrap, 0.0)
     torch.testing.assert_close(rlrd, paper + extra - dropped)
+
+
+def test_the_rlrd_extra_term_spares_the_largest_n_even_below_the_slice_length():
+    """The authors' recursion starts at the batch's largest n, which need not be T: the
+    samples with that n get no γ^n c_n term, wherever it stands (here n = 3 < T = 4 for the
+    first seed); the largest n is each seed's own (the second reaches T)."""
+    torch.manual_seed(1)
+    reward, log_prob = torch.randn(2, 5, 4), torch.randn(2, 5, 4)
+    bootstrap = torch.randn(2, 5)
+    n = torch.tensor([[3, 1, 2, 3, 2], [4, 1, 2, 4, 3]])
+    terminal = torch.zeros(2, 5, dtype=torch.bool)
+    slice_terminal = torch.tensor([[False, True, False, False, False]] * 2)
+    alpha = torch.tensor(0.3)
+    rlrd = dcac_targets(reward, log_prob, bootstrap, terminal, n, 0.9, alpha, "rlrd",
+                        slice_terminal)
+    for k in range(2):
+        c = reward[k] - alpha * log_prob[k]
+        torch.testing.assert_close(rlrd[k], _rlrd_recursion(c, bootstrap[k], n[k],
+                                                            slice_terminal[k], 0.9))
+    paper = dcac_targets(reward, log_prob, bootstrap, terminal, n, 0.9, alpha, "paper")
+    largest = n == n.amax(-1, keepdim=True)
+    kept = largest & ~slice_terminal
+    assert kept[0].any() and int(n[0].max()) < reward.shape[-1]
+    torch.testing.assert_close(rlrd[kept], paper[kept])  # nothing added where n is largest
 
 
 # --- the sub-trajectory replay -----------------------------------------------------------------

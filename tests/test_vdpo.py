@@ -1,13 +1,18 @@
-"""VDPO and conservative-VDPO: the belief's reconstruction and KL terms by hand, the delayed
-policy's inputs, the reference policy's update, training runs, and Proposition 3.1."""
+"""VDPO and conservative-VDPO: the belief's reconstruction and KL terms by hand, its
+causality, the delayed policy's inputs, the loop's steps, the reference
+policy's update, training runs, and Proposition 3.1."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import examples
 from hydra import compose, initialize_config_dir
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torch.distributions import Normal, kl_divergence
@@ -140,6 +145,32 @@ def test_the_block_and_the_initialisation_are_vdpos():
     torch.testing.assert_close(block(x), expected)
 
 
+@settings(max_examples=examples(15), deadline=None)
+@given(seed=st.integers(0, 2**16), length=st.integers(2, 6), heads=st.sampled_from([1, 2]),
+       layers=st.integers(1, 2), batch=st.integers(1, 3), data=st.data())
+def test_a_later_action_never_changes_an_earlier_token(seed, length, heads, layers, batch,
+                                                       data):
+    """The belief is causal: token i reads a_{t-Δ}..a_{t-Δ+i} only. Changing the actions from
+    position j on leaves tokens 0..j-1, and their states, locs and scales, bitwise unchanged
+    (in eval mode: no dropout; with and without autograd, which take different attention
+    paths), and changes token j."""
+    position = data.draw(st.integers(1, length - 1), label="position")
+    torch.manual_seed(seed)
+    belief = BeliefTransformer(S, A, length, width=8, heads=heads, layers=layers,
+                               dropout=0.1).eval()
+    state = torch.randn(batch, S)
+    actions = torch.rand(batch, length, A) * 2 - 1
+    changed = actions.clone()
+    changed[:, position:] = torch.rand(batch, length - position, A) * 2 - 1
+    for grad in (False, True):
+        with torch.set_grad_enabled(grad):
+            before = (belief.tokens(state, actions), *belief(state, actions))
+            after = (belief.tokens(state, changed), *belief(state, changed))
+        for ours, theirs in zip(before, after, strict=True):
+            assert torch.equal(ours[:, :position], theirs[:, :position])
+        assert not torch.equal(before[0][:, position], after[0][:, position])
+
+
 def test_the_width_must_divide_by_the_heads():
     with pytest.raises(ValueError, match="width: got 10; allowed: a multiple of heads"):
         BeliefTransformer(S, A, D, width=10, heads=3)
@@ -251,6 +282,44 @@ def test_kl_steps_come_in_bursts_on_vdpos_schedule(tmp_path, monkeypatch):
     assert len(calls) == 8
     with pytest.raises(ValueError, match="kl_every: got 0"):
         type(belief_loss)(belief_loss.belief, run.learner.actor, kl_every=0)
+
+
+def test_the_loops_steps_move_only_the_parameters_their_terms_reach(tmp_path, monkeypatch):
+    """Run.update's optimiser steps leave every parameter their terms give no gradient
+    bitwise where it was, whatever Adam's moments hold for it: each KL step of a burst moves
+    the policy head and nothing else (not the belief's encoder and decoder, the reference
+    actor, the critics or α), and a later update leaves the head where the burst put it.
+    (Zero gradients instead of None, ``zero_grad(set_to_none=False)``, let Adam's momentum
+    move them: the encoder drift of a KL burst.)"""
+    from torchrl_delay.training.loop import Run, start_collector
+
+    run = Run(_cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY, "algo.kl_every=2"))
+    batches = iter(start_collector(run))
+    while len(run.buffer) < 20:
+        run.writer.extend(next(batches))
+    params = [p for group in run.optimizer.param_groups for p in group["params"]]
+    head = set(map(id, run.learner.model_loss.belief.head_parameters()))
+    is_head = [id(p) in head for p in params]
+    assert 0 < sum(is_head) < len(params)
+
+    def snapshot() -> list[torch.Tensor]:
+        return [p.detach().clone() for p in params]
+
+    def moved(before: list[torch.Tensor], after: list[torch.Tensor]) -> list[bool]:
+        return [not torch.equal(a, b) for a, b in zip(before, after, strict=True)]
+
+    belief_loss = run.learner.model_loss
+    snapshots = []
+    original = belief_loss.kl_terms
+    monkeypatch.setattr(belief_loss, "kl_terms", lambda batch: snapshots.append(snapshot())
+                        or original(batch))
+    run.update(2)  # two updates (Adam has moments for all but the head), then 2 KL steps
+    snapshots.append(snapshot())
+    assert len(snapshots) == 3
+    for before, after in itertools.pairwise(snapshots):  # each KL step of the burst
+        assert moved(before, after) == is_head
+    run.update(1)  # an update after the burst: everything but the head
+    assert moved(snapshots[-1], snapshot()) == [not h for h in is_head]
 
 
 @pytest.mark.parametrize(("overrides", "key"), [
