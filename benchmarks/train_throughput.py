@@ -26,15 +26,20 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
 - ``per_loss_update_only``: ``recipe_per_loss``'s update alone.
 - ``plain_update_only``: the plain update alone on a fixed batch.
 
+``--device`` (``cpu``, ``cuda`` or ``auto``: the train config's ``device`` key) puts the
+recipe's policy, replay buffer and losses on that device (the simulator steps on the CPU);
+the results name the device's model. The hand-written ``plain`` variants run on the CPU
+only, so on another device they are left out.
+
     python benchmarks/train_throughput.py             # 3 repeats of 500 timed steps
     python benchmarks/train_throughput.py --quick     # a smoke run
+    python benchmarks/train_throughput.py --device cuda --name train_throughput_cuda
 
 Writes benchmarks/results/train_throughput.json and .md.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import statistics
@@ -48,6 +53,13 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).parent))
 from plain_bpql import plain_update_rate, run_plain
+from seed_throughput import (
+    OneLineParser,
+    add_device_argument,
+    device_name,
+    parse_device,
+    synchronize,
+)
 
 from torchrl_delay.objectives.seed_stack import SeedStack
 from torchrl_delay.training.loop import Run, run_segment
@@ -57,6 +69,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
 VARIANTS = ("recipe", "recipe_sequential", "recipe_per_loss", "trainer", "plain",
             "plain_fused_adam", "update_only", "per_loss_update_only", "plain_update_only")
+#: the hand-written variants: CPU tensors only
+CPU_ONLY = ("plain", "plain_fused_adam", "plain_update_only")
 #: the ratios reported, where both variants were measured
 RATIOS = (("recipe", "plain"), ("recipe", "update_only"), ("recipe_per_loss", "plain"),
           ("recipe", "plain_fused_adam"), ("trainer", "recipe_per_loss"),
@@ -64,51 +78,60 @@ RATIOS = (("recipe", "plain"), ("recipe", "update_only"), ("recipe_per_loss", "p
           ("update_only", "per_loss_update_only"))
 
 
-def recipe_config(steps: int, warmup: int, threads: int, update_order: str = "joint") -> dict:
-    """The recipe at the paper's sizes; ``update_order`` pinned (joint: the order these rows
-    were first measured in) so that a change of the train default does not move them."""
-    overrides = [f"update_order={update_order}",
+def recipe_config(steps: int, warmup: int, threads: int, update_order: str = "joint",
+                  device: str = "cpu", hidden: int | None = None) -> dict:
+    """The recipe at the paper's sizes (``hidden``: another width, two layers) on
+    ``device``; ``update_order`` pinned (joint: the order these rows were first measured in)
+    so that a change of the train default does not move them."""
+    overrides = [f"update_order={update_order}", f"device={device}",
         "algo=conservative_bpql", "env=half_cheetah", "delay=uniform", "delay.high=5",
         "experiment=paper", f"total_frames={warmup + steps}", f"init_random_frames={warmup}",
         f"update_after={warmup}", f"checkpoint_every={warmup}", "eval_every=1000000000",
         "logger=none", "progress=false", f"threads={threads}", "run_dir=/tmp/unused",
         "buffer_size=100000",
+        *([f"hidden=[{hidden},{hidden}]"] if hidden else []),
     ]
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
     return cfg
 
 
-def per_loss_rate(steps: int, warmup: int, threads: int, update_order: str = "joint"
-                  ) -> tuple[float, float]:
+def per_loss_rate(steps: int, warmup: int, threads: int, update_order: str = "joint",
+                  device: str = "cpu") -> tuple[float, float]:
     """(steps/s of the loop updating through the loss module after warm-up, updates/s of
     that update alone)."""
-    cfg = recipe_config(steps, warmup, threads, update_order)
+    cfg = recipe_config(steps, warmup, threads, update_order, device)
     torch.set_num_threads(threads)
     run = Run(cfg)
     run_segment(run, None, None)  # warm-up: random actions, no update
     run.train.checkpoint_every = steps  # the timed segment: exactly `steps` frames
+    synchronize(device)
     start = time.perf_counter()
     run_segment(run, None, None)
+    synchronize(device)
     loop_rate = steps / (time.perf_counter() - start)
     start = time.perf_counter()
     run.update(steps)
+    synchronize(device)
     update_rate = steps / (time.perf_counter() - start)
     return loop_rate, update_rate
 
 
-def recipe_rate(steps: int, warmup: int, threads: int, update_order: str = "joint"
-                ) -> tuple[float, float]:
+def recipe_rate(steps: int, warmup: int, threads: int, update_order: str = "joint",
+                device: str = "cpu", hidden: int | None = None) -> tuple[float, float]:
     """(steps/s of the recipe's loop after warm-up, updates/s of its update alone): the
-    seed stack's update at one seed, as ``train`` runs a SAC-family agent."""
-    cfg = recipe_config(steps, warmup, threads, update_order)
+    seed stack's update at one seed, as ``train`` runs a SAC-family agent, on ``device``
+    (``hidden``: another width than the paper's 256)."""
+    cfg = recipe_config(steps, warmup, threads, update_order, device, hidden)
     torch.set_num_threads(threads)
     run = Run(cfg)
     run.take_own_rng()
     run_stacked_segment([run], {id(run): None})  # warm-up
     run.train.checkpoint_every = steps
+    synchronize(device)
     start = time.perf_counter()
     run_stacked_segment([run], {id(run): None})
+    synchronize(device)
     loop_rate = steps / (time.perf_counter() - start)
     stack = SeedStack([run.loss], lr=run.train.lr, tau=run.train.tau,
                       sequential=update_order == "sequential")
@@ -116,17 +139,18 @@ def recipe_rate(steps: int, warmup: int, threads: int, update_order: str = "join
     start = time.perf_counter()
     with run.own_rng():
         stacked_updates(stack, [run], steps)
+    synchronize(device)
     return loop_rate, steps / (time.perf_counter() - start)
 
 
-def trainer_rate(steps: int, warmup: int, threads: int) -> float:
+def trainer_rate(steps: int, warmup: int, threads: int, device: str = "cpu") -> float:
     """Steps/s of ``torchrl.trainers.Trainer`` over the recipe's own objects, after warm-up."""
     from tensordict import TensorDictBase
     from torchrl.collectors import Collector
     from torchrl.envs import ExplorationType
     from torchrl.trainers import Trainer
 
-    cfg = recipe_config(steps, warmup, threads)
+    cfg = recipe_config(steps, warmup, threads, device=device)
     torch.set_num_threads(threads)
     run = Run(cfg)
     run_segment(run, None, None)  # the same warm-up as the recipe's
@@ -151,32 +175,43 @@ def trainer_rate(steps: int, warmup: int, threads: int) -> float:
     trainer.register_op("batch_process", write_causally)
     trainer.register_op("process_optim_batch", sample)
     trainer.register_op("post_optim", run.updater.step)
+    synchronize(device)
     start = time.perf_counter()
     trainer.train()
+    synchronize(device)
     return steps / (time.perf_counter() - start)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=500, help="timed steps per repeat")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--name", default="train_throughput")
-    parser.add_argument("--only", nargs="+", choices=VARIANTS, default=list(VARIANTS),
-                        help="measure these variants alone (the ratios need their pairs)")
+    parser.add_argument("--only", nargs="+", choices=VARIANTS, default=None,
+                        help="measure these variants alone (the ratios need their pairs; "
+                        "default: all, but the CPU-only plain ones on another device)")
+    add_device_argument(parser)
     args = parser.parse_args()
+    device = parse_device(parser, args.device)
+    if args.only is None:
+        args.only = [v for v in VARIANTS if device == "cpu" or v not in CPU_ONLY]
+    elif device != "cpu" and set(args.only) & set(CPU_ONLY):
+        parser.error(f"--only: {sorted(set(args.only) & set(CPU_ONLY))} run on the CPU only "
+                     f"(plain_bpql.py's tensors), not with --device {args.device}")
     if args.quick:
         args.steps, args.warmup, args.repeats = 100, 300, 1
     steps, warmup, threads = args.steps, args.warmup, args.threads
     measure = {
-        ("recipe", "update_only"): lambda: recipe_rate(steps, warmup, threads),
+        ("recipe", "update_only"): lambda: recipe_rate(steps, warmup, threads, device=device),
         ("recipe_sequential",): lambda: recipe_rate(steps, warmup, threads,
-                                                     update_order="sequential")[:1],
-        ("recipe_per_loss", "per_loss_update_only"): lambda: per_loss_rate(steps, warmup,
-                                                                           threads),
-        ("trainer",): lambda: (trainer_rate(steps, warmup, threads),),
+                                                     update_order="sequential",
+                                                     device=device)[:1],
+        ("recipe_per_loss", "per_loss_update_only"): lambda: per_loss_rate(
+            steps, warmup, threads, device=device),
+        ("trainer",): lambda: (trainer_rate(steps, warmup, threads, device),),
         ("plain",): lambda: (run_plain("HalfCheetah-v5", 5, steps, warmup, threads=threads),),
         ("plain_fused_adam",): lambda: (run_plain("HalfCheetah-v5", 5, steps, warmup,
                                                   threads=threads, fused_adam=True),),
@@ -192,7 +227,8 @@ def main() -> None:
                         rates[name].append(value)
         print(f"repeat {repeat}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rates.items()),
               flush=True)
-    rows = [{"variant": k, "steps_per_s": statistics.median(v),
+    rows = [{"variant": k, "device": "cpu" if k in CPU_ONLY else device,
+             "steps_per_s": statistics.median(v),
              "ms_per_step": 1e3 / statistics.median(v), "repeats": v} for k, v in rates.items()]
     by = {r["variant"]: r["steps_per_s"] for r in rows}
     result = {
@@ -200,17 +236,18 @@ def main() -> None:
         "hidden": [256, 256], "batch_size": 256, "updates_per_step": 1,
         "threads": args.threads, "steps": args.steps, "warmup": args.warmup,
         "repeats": args.repeats, "torch": torch.__version__, "machine": platform.processor()
-        or platform.machine(), "device": "cpu", "rows": rows,
+        or platform.machine(), "device": device, "device_name": device_name(device),
+        "rows": rows,
         "ratios": {f"{a} / {b}": by[a] / by[b] for a, b in RATIOS if a in by and b in by},
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.name}.json").write_text(json.dumps(result, indent=2) + "\n")
     lines = [
         f"# Train throughput: HalfCheetah-v5, Δmax = 5, 256x256, batch 256, 1 update/step, "
-        f"{args.threads} thread(s), CPU",
+        f"{args.threads} thread(s), {device}: {result['device_name']}",
         "",
         f"Median of {args.repeats} repeats of {args.steps} timed steps "
-        f"(`python benchmarks/train_throughput.py`).",
+        f"(`python benchmarks/train_throughput.py --device {device}`).",
         "",
         "| variant | steps/s | ms/step |",
         "|---|---:|---:|",
