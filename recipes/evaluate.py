@@ -10,10 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 
-from torchrl_delay.training.config import ConfigError
+from torchrl_delay.checks import ConfigError, UserError, report_user_errors
 from torchrl_delay.training.evaluation import evaluate_saved_policy
 
 
@@ -28,11 +27,13 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"run_dir: {args.run_dir}: no such folder")
     if not (args.run_dir / "policy.pt").exists():
         parser.error(f"run_dir: {args.run_dir} has no policy.pt (not a finished learning run)")
-    try:
-        returns = evaluate_saved_policy(args.run_dir, args.episodes, args.seed, args.video)
-    except (ConfigError, ValueError) as error:  # a damaged or foreign file: one line
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
+    with report_user_errors():  # a damaged or foreign file, an unwritable video: one line
+        try:
+            returns = evaluate_saved_policy(args.run_dir, args.episodes, args.seed, args.video)
+        except ValueError as error:
+            if isinstance(error, UserError):
+                raise
+            raise ConfigError(str(error)) from error
     result = {
         "run_dir": str(args.run_dir), "episodes": args.episodes, "returns": returns,
         "mean": statistics.fmean(returns), "std": statistics.pstdev(returns),

@@ -13,21 +13,22 @@ algo=bpql,conservative_bpql``. Several seeds in one process, each its own run (t
 folders and files as ``seed=k``), with one stacked update for all: ``python
 recipes/train.py seeds=[0,1,2,3,4]``.
 
-A mistake in the config, or a run folder in use, is one line on stderr and exit status 2.
+A mistake in the config, a run folder in use or not the run's, or a file that cannot be
+written is one line on stderr and exit status 2; Ctrl-C says where the checkpoint stands
+(exit status 130). ``TORCHRL_DELAY_TRACEBACK=1`` shows the traceback of either.
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_delay.checks import report_user_errors
 from torchrl_delay.training import train, train_seeds, validate
 from torchrl_delay.training.config import ConfigError
-from torchrl_delay.training.run_lock import RunInUseError
 
 
 def hydra_files(cfg: DictConfig) -> dict[str, str]:
@@ -76,11 +77,8 @@ def run(cfg: DictConfig) -> list[dict]:
 
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
+    with report_user_errors():  # the user's to fix: one line, no traceback
         summaries = run(cfg)
-    except (ConfigError, RunInUseError) as error:  # the user's to fix: no traceback
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
     for summary in summaries:
         final = summary["final_eval_return"]
         final = "no evaluation" if final is None else f"final evaluation return {final:.1f}"

@@ -91,7 +91,8 @@ def test_a_larger_total_frames_extends_a_killed_run_and_says_so(finished, tmp_pa
     run_dir = _killed_copy(finished, tmp_path)
     summary = train(_cfg(f"run_dir={run_dir}", "total_frames=150", "progress=false"))
     assert summary["frames"] == 150
-    assert "total_frames 100 -> 150: the run is extended from 100 frames" in capsys.readouterr().out
+    assert ("total_frames 100 -> 150: the run is extended; it has 100 frames and stops at 150"
+            in capsys.readouterr().out)
     assert json.loads((run_dir / "config.json").read_text())["total_frames"] == 150
 
 

@@ -8,7 +8,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.transforms import Compose, Transform
 
-__all__ = ["check_policy_keys", "true_state_keys"]
+__all__ = ["check_policy_keys", "privileged_keys", "true_state_keys"]
 
 
 def _as_tuple(key: NestedKey) -> tuple[str, ...]:
@@ -23,39 +23,71 @@ def _transforms(transform: Transform) -> Iterable[Transform]:
         yield transform
 
 
-def true_state_keys(env: EnvBase) -> list[NestedKey]:
-    """The keys under which the delay transforms of ``env`` keep the true current state."""
-    from torchrl_delay.transforms import DelayedObservation
-
-    keys: list[NestedKey] = []
-    while isinstance(env, TransformedEnv):
+def _declaring(env: EnvBase):
+    """``env``'s transforms (its chain of ``TransformedEnv``) and envs (a ``LinkEnv``) that
+    declare privileged entries."""
+    while env is not None:
+        if hasattr(type(env), "privileged_keys"):
+            yield env
+        if not isinstance(env, TransformedEnv):
+            return
         for transform in _transforms(env.transform):
-            if isinstance(transform, DelayedObservation):
-                keys.extend(transform.true_keys)
+            if hasattr(type(transform), "privileged_keys"):
+                yield transform
         env = env.base_env
-    return keys
+
+
+def true_state_keys(env: EnvBase) -> list[NestedKey]:
+    """The keys under which the delay transforms of ``env`` keep the true current state (what
+    a learner's critic may read, and a policy may not)."""
+    return [key for owner in _declaring(env) for key in getattr(owner, "true_keys", [])]
+
+
+def privileged_keys(env: EnvBase) -> list[NestedKey]:
+    """Every entry the delay transforms of ``env`` declare a policy must not read: the true
+    state, the delays drawn, the actuator's applied action, the true return."""
+    return [key for owner in _declaring(env) for key in owner.privileged_keys]
+
+
+def _default_privileged() -> dict[str, str]:
+    """The privileged entries' default names -> the class that declares them."""
+    from torchrl_delay.network.link_env import LinkEnv
+    from torchrl_delay.transforms import ArrivedReward, DelayedAction, DelayedObservation
+
+    return {name: cls.__name__ for cls in (DelayedObservation, DelayedAction, ArrivedReward,
+                                           LinkEnv)
+            for name in cls.privileged_defaults}
 
 
 def check_policy_keys(
     policy_or_keys: object, env: EnvBase | None = None, true_prefix: str = "true_"
 ) -> list[NestedKey]:
-    """Raises ``ValueError`` if a policy input key reaches the true state or the future.
+    """Raises ``ValueError`` if a policy input key reaches the true state, the future or
+    another privileged entry.
 
-    Accepts a TensorDict module (anything with ``in_keys``) or an iterable of keys. Refused:
-    the true-state keys of ``env``'s delay transforms (or, without ``env``, any key whose last
-    part starts with ``true_prefix``) and keys under ``"next"``. Returns the checked keys.
+    Accepts a TensorDict module (anything with ``in_keys``) or an iterable of keys. Refused,
+    with or without ``env``: keys under ``"next"``, any key whose last part starts with
+    ``true_prefix``, and the privileged entries' default names that the library's transforms
+    declare (``delay_drawn``, ``actuator_action``, ``true_return``, ...); with ``env``, also
+    every entry its transforms declare at the keys they were given (:func:`privileged_keys`).
+    Returns the checked keys.
     """
     keys = list(getattr(policy_or_keys, "in_keys", policy_or_keys))
-    forbidden = None if env is None else {_as_tuple(k) for k in true_state_keys(env)}
+    declared = {_as_tuple(k): "the environment's delay transforms"
+                for k in (privileged_keys(env) if env is not None else [])}
+    defaults = _default_privileged()
     for key in keys:
         parts = _as_tuple(key)
-        reads_true = (
-            parts in forbidden if forbidden is not None else parts[-1].startswith(true_prefix)
-        )
-        if reads_true or parts[0] == "next":
+        owner = declared.get(parts) or defaults.get(parts[-1])
+        if owner is None and parts[-1].startswith(true_prefix):
+            owner = f"its name (prefix {true_prefix!r})"
+        if owner is None and parts[0] == "next":
+            owner = "its place under 'next'"
+        if owner is not None:
             raise ValueError(
-                f"policy in_keys must not read {key!r}: it holds the true current state or the "
-                "future, which a delayed agent cannot know. Read what has arrived instead "
-                "(e.g. 'observation', 'action_history', 'augmented_state')."
+                f"policy in_keys must not read {key!r} (privileged, declared by {owner}): it "
+                "holds the true current state, the future or what the delays drew, which a "
+                "delayed agent cannot know. Read what has arrived instead (e.g. "
+                "'observation', 'action_history', 'augmented_state')."
             )
     return keys

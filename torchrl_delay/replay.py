@@ -11,7 +11,8 @@ at the end). Transitions whose augmented state is a warm-up one (t < Δ, flagged
 ``delay_warmup``) are released but not written: x_t does not exist yet.
 
 A training segment that stops mid-episode cuts its episodes: ``extend(batch, cut=True)``
-marks the last transition of every environment as a truncation (``("next", "truncated")``
+(or :meth:`CausalWriter.flush` after the last ``extend``) marks the last transition of
+every environment as a truncation (``("next", "truncated")``
 and the done key true, ``("next", "terminated")`` untouched), so the stored data says the
 episode ended there: a slice sampler splitting on done never joins it to the next
 segment's first episode, and a learner still bootstraps through it.
@@ -117,13 +118,15 @@ class CausalWriter:
         return flat
 
     def flush(self) -> int:
-        """Releases everything pending as it is (nothing marks a cut: prefer
-        ``extend(last_batch, cut=True)``, which stores the cut as a truncation)."""
+        """Releases everything pending and cuts the episodes there: each environment's last
+        pending transition is stored as a truncation (unless its episode ended), as
+        ``extend(last_batch, cut=True)`` stores it. Call it when collection stops mid-episode
+        and the next data starts new episodes."""
         if self._pending is None:
             return 0
         release = self._pending_valid.clone()
         self._pending_valid.zero_()
-        return self._write(self._pending, release)
+        return self._write(self._mark_cut(self._pending), release)
 
     def _init_pending(self, flat: TensorDictBase) -> None:
         envs = flat.shape[0]

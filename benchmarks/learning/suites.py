@@ -19,6 +19,8 @@ from typing import Any
 from omegaconf import OmegaConf
 from store import REPO, load_results, run_rate
 
+from torchrl_delay.checks import ConfigError
+
 CONFIGS = REPO / "configs"
 #: steps/s assumed for a kind before any of its runs has finished
 DEFAULT_RATE = {"learning": 35.0, "random": 1500.0}
@@ -28,7 +30,7 @@ UPDATE_COSTS = REPO / "benchmarks" / "results" / "update_cost.json"
 OWN_KINDS = ("dcac", "vdpo")
 
 __all__ = ["Job", "SuiteError", "estimate_s", "expand", "frames_done", "job_kind",
-           "load_suite", "measured_rates", "processes", "report_spec",
+           "load_suite", "measured_rates", "processes", "read_suite_file", "report_spec",
            "searchpath_overrides", "single_rate", "stacks", "suite_jobs", "suite_names",
            "suite_path", "suite_seeds_per_process"]
 
@@ -67,12 +69,54 @@ def suite_names() -> list[str]:
 
 
 def _compose(overrides: list[str], hydra_config: bool = False):
+    """The train config of ``overrides``; a :class:`SuiteError` naming them where Hydra
+    cannot compose it (an unknown experiment or key, a value of the wrong type)."""
     from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
     import torchrl_delay.training.config  # noqa: F401 (registers the config schemas)
 
-    with initialize_config_dir(str(CONFIGS), version_base="1.3"):
-        return compose("train", overrides=overrides, return_hydra_config=hydra_config)
+    try:
+        with initialize_config_dir(str(CONFIGS), version_base="1.3"):
+            return compose("train", overrides=overrides, return_hydra_config=hydra_config)
+    except (HydraException, OmegaConfBaseException) as error:
+        raise SuiteError(f"{' '.join(overrides)}: {_first_lines(error)}") from None
+
+
+def _first_lines(error: BaseException) -> str:
+    """The first line of an error's message and of its cause's (Hydra's wrapper says which
+    override failed, its cause why)."""
+    lines = [str(error).strip().splitlines()[0]]
+    cause = error.__cause__
+    if cause is not None and str(cause).strip():
+        lines.append(str(cause).strip().splitlines()[0])
+    return "; ".join(lines)
+
+
+def read_suite_file(path: Path):
+    """The suite file's contents (an OmegaConf mapping with ``blocks``, a list of blocks,
+    each a list of entries), or a :class:`SuiteError` naming the file and what is wrong."""
+    from omegaconf.errors import OmegaConfBaseException
+    from yaml import YAMLError
+
+    if not Path(path).is_file():
+        raise SuiteError(f"{path}: no such file")
+    try:
+        suite = OmegaConf.load(path)
+    except (YAMLError, OmegaConfBaseException, UnicodeDecodeError) as error:
+        raise SuiteError(f"{path}: not readable as YAML ({_first_lines(error)})") from None
+    if not OmegaConf.is_dict(suite):
+        raise SuiteError(f"{path}: got a {type(suite).__name__.replace('Config', '').lower()}"
+                         f" or nothing; allowed: a mapping with blocks (a list of lists of "
+                         "experiments)")
+    blocks = suite.get("blocks")
+    if not OmegaConf.is_list(blocks) or not blocks or not all(
+            OmegaConf.is_list(block) and block for block in blocks):
+        raise SuiteError(f"{path}: blocks: got {OmegaConf.to_container(suite).get('blocks')!r}"
+                         "; allowed: a non-empty list of non-empty lists of experiments "
+                         "(configs/experiment/<name>)")
+    return suite
 
 
 def expand(experiment: str, searchpath: list[str] = ()) -> list[list[str]]:
@@ -95,10 +139,14 @@ def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) ->
     from torchrl_delay.learners import learner_schema
 
     cfg = _compose([*overrides, *extra])
+    try:
+        stacked = learner_schema(cfg.algo).seed_stack is not None
+    except ConfigError as error:
+        raise SuiteError(f"{' '.join(overrides)}: {error}") from None
     return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
                env_id=cfg.env.id, kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
-               block=block, stacks=learner_schema(cfg.algo).seed_stack is not None)
+               block=block, stacks=stacked)
 
 
 def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
@@ -148,7 +196,7 @@ def searchpath_overrides(path: Path) -> list[str]:
     """The suite's ``config_dirs`` (config folders beside ``configs/``, such as an agent's
     defined outside the library; paths from the repository root) as the override that adds
     them to Hydra's search path, for composing its jobs and for running them."""
-    dirs = OmegaConf.load(path).get("config_dirs") or []
+    dirs = read_suite_file(path).get("config_dirs") or []
     missing = [d for d in dirs if not (REPO / d).is_dir()]
     if missing:
         raise SuiteError(f"{path.name}: config_dirs: {', '.join(missing)} is not a folder; "
@@ -161,7 +209,7 @@ def searchpath_overrides(path: Path) -> list[str]:
 def suite_seeds_per_process(path: Path) -> int:
     """The suite's ``seeds_per_process`` (how many seeds of a SAC-family cell share one
     process when the sweep is not told otherwise); 1 where it sets none."""
-    value = OmegaConf.load(path).get("seeds_per_process", 1)
+    value = read_suite_file(path).get("seeds_per_process", 1)
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise SuiteError(f"{path.name}: seeds_per_process: got {value!r}; allowed: an "
                          "integer >= 1")
@@ -211,7 +259,7 @@ def load_suite(path: Path, extra: list[str] = ()
                ) -> list[tuple[str, dict[str, list[str]], list[Job]]]:
     """The suite's entries in order, each as (experiment, only, its jobs not listed
     earlier); ``extra``: overrides for every job (the suite's search path first)."""
-    suite = OmegaConf.load(path)
+    suite = read_suite_file(path)
     unknown = sorted(set(suite) - {"blocks", "report", "config_dirs", "seeds_per_process"})
     if unknown:
         raise SuiteError(f"{path.name}: unknown key {', '.join(map(str, unknown))}; allowed: "
@@ -237,7 +285,7 @@ def suite_jobs(suite: str | Path) -> list[Job]:
 def report_spec(suite: str | Path) -> dict[str, Any]:
     """The suite file's ``report`` section."""
     path = suite_path(suite)
-    spec = OmegaConf.to_container(OmegaConf.load(path)).get("report")
+    spec = OmegaConf.to_container(read_suite_file(path)).get("report")
     if spec is None:
         raise SuiteError(f"{path.name} has no report section")
     return spec

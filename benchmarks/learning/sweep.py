@@ -273,6 +273,10 @@ def main() -> int:
     for flag, value in (("--jobs", args.jobs), ("--seeds-per-process", args.seeds_per_process)):
         if value is not None and value < 1:
             parser.error(f"{flag}: got {value}; allowed: an integer >= 1")
+    if args.results_root is not None and args.results_root.exists() \
+            and not args.results_root.is_dir():
+        return _one_line(f"--results-root: {args.results_root} is a file; allowed: a folder "
+                         "(made if missing)")
     try:
         results_root = args.results_root or RESULTS / suite_path(args.suite).stem
         if args.seeds_per_process is None:
@@ -284,7 +288,11 @@ def main() -> int:
         return sweep(args.suite, results_root, args.launcher, args.jobs,
                      args.seeds_per_process, args.overrides)
     except SuiteError as error:
-        parser.error(f"--suite: {error}")
+        return _one_line(f"--suite: {error}")
+
+
+def _one_line(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
     return 2
 
 

@@ -66,12 +66,35 @@ def import_plugin(plugin: str) -> None:
             spec = importlib.util.spec_from_file_location(name, path)
             module = importlib.util.module_from_spec(spec)
             sys.modules[name] = module
-            spec.loader.exec_module(module)
+            try:
+                spec.loader.exec_module(module)
+            except BaseException:
+                del sys.modules[name]  # a failed import leaves nothing half-registered
+                raise
         else:
             importlib.import_module(plugin)
+    except ConfigError:
+        raise
     except ImportError as error:
         raise ConfigError(f"algo.plugin: got {plugin!r}, which cannot be imported ({error}); "
-                          "allowed: a module on sys.path or a .py file") from None
+                          "allowed: a module on sys.path or a .py file") from error
+    except SyntaxError as error:
+        raise ConfigError(f"algo.plugin: {error.filename or plugin}, line {error.lineno}: "
+                          f"{type(error).__name__}: {error.msg}") from error
+    except Exception as error:  # the plugin's own code raised as it ran (or registered)
+        where = _plugin_line(error)
+        raise ConfigError(f"algo.plugin: {plugin}{where} raised {type(error).__name__} at "
+                          f"import: {str(error).strip().splitlines()[0] if str(error) else ''}"
+                          ) from error
+
+
+def _plugin_line(error: BaseException) -> str:
+    """``, line N`` of the innermost frame of the traceback that is in a plugin's file."""
+    import traceback
+
+    frames = [f for f in traceback.extract_tb(error.__traceback__)
+              if "torchrl_delay" not in Path(f.filename).parts]
+    return f", line {frames[-1].lineno}" if frames else ""
 
 
 def learner_schema(algo: Mapping[str, Any]) -> type[AlgoConfig]:

@@ -80,6 +80,11 @@ class PlantConfig:
             raise ValueError(f"clock: got {self.clock!r}; allowed: {CLOCKS}")
         if not self.period > 0:
             raise ValueError(f"period: got {self.period!r}; allowed: seconds > 0")
+        if self.seed < 0:
+            raise ValueError(f"seed: got {self.seed!r}; allowed: an integer >= 0")
+        if self.max_episode_steps is not None and self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps: got {self.max_episode_steps!r}; allowed: "
+                             "an integer >= 1, or leave it out (the task's own limit)")
         for name in ("max_ticks", "max_seconds", "idle_timeout"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: > 0")
@@ -131,7 +136,12 @@ class Plant:
         kwargs = {}
         if config.max_episode_steps is not None:
             kwargs["max_episode_steps"] = config.max_episode_steps
-        self.env = gym.make(config.env_id, **kwargs)
+        try:
+            self.env = gym.make(config.env_id, **kwargs)
+        except gym.error.Error as error:  # an unknown id, a missing dependency
+            raise ValueError(f"env: got {config.env_id!r}; allowed: a registered gymnasium "
+                             f"id, e.g. InvertedPendulum-v5 ({type(error).__name__}: "
+                             f"{str(error).splitlines()[0]})") from None
         space = self.env.action_space
         self.noop = np.clip(np.zeros(space.shape), space.low, space.high)
         self.sock = bind_udp(config.host, config.port, "plant")

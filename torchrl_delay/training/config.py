@@ -322,6 +322,7 @@ class TrainConfig:
             fail("batch_size", self.batch_size, f"at most buffer_size ({self.buffer_size}): "
                   "a batch is drawn from the stored transitions")
         self._check_delay_fits_episode()
+        self._check_updates_happen()
         self.algo.check_train(self)
         package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
         if package is not None and importlib.util.find_spec(package) is None:
@@ -342,6 +343,28 @@ class TrainConfig:
             fail("delay", f"{self.delay.name} (Δmax {delta})",
                   f"Δmax below env.max_episode_steps ({self.env.max_episode_steps}): the "
                   "agent learns from the steps t >= Δmax of an episode, and this leaves none")
+        if delta >= self.checkpoint_every:
+            fail("delay", f"{self.delay.name} (Δmax {delta})",
+                  f"Δmax below checkpoint_every ({self.checkpoint_every}): every segment of "
+                  "checkpoint_every frames starts new episodes, and the agent learns from "
+                  "the steps t >= Δmax of an episode, so this leaves none")
+
+    def _check_updates_happen(self) -> None:
+        """A learning agent's run that would finish with no update is refused: updates start
+        once ``update_after`` frames are collected and ``batch_size`` transitions stored,
+        and a run stores at most ``total_frames`` (and ``buffer_size``) of them."""
+        if self.algo.loss == "none":  # the random agent never updates
+            return
+        if self.utd_ratio == 0:
+            fail("utd_ratio", 0, f"an integer >= 1 for a learning agent (algo "
+                 f"{self.algo.name!r}): 0 makes no update")
+        if self.update_after > self.total_frames:
+            fail("update_after", self.update_after, f"at most total_frames "
+                 f"({self.total_frames}): updates start after update_after frames")
+        if self.batch_size > self.total_frames:
+            fail("batch_size", self.batch_size, f"at most total_frames ({self.total_frames}):"
+                 " a run stores at most one transition per frame, and updates start once "
+                 "batch_size are stored")
 
 
 def resolve_device(name: str) -> torch.device:

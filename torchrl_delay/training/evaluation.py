@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_delay._torchrl import render
+from torchrl_delay.checks import WriteError
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.config import complete, validate
 from torchrl_delay.training.loop import evaluate
@@ -71,6 +72,7 @@ def evaluate_saved_policy(
         raise ValueError(f"episodes: got {episodes}; allowed: an integer >= 1")
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")
+        _check_video_path(Path(video))
     cfg, env, policy = load_policy(run_dir, render=video is not None)
     frames: list = []
 
@@ -84,9 +86,28 @@ def evaluate_saved_policy(
     if video is not None:
         import imageio.v2 as imageio
 
-        Path(video).parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(str(video), frames, fps=fps, macro_block_size=1)
+        try:
+            imageio.mimwrite(str(video), frames, fps=fps, macro_block_size=1)
+        except OSError as error:  # the encoder's pipe closed: the file could not be written
+            raise WriteError(f"video: cannot write {video} ({error.strerror or error}); "
+                             "the returns were measured: choose a writable path") from None
     return returns
+
+
+def _check_video_path(video: Path) -> None:
+    """Creates the video's folder and opens the file for writing now, so that a path that
+    cannot be written is found before the episodes run, not after."""
+    if video.is_dir():
+        raise WriteError(f"video: {video} is a folder; allowed: a file path ending in .mp4")
+    existed = video.exists()
+    try:
+        video.parent.mkdir(parents=True, exist_ok=True)
+        video.open("ab").close()
+    except OSError as error:
+        raise WriteError(f"video: cannot write {video} ({error.strerror}); choose a "
+                         "writable path") from None
+    if not existed:
+        video.unlink()
 
 
 def read_runs(run_dirs: Iterable[Path]) -> list[dict[str, Any]]:

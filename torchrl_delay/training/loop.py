@@ -27,14 +27,17 @@ slower (``benchmarks/train_throughput.py``). The pieces are TorchRL's all the sa
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from torchrl_delay.checks import Interrupted
 from torchrl_delay.training.builders import transforms_of
-from torchrl_delay.training.checkpoint import atomic_save, atomic_write_json
+from torchrl_delay.training.checkpoint import atomic_save, atomic_write_json, atomic_write_text
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.records import (
     check_same_run,
@@ -43,6 +46,7 @@ from torchrl_delay.training.records import (
     read_torch,
 )
 from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate
+from torchrl_delay.training.run_folder import check_run_folder, drop_csv_rows_after
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.training.segments import (
     after_batch,
@@ -54,10 +58,11 @@ from torchrl_delay.training.segments import (
     start_collector,
 )
 
-__all__ = ["LOGGED_METRICS", "PROGRESS_NAME", "Run", "after_batch", "close_logger",
-           "derived_seed", "end_of_batch", "evaluate", "finish_run", "make_logger", "open_run",
-           "progress_bar", "run_segment", "run_stacked_segment", "save_checkpoint",
-           "segment_frames", "start_collector", "train"]
+__all__ = ["LOGGED_METRICS", "PROGRESS_NAME", "Opening", "Run", "after_batch",
+           "close_logger", "derived_seed", "end_of_batch", "evaluate", "finish_run",
+           "inspect_run", "interruptible", "make_logger", "open_run", "progress_bar",
+           "run_segment", "run_stacked_segment", "save_checkpoint", "segment_frames",
+           "start_collector", "start_run", "train"]
 
 #: written beside each checkpoint: {"frames": ..., "total_frames": ...}
 PROGRESS_NAME = "progress.json"
@@ -89,10 +94,14 @@ def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[st
 
     Holds the run folder's lock throughout (:mod:`torchrl_delay.training.run_lock`): a
     second process given the same ``run_dir`` is refused instead of interleaving with it.
-    After each checkpoint, ``progress.json`` says how many frames the run has, so a queue
-    can tell how much of a resumable run is left without loading its checkpoint.
+    A folder that is not the run's (:func:`~torchrl_delay.training.run_folder.
+    check_run_folder`) is refused before the lock is taken. After each checkpoint,
+    ``progress.json`` says how many frames the run has, so a queue can tell how much of a
+    resumable run is left without loading its checkpoint. Ctrl-C ends it with
+    :class:`~torchrl_delay.checks.Interrupted`, naming the frames the checkpoint holds.
     """
     run_dir = Path(validate(cfg).run_dir)  # a rejected config writes nothing, not even the lock
+    check_run_folder(run_dir)
     with hold_run_lock(run_dir):
         return _train_holding_lock(cfg, run_dir, extra_files)
 
@@ -111,12 +120,13 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
         stacked = stack_refusal(run) is None and run.algo.seed_stack.single_seed
         if stacked:
             run.take_own_rng()  # as one seed of seeds=[...] does: the same draws
-        while run.frames < run.train.total_frames:
-            if stacked:
-                run_stacked_segment([run], {id(run): logger}, progress)
-            else:
-                run_segment(run, logger, progress)
-            save_checkpoint(run)
+        with interruptible([run]):
+            while run.frames < run.train.total_frames:
+                if stacked:
+                    run_stacked_segment([run], {id(run): logger}, progress)
+                else:
+                    run_segment(run, logger, progress)
+                save_checkpoint(run)
         return finish_run(run)
     finally:
         if progress is not None:
@@ -125,18 +135,42 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
         run.close()
 
 
-def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
-             ) -> Run | dict[str, Any]:
-    """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
-    finished run (there is nothing to do). The caller holds the run folder's lock.
+@contextmanager
+def interruptible(runs: Sequence[Run]) -> Iterator[None]:
+    """Ctrl-C in the block becomes :class:`~torchrl_delay.checks.Interrupted`, which says
+    where each run's checkpoint stands and how to go on."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        if not runs:
+            raise Interrupted("interrupted before any training") from None
+        saved = sorted({run.checkpoint_frames for run in runs})
+        where = (f"{saved[0]} frames" if len(saved) == 1
+                 else "frames " + ", ".join(map(str, saved)) + " (by seed)")
+        raise Interrupted(f"interrupted; the checkpoint holds {where} of "
+                          f"{runs[0].train.total_frames}: run the same command to resume"
+                          ) from None
 
-    A run folder that holds a run already is compared with ``cfg`` first
-    (:func:`~torchrl_delay.training.records.check_same_run`): a request that would train
-    something else is refused, naming each differing key, before anything is written.
-    ``extra_files`` (name -> text, e.g. the recipe's Hydra config) are written into the
-    folder only once the run is this process's to train."""
-    train = validate(cfg)  # before anything is set or written
+
+@dataclass
+class Opening:
+    """What a run folder holds for a request, read and checked but nothing written: a new
+    run (``state`` None) or a checkpoint to resume (``state``), with the note to print."""
+
+    cfg: Mapping
+    run_dir: Path
+    state: dict[str, Any] | None = None
+    note: str | None = None
+
+
+def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
+    """The :class:`Opening` of ``cfg``'s run folder, or the summary of a finished run (there
+    is nothing to do). Reads only: a request that would train something else than the run
+    the folder holds is refused here (:func:`~torchrl_delay.training.records.check_same_run`,
+    naming each differing key), so that a caller can check every run before writing any."""
+    train = validate(cfg)
     run_dir = Path(train.run_dir)
+    check_run_folder(run_dir)
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
     if summary_path.exists():
         summary = read_json(summary_path)
@@ -146,34 +180,45 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
                            finished=True)
             print(f"{run_dir}: finished already ({summary['frames']} frames); nothing to do")
             return summary
-    if checkpoint_path.exists() and not train.resume:
+    if not checkpoint_path.exists():
+        return Opening(cfg, run_dir)
+    if not train.resume:
         raise ConfigError(
             f"resume: false, but {checkpoint_path} exists; pass resume=true to go on from it "
             "or choose another run_dir"
         )
-    state = None
-    if checkpoint_path.exists():
-        state = read_torch(checkpoint_path, "checkpoint", "delete it to train the run from "
-                           "the start, or restore it from a copy")
-        recorded = state.get("config") or read_json(run_dir / "config.json")
-        note = check_same_run(recorded, cfg, run_dir=run_dir, frames=state["frames"],
-                              finished=False)
-        if note:
-            print(note)
+    state = read_torch(checkpoint_path, "checkpoint", "delete it to train the run from "
+                       "the start, or restore it from a copy")
+    recorded = state.get("config") or read_json(run_dir / "config.json")
+    note = check_same_run(recorded, cfg, run_dir=run_dir, frames=state["frames"],
+                          finished=False)
+    return Opening(cfg, run_dir, state, note)
+
+
+def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) -> Run:
+    """Builds the run of an :class:`Opening` (resumed from its checkpoint if it has one) and
+    writes its record: ``config.json``, ``run_files.json`` and ``extra_files`` (name -> text,
+    e.g. the recipe's Hydra config). The caller holds the run folder's lock."""
+    cfg, run_dir, state = opening.cfg, opening.run_dir, opening.state
+    if opening.note:
+        print(opening.note)
+    train = validate(cfg)
     torch.set_num_threads(train.threads)
     run = Run(cfg)
     if state is not None:
         run.load_state_dict(state)
     code = code_record(cfg)
     changes = run.record_code(code)
+    run.files.claim(["config.json", *(extra_files or {}),
+                     *(["evaluations.json"] if state is not None else [])])
     atomic_write_json({**cfg, "git_commit": code["git_commit"], "environment":
                        code["environment"], "code_history": run.code_history},
                       run_dir / "config.json")
     for name, text in (extra_files or {}).items():
         (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
-        (run_dir / name).write_text(text)
+        atomic_write_text(text, run_dir / name)
     if state is not None:
-        _drop_csv_rows_after(run_dir / "logs", run.frames)
+        drop_csv_rows_after(run.files, run.frames)
         atomic_write_json(run.evaluations, run_dir / "evaluations.json")
         print(f"{run_dir}: resumed at {run.frames} frames")
         if changes:
@@ -183,33 +228,40 @@ def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
     return run
 
 
+def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
+             ) -> Run | dict[str, Any]:
+    """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
+    finished run (there is nothing to do): :func:`inspect_run`, then :func:`start_run`. The
+    caller holds the run folder's lock."""
+    opened = inspect_run(cfg)
+    return start_run(opened, extra_files) if isinstance(opened, Opening) else opened
+
+
 def save_checkpoint(run: Run) -> None:
     """The run's checkpoint, then ``progress.json`` (its frames, for a queue to read)."""
+    run.files.claim(["checkpoint.pt", PROGRESS_NAME])
     atomic_save(run.state_dict(), run.run_dir / "checkpoint.pt")
+    run.checkpoint_frames = run.frames
     atomic_write_json({"frames": run.frames, "total_frames": run.train.total_frames},
                       run.run_dir / PROGRESS_NAME)
 
 
 def finish_run(run: Run, **extra: Any) -> dict[str, Any]:
-    """Writes ``policy.pt`` and ``summary.json`` (with ``extra``); returns the summary."""
+    """Writes ``policy.pt`` and ``summary.json`` (with ``extra``); returns the summary. A
+    learning run that made no update says so."""
     summary = {**_summary(run), **extra}
     if run.learner is not None:
+        if run.updates == 0:
+            print(f"{run.run_dir}: warning: finished with 0 updates ({len(run.buffer)} "
+                  f"transitions stored, batch_size {run.train.batch_size}, update_after "
+                  f"{run.train.update_after}): the policy is its initialisation",
+                  file=sys.stderr)
+        run.files.claim(["policy.pt"])
         atomic_save({"policy": run.policy.state_dict(), "config": dict(run.cfg)},
                     run.run_dir / "policy.pt")
+    run.files.claim(["summary.json"])
     atomic_write_json(summary, run.run_dir / "summary.json")
     return summary
-
-
-def _drop_csv_rows_after(log_dir: Path, frames: int) -> None:
-    """Forgets what the CSV logger wrote after the checkpoint (the resumed run rewrites it).
-
-    TorchRL's CSVLogger appends ``step,value`` rows; without this, the steps between the
-    checkpoint and the kill would appear twice.
-    """
-    for path in log_dir.rglob("*.csv"):
-        kept = [line for line in path.read_text().splitlines()
-                if line and int(float(line.split(",", 1)[0])) <= frames]
-        path.write_text("".join(f"{line}\n" for line in kept))
 
 
 #: seconds between progress lines when stderr is not a terminal (a log file): tqdm's advice

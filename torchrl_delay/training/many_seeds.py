@@ -34,14 +34,18 @@ from typing import Any
 
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.loop import (
+    Opening,
     Run,
     close_logger,
     finish_run,
+    inspect_run,
+    interruptible,
     make_logger,
-    open_run,
     progress_bar,
     save_checkpoint,
+    start_run,
 )
+from torchrl_delay.training.run_folder import check_run_folder
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.training.segments import run_stacked_segment, stack_refusal
 
@@ -65,6 +69,8 @@ def train_seeds(cfgs: Sequence[Mapping],
     agents whose losses cannot be stacked, before anything is built. ``extra_files``: per
     config, the files :func:`~torchrl_delay.training.loop.open_run` adds to its folder."""
     trains = _check(cfgs)
+    for train in trains:
+        check_run_folder(Path(train.run_dir))
     with ExitStack() as locks:
         for train in trains:
             locks.enter_context(hold_run_lock(Path(train.run_dir)))
@@ -104,9 +110,12 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
     loggers: dict[int, Any] = {}
     progress = None
     try:  # every opened run's envs and logger are closed however the process ends
+        # every seed's folder is read and checked before any is written: a refusal of one
+        # seed leaves them all as they were
+        inspected = [inspect_run(cfg) for cfg in cfgs]
         opened = []
-        for cfg, files in zip(cfgs, extra_files, strict=True):
-            opened.append(open_run(cfg, files))
+        for item, files in zip(inspected, extra_files, strict=True):
+            opened.append(start_run(item, files) if isinstance(item, Opening) else item)
             if isinstance(opened[-1], Run):
                 runs.append(opened[-1])
         for run in runs:
@@ -120,17 +129,18 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
             train = runs[0].train
             progress = progress_bar(train, min(run.frames for run in runs),
                                     label=f"{train.algo.name} x{len(runs)}")
-        while True:
-            behind = [run for run in runs if run.frames < run.train.total_frames]
-            if not behind:
-                break
-            lowest = min(run.frames for run in behind)
-            group = [run for run in behind if run.frames == lowest]
-            run_stacked_segment(group, loggers)
-            for run in group:
-                save_checkpoint(run)
-            if progress is not None:
-                progress.update(min(run.frames for run in runs) - progress.n)
+        with interruptible(runs):
+            while True:
+                behind = [run for run in runs if run.frames < run.train.total_frames]
+                if not behind:
+                    break
+                lowest = min(run.frames for run in behind)
+                group = [run for run in behind if run.frames == lowest]
+                run_stacked_segment(group, loggers)
+                for run in group:
+                    save_checkpoint(run)
+                if progress is not None:
+                    progress.update(min(run.frames for run in runs) - progress.n)
         seeds = [c["seed"] for c in cfgs]
         finished = {id(run): finish_run(run, process_seeds=seeds) for run in runs}
         return [finished.get(id(item), item) for item in opened]

@@ -4,7 +4,8 @@ A run folder says what was trained: ``config.json`` (and the copy inside ``check
 holds the config the run trains with. A resume or a re-run asks for a config of its own;
 :func:`config_differences` compares the two, key by key (nested keys dotted), and
 :func:`check_same_run` refuses a difference in anything that changes training, naming each
-key with both values. Extending ``total_frames`` is the one change allowed (and said);
+key with both values. Changing ``total_frames`` of an unfinished run is the one change
+allowed, down to the frames it has trained (and said: extended, or shortened);
 the keys of :data:`NEUTRAL_KEYS` (where the logs go, progress bars, thread counts) may
 change freely.
 
@@ -81,8 +82,10 @@ def check_same_run(recorded: Mapping[str, Any], requested: Mapping[str, Any], *,
     extension = [d for d in differences if d[0] == "total_frames"]
     others = [d for d in differences if d[0] != "total_frames"]
     if extension and not finished and extension[0][2] >= frames and not others:
-        return (f"{run_dir}: total_frames {extension[0][1]} -> {extension[0][2]}: the run is "
-                f"extended from {frames} frames")
+        _, recorded_total, asked_total = extension[0]
+        change = "extended" if asked_total > recorded_total else "shortened"
+        return (f"{run_dir}: total_frames {recorded_total} -> {asked_total}: the run is "
+                f"{change}; it has {frames} frames and stops at {asked_total}")
     if not differences:
         return None
     listed = "; ".join(f"{key}: {old!r} recorded, {new!r} asked" for key, old, new in

@@ -32,6 +32,7 @@ from torchrl_delay.training.builders import (
 from torchrl_delay.training.checkpoint import buffer_state, restore_buffer
 from torchrl_delay.training.config import resolve_device, validate
 from torchrl_delay.training.records import code_changes
+from torchrl_delay.training.run_folder import RunFiles
 from torchrl_delay.transforms import SeededTransform
 
 __all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate", "evaluate_episodes"]
@@ -88,6 +89,8 @@ class Run:
         self.train = train = validate(cfg)
         self.algo = train.algo
         self.run_dir = Path(train.run_dir)
+        #: the names of the files this run wrote into its folder
+        self.files = RunFiles(self.run_dir)
         self.seed = train.seed
         self.device = resolve_device(train.device)
         torch.manual_seed(derived_seed(self.seed, "init"))  # network initialisation
@@ -108,6 +111,7 @@ class Run:
         replay_delay = 0 if self.algo.view == "none" else train.delay.max_delay
         self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
         self.frames = self.updates = self.episodes = 0
+        self.checkpoint_frames = 0  # the frames its last checkpoint holds
         self.evaluations: list[dict[str, Any]] = []
         self.wall_clock = 0.0  # seconds spent in finished segments (collect + learn + eval)
         self.segment_start = time.perf_counter()
@@ -179,6 +183,7 @@ class Run:
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.frames, self.updates = state["frames"], state["updates"]
+        self.checkpoint_frames = self.frames
         self.episodes, self.evaluations = state["episodes"], list(state["evaluations"])
         self.wall_clock = state["wall_clock"]
         self.code_history = list(state.get("code_history", []))

@@ -5,7 +5,9 @@ sweeps) would interleave their checkpoints and logs into a run that neither of t
 :func:`hold_run_lock` takes an exclusive ``flock`` on ``run_dir/run.lock`` and refuses,
 naming the holder's pid, when another process has it. The kernel releases a ``flock`` when
 its holder dies, even by SIGKILL, so a crashed run never leaves a stale lock behind (a pid
-file would). POSIX only: ``fcntl`` is not available on Windows.
+file would). A folder the lock created, left holding nothing but the lock (the run was
+refused before writing anything), is removed with it. POSIX only: ``fcntl`` is not
+available on Windows.
 """
 
 from __future__ import annotations
@@ -17,14 +19,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from torchrl_delay.training.config import ConfigError
+from torchrl_delay.checks import ConfigError, UserError
 
 __all__ = ["LOCK_NAME", "RunInUseError", "hold_run_lock", "run_lock_holder"]
 
 LOCK_NAME = "run.lock"
 
 
-class RunInUseError(RuntimeError):
+class RunInUseError(UserError, RuntimeError):
     """Another live process is training this run folder."""
 
 
@@ -51,6 +53,7 @@ def _holder_pid(path: Path) -> str:
 def hold_run_lock(run_dir: Path) -> Iterator[None]:
     """Holds ``run_dir``'s lock for the ``with`` block; raises :class:`RunInUseError`."""
     run_dir = Path(run_dir)
+    created = not run_dir.exists()
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:  # a read-only parent, or a file where a folder should be
@@ -71,6 +74,9 @@ def hold_run_lock(run_dir: Path) -> Iterator[None]:
             yield
         finally:
             handle.truncate(0)  # the lock itself goes with the file handle
+            if created and [p.name for p in run_dir.iterdir()] == [LOCK_NAME]:
+                path.unlink()  # a folder this lock made and nothing else wrote: not left
+                run_dir.rmdir()
 
 
 def run_lock_holder(run_dir: Path) -> str | None:

@@ -19,6 +19,7 @@ from typing import Any
 import torch
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
+from torchrl.record.loggers import CSVLogger
 
 from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, storage_leaves
 from torchrl_delay.objectives.seed_stack import ParameterStack
@@ -26,6 +27,7 @@ from torchrl_delay.training.builders import seed_env
 from torchrl_delay.training.checkpoint import atomic_write_json
 from torchrl_delay.training.config import ConfigError
 from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate_episodes
+from torchrl_delay.training.run_folder import csv_log_name
 
 __all__ = ["after_batch", "end_of_batch", "run_segment", "run_stacked_segment",
            "segment_frames", "stack_refusal", "stacked_updates", "start_collector"]
@@ -100,6 +102,8 @@ def end_of_batch(run: Run, logger, metrics: dict[str, float]) -> None:
     if run.frames % run.train.eval_every == 0:
         metrics.update(_evaluate(run))
     if logger is not None and metrics:
+        if isinstance(logger, CSVLogger):  # the files it is about to write are the run's
+            run.files.claim(csv_log_name(name) for name in metrics)
         for name, value in metrics.items():
             logger.log_scalar(name, value, step=run.frames)
 
@@ -114,6 +118,7 @@ def _evaluate(run: Run) -> dict[str, float]:
     wall_clock = run.wall_clock + time.perf_counter() - run.segment_start
     run.evaluations.append({"frames": run.frames, "mean": mean, "std": std, "returns": returns,
                             "lengths": lengths, "updates": run.updates, "wall_clock": wall_clock})
+    run.files.claim(["evaluations.json"])
     atomic_write_json(run.evaluations, run.run_dir / "evaluations.json")
     return {"eval/return": mean, "eval/return_std": std}
 

@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import numbers
-from typing import Any
+import warnings
+from typing import Any, NoReturn
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Unbounded
-from torchrl.envs.transforms import Transform
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs.transforms import Compose, Transform
 
 from torchrl_delay.transforms.rules import RuleStep
 
@@ -21,9 +24,93 @@ __all__ = [
     "action_bounds",
     "action_history_spec",
     "default_action",
+    "delay_seed",
+    "outside_env_error",
     "reset_rows_mask",
     "seeded_generator",
+    "transforms_of",
+    "write_executed_action",
 ]
+
+
+def outside_env_error(transform: Transform) -> None:
+    """Raises the one-line error of a delay transform used without an environment (on a lone
+    tensordict, as a replay buffer's transform, or asked for its specs); nothing if it has one.
+    """
+    if transform.parent is None:
+        name = type(transform).__name__
+        raise RuntimeError(
+            f"{name} keeps a queue across an episode's steps, so it works inside an "
+            f"environment only: TransformedEnv(env, {name}(...)), then reset it. Data a "
+            "collector wrote from such an env already holds its entries; it cannot be "
+            "applied to a lone tensordict or as a replay buffer's transform"
+        )
+
+
+def write_executed_action(action: torch.Tensor, executed: torch.Tensor, owner: str) -> None:
+    """Writes ``executed`` into the policy's ``action`` tensor in place, so that the step's
+    data (the collector's root ``action``, which the inverse pass's copy shares tensors with)
+    says what the environment executed. Where the tensor cannot be written (it requires
+    grad, or is an expanded view), warns: the root then holds the policy's action."""
+    if action.requires_grad or action.stride().count(0) or not action.is_contiguous():
+        warnings.warn(
+            f"{owner}: the policy's action tensor cannot be written in place (it requires "
+            "grad or is an expanded view), so the step's 'action' holds the policy's action "
+            "where the warm-up action was executed: train through CausalWriter, or drop the "
+            "transitions flagged delay_warmup", stacklevel=3)
+        return
+    action.copy_(executed)
+
+
+def delay_seed(seed: int, index: int) -> int:
+    """The seed of the ``index``-th delay transform of an env seeded with ``seed``: a hash of
+    both, so that the delay streams differ from each other and from the env's own."""
+    text = f"{seed}/torchrl_delay/{index}"
+    return int(hashlib.sha256(text.encode()).hexdigest()[:15], 16)
+
+
+def transforms_of(env: EnvBase | None) -> list[Transform]:
+    """Every transform of ``env``'s chain of ``TransformedEnv`` (Compose flattened), from
+    the base env outwards."""
+    found: list[Transform] = []
+
+    def visit(transform) -> None:
+        if isinstance(transform, Compose):
+            for inner in transform.transforms:
+                visit(inner)
+        else:
+            found.append(transform)
+
+    chain = []
+    while isinstance(env, TransformedEnv):
+        chain.append(env.transform)
+        env = env.base_env
+    for transform in reversed(chain):
+        visit(transform)
+    return found
+
+
+def _seeded_transforms(env: TransformedEnv) -> list:
+    return [t for t in transforms_of(env) if isinstance(t, SeededTransform)]
+
+
+def _seed_through(env: TransformedEnv) -> None:
+    """Makes ``env.set_seed(seed)`` seed its delay transforms too (TorchRL's
+    ``TransformedEnv.set_seed`` seeds the base env only), each with :func:`delay_seed`."""
+    if env.__dict__.get("_delay_seeding"):
+        return
+    seed_env = env.set_seed  # the class's method, bound
+
+    def set_seed(seed: int | None = None, static_seed: bool = False) -> int | None:
+        following = seed_env(seed, static_seed=static_seed)
+        if seed is not None:
+            for index, transform in enumerate(_seeded_transforms(env)):
+                transform.set_seed(delay_seed(seed, index))
+        return following
+
+    env.__dict__["set_seed"] = set_seed
+    env.__dict__["_delay_seeding"] = True
+
 
 
 def reset_rows_mask(
@@ -149,6 +236,24 @@ class SeededTransform(Transform):
     _restored: dict | None = None
     #: attributes holding the running state besides the queue and the generator
     _rule_attributes: tuple[str, ...] = ()
+
+    # ----------------------------------------------------------------- an env's transform
+    def set_container(self, container: Transform | EnvBase) -> None:
+        super().set_container(container)
+        env = container
+        while isinstance(env, Transform):
+            env = env.__dict__.get("_container")
+            env = env() if env is not None else None
+        if isinstance(env, TransformedEnv):
+            _seed_through(env)
+
+    def forward(self, tensordict: TensorDictBase) -> NoReturn:
+        name = type(self).__name__
+        raise NotImplementedError(
+            f"{name} cannot be called on a tensordict by itself: it keeps a queue across an "
+            f"episode's steps, so it works inside an environment only: TransformedEnv(env, "
+            f"{name}(...)); data a collector wrote from such an env already holds its entries"
+        )
 
     # ----------------------------------------------------------------- running state
     def _runtime(self) -> dict[str, Any]:

@@ -30,6 +30,17 @@ FEEDBACK_ENTRIES = ("used_delay", "reward", "done", "return", "drawn")
 class AgentViewMixin:
     """Writes x_t, the action history, its mask, the age and the bookkeeping entries."""
 
+    #: the privileged entries' names at the default keys: the true current state
+    #: (``true_observation``) and the delay drawn for the state generated at this step
+    privileged_defaults: tuple[str, ...] = ("true_observation", "delay_drawn")
+
+    @property
+    def privileged_keys(self) -> list:
+        """The entries a policy must not read: the true current state (what learners'
+        critics read, :attr:`true_keys`) and the drawn delay, which the agent cannot know."""
+        info_keys = getattr(self, "info_keys", {})
+        return [*self.true_keys, *([info_keys["drawn"]] if "drawn" in info_keys else [])]
+
     # ----------------------------------------------------------------- specs
     def _view_specs(self, observation_spec: Composite, action_spec, reward_spec,
                     batch: torch.Size) -> Composite:

@@ -27,8 +27,10 @@ from torchrl_delay.transforms._common import (
     action_history_spec,
     check_seed,
     default_action,
+    outside_env_error,
     reset_rows_mask,
     seeded_generator,
+    transforms_of,
 )
 from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms.rules import LatestRule
@@ -49,6 +51,14 @@ class DelayedAction(SeededTransform):
     """
 
     invertible = True
+    #: the privileged entry's name at the default key (:attr:`privileged_keys`)
+    privileged_defaults: tuple[str, ...] = ("actuator_action",)
+
+    @property
+    def privileged_keys(self) -> list[NestedKey]:
+        """The entries a policy must not read: the action the actuator applied (with the
+        sent actions it reveals the realised action delays)."""
+        return [self.applied_key]
 
     def __init__(
         self,
@@ -76,6 +86,7 @@ class DelayedAction(SeededTransform):
         self._arrival_rule = LatestRule()
 
     def transform_observation_spec(self, observation_spec):
+        outside_env_error(self)
         batch = observation_spec.shape
         action_spec = self._action_spec()
         observation_spec[self.pending_key] = action_history_spec(
@@ -85,6 +96,7 @@ class DelayedAction(SeededTransform):
         return observation_spec
 
     def _allocate(self, data: TensorDictBase) -> None:
+        self._check_order()
         batch_shape = data.batch_size
         action_spec = self._action_spec()
         device = action_spec.device
@@ -137,8 +149,24 @@ class DelayedAction(SeededTransform):
         # mask comes through the usual reset keys).
         return self._reset(tensordict, tensordict_reset)
 
+    def _check_order(self) -> None:
+        """Refuses an observation delay between the env and this transform: its inverse pass
+        would then see the applied actions, not the sent ones, and hand the realised action
+        delays to the policy through its action history."""
+        from torchrl_delay.transforms.observation_delay import DelayedObservation
+
+        inner = [type(t).__name__ for t in transforms_of(self.parent)
+                 if isinstance(t, DelayedObservation)]
+        if inner:
+            raise ValueError(
+                f"DelayedAction comes after {inner[0]} here; the observation delay's action "
+                "history must hold the sent actions, so the action delay goes first (nearer "
+                "the environment): Compose(DelayedAction(...), DelayedObservation(...))"
+            )
+
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._ready:
+            outside_env_error(self)
             raise RuntimeError("DelayedAction: reset the environment before stepping it")
         queue = self._queue
         action = tensordict.get(self._action_key)

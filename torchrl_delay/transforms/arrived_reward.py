@@ -42,8 +42,8 @@ class ArrivedReward(Transform):
     copy of the delivered one under ``delivered_key`` in the tensordict itself (as TorchRL's
     ``RewardSum`` keeps ``episode_reward``; the delay transform's own entries are dropped
     from the step's input), so it holds no state of its own: resets, clones and checkpoints
-    need nothing from it. Policies must not read the true return (it starts with ``true_``,
-    which :func:`~torchrl_delay.check_policy_keys` refuses).
+    need nothing from it. Policies must not read the true return: it is declared in
+    :attr:`privileged_keys`, which :func:`~torchrl_delay.check_policy_keys` refuses.
 
     Args:
         return_key: the delivered return R(u_t) (``DelayedObservation(info=["return"])``).
@@ -52,6 +52,14 @@ class ArrivedReward(Transform):
         delivered_key: R(u_t) as of the last step, read back at the next one.
         terminated_key: the terminal flag (a truncation delivers nothing more).
     """
+
+    #: the privileged entry's name at the default key (:attr:`privileged_keys`)
+    privileged_defaults: tuple[str, ...] = ("true_return",)
+
+    @property
+    def privileged_keys(self) -> list[NestedKey]:
+        """The entries a policy must not read: the true return so far."""
+        return [self.true_return_key]
 
     def __init__(self, return_key: NestedKey = "delay_return",
                  out_key: NestedKey = "arrived_reward",

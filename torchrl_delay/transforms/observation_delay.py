@@ -50,8 +50,10 @@ from torchrl_delay.delays import DelayProcess, check_non_negative_int
 from torchrl_delay.transforms._common import (
     SeededTransform,
     check_seed,
+    outside_env_error,
     reset_rows_mask,
     seeded_generator,
+    write_executed_action,
 )
 from torchrl_delay.transforms._queue import ArrivalQueue
 from torchrl_delay.transforms._view import FEEDBACK_ENTRIES, AgentViewMixin
@@ -237,6 +239,7 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
 
     # ----------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        outside_env_error(self)
         batch = observation_spec.shape
         available = list(observation_spec.keys(True, True))
         for in_key, true_key in zip(self.in_keys, self.true_keys, strict=True):
@@ -338,6 +341,7 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._ready:
+            outside_env_error(self)
             raise RuntimeError("DelayedObservation: reset the environment before stepping it")
         if tensordict.get("_step", None) is not None:
             raise ValueError(
@@ -353,7 +357,9 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
         executed = self._flat(action)
         if self._queue.no_state is not None:
             executed = self._executed_action(executed)
-            tensordict.set(self._action_key, self._unflat(executed))
+            replaced = self._unflat(executed)
+            write_executed_action(action, replaced, type(self).__name__)
+            tensordict.set(self._action_key, replaced)
         self._queue.sent_action = executed
         # The base env needs none of the entries added here; batched envs split every entry
         # of their input per worker, so dropping them saves that work.

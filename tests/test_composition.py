@@ -1,0 +1,194 @@
+"""Composed by hand, the delay transforms never let wrong data through: a plain TorchRL loop
+(Collector, replay buffer) stores the executed action, a policy reading a privileged entry is
+refused in both call forms, the unsafe order of the two delays is refused, a transform used
+outside an env says so in one line, ``flush`` marks the cut, and ``env.set_seed`` seeds the
+delay streams (serial, parallel, either nesting)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, ParallelEnv, SerialEnv, StepCounter, TransformedEnv
+
+from torchrl_delay import (
+    CausalWriter,
+    ConstantDelay,
+    DelayedAction,
+    DelayedObservation,
+    UniformDelay,
+    check_policy_keys,
+    conservative_agent,
+)
+from torchrl_delay.policy_keys import privileged_keys
+from torchrl_delay.testing import StepIndexEnv
+from torchrl_delay.transforms import ArrivedReward
+
+
+class _NonZeroPolicy(torch.nn.Module):
+    """Actions that are never the no-op: 0.5 + 0.01 t from the true step (a test policy)."""
+
+    def forward(self, step: torch.Tensor) -> torch.Tensor:
+        return 0.5 + 0.01 * step
+
+
+def _policy() -> TensorDictModule:
+    return TensorDictModule(_NonZeroPolicy(), in_keys=["true_observation"], out_keys=["action"])
+
+
+@pytest.mark.parametrize("batch", [(), (3,)])
+def test_a_plain_collector_loop_stores_the_executed_action(batch):
+    lengths = 7 if batch == () else [7, 9, 4]
+    env = TransformedEnv(StepIndexEnv(batch_size=batch, episode_length=lengths),
+                         Compose(StepCounter(), conservative_agent(UniformDelay(0, 4), seed=0)))
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(1000), batch_size=64)
+    collector = Collector(env, _policy(), frames_per_batch=30, total_frames=120)
+    for data in collector:
+        buffer.extend(data.reshape(-1))
+    collector.shutdown()
+    stored = buffer[: len(buffer)]
+    warmup = stored["delay_warmup"].squeeze(-1)
+    assert warmup.any() and (~warmup).any()
+    # what the env received at each step (it echoes it) is the action in the data
+    torch.testing.assert_close(stored["action"], stored["next", "applied_action"], rtol=0,
+                               atol=0)
+    assert (stored["action"][warmup] == 0).all() and (stored["action"][~warmup] > 0).all()
+    sample = buffer.sample()
+    torch.testing.assert_close(sample["action"], sample["next", "applied_action"], rtol=0,
+                               atol=0)
+
+
+def test_an_action_that_cannot_be_written_in_place_is_said():
+    env = TransformedEnv(StepIndexEnv(episode_length=50),
+                         DelayedObservation(ConstantDelay(2), seed=0))
+    td = env.reset()
+    td["action"] = torch.ones(()).expand(1)  # an expanded view
+    with pytest.warns(UserWarning, match="cannot be written in place"):
+        env.step(td)
+
+
+# --- privilege declared -----------------------------------------------------------------------
+
+def _instrumented_env() -> TransformedEnv:
+    return TransformedEnv(
+        StepIndexEnv(episode_length=50),
+        Compose(DelayedAction(UniformDelay(0, 2), seed=1),
+                DelayedObservation(UniformDelay(0, 3), seed=0, info="all"),
+                ArrivedReward()))
+
+
+@pytest.mark.parametrize("key", ["true_observation", "delay_drawn", "actuator_action",
+                                 "true_return", ("next", "observation")])
+@pytest.mark.parametrize("with_env", [True, False])
+def test_every_declared_privileged_entry_is_refused_in_both_call_forms(key, with_env):
+    env = _instrumented_env()
+    with pytest.raises(ValueError, match="must not read .*privileged, declared by"):
+        check_policy_keys([key], env if with_env else None)
+
+
+def test_what_arrived_is_allowed_and_renamed_privileged_keys_are_refused_with_the_env():
+    env = _instrumented_env()
+    allowed = ["observation", "augmented_state", "action_history", "pending_actions",
+               "delay_used_delay", "delay_return", "arrived_reward", "delayed_return"]
+    assert check_policy_keys(allowed, env) == allowed
+    renamed = TransformedEnv(StepIndexEnv(episode_length=50),
+                             DelayedAction(ConstantDelay(1), applied_key="what_ran"))
+    assert privileged_keys(renamed) == ["what_ran"]
+    with pytest.raises(ValueError, match="'what_ran'"):
+        check_policy_keys(["what_ran"], renamed)
+    assert set(map(str, privileged_keys(env))) >= {"true_observation", "delay_drawn",
+                                                    "actuator_action", "true_return"}
+
+
+# --- the order of the two delays ----------------------------------------------------------------
+
+def test_an_action_delay_after_the_observation_delay_is_refused_naming_the_order():
+    wrong = TransformedEnv(StepIndexEnv(episode_length=50),
+                           Compose(DelayedObservation(ConstantDelay(2), seed=0),
+                                   DelayedAction(ConstantDelay(1), seed=1)))
+    with pytest.raises(ValueError, match=r"Compose\(DelayedAction\(...\), DelayedObserva"):
+        wrong.reset()
+    nested = TransformedEnv(TransformedEnv(StepIndexEnv(episode_length=50),
+                                           DelayedObservation(ConstantDelay(2), seed=0)),
+                            DelayedAction(ConstantDelay(1), seed=1))
+    with pytest.raises(ValueError, match="DelayedAction comes after DelayedObservation"):
+        nested.reset()
+    right = _instrumented_env()
+    assert right.rollout(5).shape == (5,)
+
+
+# --- outside an env -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("make", [lambda: DelayedObservation(ConstantDelay(2)),
+                                  lambda: DelayedAction(ConstantDelay(2))])
+def test_a_delay_transform_outside_an_env_says_where_it_goes(make):
+    td = TensorDict({"observation": torch.zeros(1), "action": torch.zeros(1)}, [])
+    with pytest.raises(NotImplementedError, match=r"works inside an environment only: "
+                                                  r"TransformedEnv\(env, "):
+        make()(td)
+    with pytest.raises(RuntimeError, match="works inside an environment only"):
+        make().transform_observation_spec(StepIndexEnv().observation_spec.clone())
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10), transform=make())
+    with pytest.raises(RuntimeError, match="not .* as a replay buffer's transform"):
+        buffer.extend(td.expand(3).clone())
+
+
+# --- flush marks the cut ------------------------------------------------------------------------
+
+def test_flush_stores_the_last_pending_transition_as_a_truncation():
+    env = TransformedEnv(StepIndexEnv(batch_size=(2,), episode_length=100),
+                         conservative_agent(ConstantDelay(3), seed=0))
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+    writer = CausalWriter(buffer, 3)
+    writer.extend(env.rollout(10, _policy(), break_when_any_done=False))
+    assert writer.pending == 6
+    assert writer.flush() == 6 and writer.pending == 0
+    stored = buffer[: len(buffer)]
+    last = stored["true_observation"].squeeze(-1) == 9  # each env's last step
+    assert last.sum() == 2
+    assert stored["next", "truncated"][last].all() and stored["next", "done"][last].all()
+    assert not stored["next", "truncated"][~last].any()
+    assert not stored["next", "terminated"].any()
+
+
+# --- seeding through the env --------------------------------------------------------------------
+
+def _drawn(env, seed: int) -> torch.Tensor:
+    env.set_seed(seed)
+    return env.rollout(30, break_when_any_done=False)["next", "delay_drawn"]
+
+
+def _delayed(batch=None):
+    def make():
+        return TransformedEnv(StepIndexEnv(episode_length=100),
+                              Compose(DelayedAction(UniformDelay(0, 2)),
+                                      DelayedObservation(UniformDelay(0, 5), info="all")))
+    return make if batch is None else batch
+
+
+@pytest.mark.parametrize("nesting", ["single", "serial_inside", "serial_outside",
+                                     "parallel_inside"])
+def test_set_seed_seeds_the_delay_streams(nesting):
+    def build():
+        if nesting == "single":
+            return _delayed()()
+        if nesting == "serial_inside":
+            return SerialEnv(2, _delayed())
+        if nesting == "parallel_inside":
+            return ParallelEnv(2, _delayed(), mp_start_method="fork")
+        return TransformedEnv(SerialEnv(2, lambda: StepIndexEnv(episode_length=100)),
+                              Compose(DelayedAction(UniformDelay(0, 2)),
+                                      DelayedObservation(UniformDelay(0, 5), info="all")))
+
+    first, second = build(), build()
+    try:
+        a, b = _drawn(first, 3), _drawn(second, 3)
+        assert torch.equal(a, b) and a.unique().numel() > 1
+        assert not torch.equal(_drawn(second, 4), a)
+        assert torch.equal(_drawn(second, 3), a)  # the same seed again: the same stream
+    finally:
+        for env in (first, second):
+            env.close()
