@@ -41,6 +41,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The timing contract: transforms.md
+  - Your own loop: own-loop.md
   - Training and configs: training.md
   - Agents: agents.md
   - Benchmarks and findings: benchmarks.md
@@ -50,6 +51,7 @@ nav:
   - Speed: speed.md
   - Design notes: design.md
   - Development: development.md
+  - For TorchRL reviewers: upstream.md
   - API reference:
       - Transforms and delays: reference/transforms.md
       - Agents and learners: reference/learners.md

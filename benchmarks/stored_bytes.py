@@ -4,7 +4,7 @@ Rolls out HalfCheetah-v5 (17-d states) and Humanoid-v5 (348-d) under the conserv
 for Δmax in {5, 20} and counts the bytes of one stored transition (root + "next"), as a
 TorchRL collector would hand it to a replay buffer, against the bare environment's. The last
 column is what a queue kept *in* the tensordict (Δ + 1 states, root and next) would add
-instead, the alternative ``DESIGN.md`` warned about.
+instead, the alternative ``docs/design.md`` weighs (state on the module).
 
     python benchmarks/stored_bytes.py
 

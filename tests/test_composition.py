@@ -85,7 +85,7 @@ def _instrumented_env() -> TransformedEnv:
 @pytest.mark.parametrize("with_env", [True, False])
 def test_every_declared_privileged_entry_is_refused_in_both_call_forms(key, with_env):
     env = _instrumented_env()
-    with pytest.raises(ValueError, match="must not read .*privileged, declared by"):
+    with pytest.raises(ValueError, match=r"must not read .*privileged, declared by"):
         check_policy_keys([key], env if with_env else None)
 
 
@@ -132,7 +132,7 @@ def test_a_delay_transform_outside_an_env_says_where_it_goes(make):
     with pytest.raises(RuntimeError, match="works inside an environment only"):
         make().transform_observation_spec(StepIndexEnv().observation_spec.clone())
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10), transform=make())
-    with pytest.raises(RuntimeError, match="not .* as a replay buffer's transform"):
+    with pytest.raises(RuntimeError, match=r"not .* as a replay buffer's transform"):
         buffer.extend(td.expand(3).clone())
 
 
@@ -192,3 +192,28 @@ def test_set_seed_seeds_the_delay_streams(nesting):
     finally:
         for env in (first, second):
             env.close()
+
+
+# --- statistics-fitting transforms --------------------------------------------------------------
+
+def test_a_normaliser_after_the_delay_is_warned_about_and_before_it_is_not():
+    from torchrl.envs import ObservationNorm
+
+    after = TransformedEnv(StepIndexEnv(episode_length=50),
+                           Compose(DelayedObservation(ConstantDelay(2), seed=0),
+                                   ObservationNorm(in_keys=["observation"], loc=0.0, scale=1.0)))
+    with pytest.warns(UserWarning, match=r"ObservationNorm comes after DelayedObservation.*"
+                                         r"put it before the delay"):
+        after.reset()
+    before = TransformedEnv(StepIndexEnv(episode_length=50),
+                            Compose(ObservationNorm(in_keys=["observation"], loc=1.0, scale=2.0),
+                                    DelayedObservation(ConstantDelay(2), seed=0)))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rollout = before.rollout(6, break_when_any_done=False)
+    # the delay delays normalised states: the state used is the true one of 2 steps back
+    true = rollout["next", "true_observation"]
+    torch.testing.assert_close(rollout["next", "observation"][2:], true[:-2], rtol=0, atol=0)
+    assert torch.equal(true.squeeze(-1), 2.0 * torch.arange(1.0, 7.0) + 1.0)  # s * 2 + 1

@@ -11,6 +11,9 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+#: pages for another reader than the README's (a TorchRL reviewer), led into from the docs'
+#: home page instead of the README
+FROM_THE_HOME_PAGE = {"docs/upstream.md"}
 
 
 def _nav_pages() -> list[Path]:
@@ -39,8 +42,11 @@ def test_the_readme_is_short_and_leads_into_the_docs():
         if not link.startswith("http"):
             assert (ROOT / link).exists(), link
     pages = {p.relative_to(ROOT).as_posix() for p in _nav_pages()
-             if p.parent == ROOT / "docs" and p.name != "index.md"}
+             if p.parent == ROOT / "docs" and p.name != "index.md"} - FROM_THE_HOME_PAGE
     assert pages <= set(links), sorted(pages - set(links))  # the API reference: from the docs
+    home = (ROOT / "docs" / "index.md").read_text()
+    for page in FROM_THE_HOME_PAGE:
+        assert f"]({Path(page).name})" in home, page
 
 
 def test_every_docs_page_is_in_the_nav():

@@ -18,10 +18,11 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.test_records import TINY, _cfg, _killed_copy, _recipe
 from torchrl_delay.checks import ConfigError, WriteError
 from torchrl_delay.learners.registry import import_plugin
-from torchrl_delay.training import train, train_seeds
 from torchrl_delay.training import checkpoint as checkpoint_module
+from torchrl_delay.training import train, train_seeds
 from torchrl_delay.training.records import check_same_run
 from torchrl_delay.training.run_folder import (
     FILES_NAME,
@@ -29,7 +30,6 @@ from torchrl_delay.training.run_folder import (
     check_run_folder,
     drop_csv_rows_after,
 )
-from tests.test_records import TINY, _cfg, _killed_copy, _recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -229,7 +229,7 @@ def test_a_run_stopped_by_a_full_disk_resumes_once_there_is_room(tmp_path, monke
         return real_open(p, mode)
 
     monkeypatch.setattr(checkpoint_module, "open", second_checkpoint_fails, raising=False)
-    with pytest.raises(WriteError, match="checkpoint.pt"):
+    with pytest.raises(WriteError, match=r"checkpoint\.pt"):
         train(_cfg(f"run_dir={run_dir}"))
     assert not (run_dir / "checkpoint.pt.tmp").exists()
     assert json.loads((run_dir / "progress.json").read_text())["frames"] == 50

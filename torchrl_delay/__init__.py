@@ -18,7 +18,7 @@ from torchrl_delay.delays import (
 )
 from torchrl_delay.models import FastTanhActor, make_actor, make_qvalue
 from torchrl_delay.objectives import BPQLLoss
-from torchrl_delay.policy_keys import check_policy_keys, true_state_keys
+from torchrl_delay.policy_keys import check_policy_keys, privileged_keys, true_state_keys
 from torchrl_delay.replay import CausalWriter
 from torchrl_delay.transforms import (
     ConservativeRule,
@@ -29,9 +29,15 @@ from torchrl_delay.transforms import (
     NormalRule,
 )
 
+#: the names TorchRL's sim-to-real transforms RFC gives these transforms
+#: (https://github.com/pytorch/rl/issues/4422)
+ObservationDelay = DelayedObservation
+ActionDelay = DelayedAction
+
 __version__ = "0.1.0"
 
 __all__ = [
+    "ActionDelay",
     "BPQLLoss",
     "CausalWriter",
     "ConservativeRule",
@@ -46,6 +52,7 @@ __all__ = [
     "LatestRule",
     "LogNormalDelay",
     "NormalRule",
+    "ObservationDelay",
     "TraceDelay",
     "TruncatedPoissonDelay",
     "UniformDelay",
@@ -56,5 +63,6 @@ __all__ = [
     "make_actor",
     "make_qvalue",
     "normal_agent",
+    "privileged_keys",
     "true_state_keys",
 ]

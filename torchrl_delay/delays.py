@@ -1,8 +1,8 @@
 """Delay processes: how many steps late each generated state arrives.
 
 A delay process draws, for every generated state s_n of every environment in a batch, an
-integer delay d_n in {0, ..., max_delay}; s_n arrives at step n + d_n (the timing contract
-of ``DESIGN.md``). Every process knows its ``max_delay`` (the support's upper end), its
+integer delay d_n in {0, ..., max_delay}; s_n arrives at step n + d_n (the timing contract,
+``docs/transforms.md``). Every process knows its ``max_delay`` (the support's upper end), its
 ``pmf()`` over {0, ..., max_delay} (the stationary marginal for processes with memory) and
 its ``mean``, and samples from a seeded :class:`torch.Generator`.
 

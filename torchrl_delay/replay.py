@@ -122,8 +122,8 @@ class CausalWriter:
         pending transition is stored as a truncation (unless its episode ended), as
         ``extend(last_batch, cut=True)`` stores it. Call it when collection stops mid-episode
         and the next data starts new episodes."""
-        if self._pending is None:
-            return 0
+        if self._pending is None or self.delay == 0:
+            return 0  # Δ = 0 keeps nothing pending
         release = self._pending_valid.clone()
         self._pending_valid.zero_()
         return self._write(self._mark_cut(self._pending), release)

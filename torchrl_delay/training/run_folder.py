@@ -9,9 +9,9 @@ Inside its folder a run writes files by name and records each name in ``run_file
 before the file is first written (:class:`RunFiles`). A resume then touches only those:
 the CSV rows a logger wrote after the last checkpoint are dropped from the recorded CSV
 files alone (:func:`drop_csv_rows_after`), and a CSV of the user's own beside them is left
-as it is. A run folder written before this record existed has no ``run_files.json``; its CSV
-files are those the train loop's CSV logger writes, ``logs/scalars/<metric>.csv``, for the
-metrics the loop logs (:data:`OLD_RECORD_METRICS`).
+as it is. In a run folder saved without a ``run_files.json``, the CSV files are those the
+train loop's CSV logger writes, ``logs/scalars/<metric>.csv``, for the metrics the loop
+logs (:data:`OLD_RECORD_METRICS`).
 """
 
 from __future__ import annotations

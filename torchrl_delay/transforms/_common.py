@@ -8,6 +8,7 @@ import dataclasses
 import hashlib
 import numbers
 import warnings
+import weakref
 from typing import Any, NoReturn
 
 import torch
@@ -29,6 +30,7 @@ __all__ = [
     "reset_rows_mask",
     "seeded_generator",
     "transforms_of",
+    "warn_statistics_after",
     "write_executed_action",
 ]
 
@@ -60,6 +62,28 @@ def write_executed_action(action: torch.Tensor, executed: torch.Tensor, owner: s
             "transitions flagged delay_warmup", stacklevel=3)
         return
     action.copy_(executed)
+
+
+#: TorchRL's transforms that fit statistics to the observations they see
+STATISTICS_TRANSFORMS = ("ObservationNorm", "VecNorm", "VecNormV2")
+
+
+def warn_statistics_after(transform: Transform) -> None:
+    """Warns about a statistics-fitting transform after ``transform`` in its ``Compose``:
+    it would fit the delayed outputs (warm-up zeros included) and leave the augmented state
+    unnormalised. Before the delay, nearer the env, it fits the env's own states."""
+    compose = transform.__dict__.get("_container")
+    compose = compose() if compose is not None else None
+    if not isinstance(compose, Compose):
+        return
+    after = list(compose.transforms)[list(compose.transforms).index(transform) + 1:]
+    found = [type(t).__name__ for t in after if type(t).__name__ in STATISTICS_TRANSFORMS]
+    if found:
+        warnings.warn(
+            f"{found[0]} comes after {type(transform).__name__}: it fits its statistics on "
+            "the delayed outputs (the warm-up zeros included) and does not normalise "
+            f"augmented_state; put it before the delay, nearer the environment: "
+            f"Compose({found[0]}(...), {type(transform).__name__}(...))", stacklevel=4)
 
 
 def delay_seed(seed: int, index: int) -> int:
@@ -99,12 +123,14 @@ def _seed_through(env: TransformedEnv) -> None:
     ``TransformedEnv.set_seed`` seeds the base env only), each with :func:`delay_seed`."""
     if env.__dict__.get("_delay_seeding"):
         return
-    seed_env = env.set_seed  # the class's method, bound
+    seed_env = type(env).set_seed  # the class's method
+    held = weakref.ref(env)  # no cycle: the env is freed as it would be without this
 
     def set_seed(seed: int | None = None, static_seed: bool = False) -> int | None:
-        following = seed_env(seed, static_seed=static_seed)
+        owner = held()
+        following = seed_env(owner, seed, static_seed=static_seed)
         if seed is not None:
-            for index, transform in enumerate(_seeded_transforms(env)):
+            for index, transform in enumerate(_seeded_transforms(owner)):
                 transform.set_seed(delay_seed(seed, index))
         return following
 

@@ -1,9 +1,10 @@
 """The reward stream a delayed agent receives: the rewards that arrive with its states.
 
-Under observation delays the rewards travel with the states (the timing contract of
-``DESIGN.md``), so what has reached the agent by step t is R(u_t) = r_0 + ... + r_{u_t - 1},
-the return up to its used state s_{u_t} (:class:`DelayedObservation`'s ``delay_return``
-entry). The rewards that arrive during step t are the increment
+Under observation delays the rewards travel with the states (the timing contract,
+``docs/transforms.md``), so what has reached the agent by step t is
+R(u_t) = r_0 + ... + r_{u_t - 1}, the return up to its used state s_{u_t}
+(:class:`DelayedObservation`'s ``delay_return`` entry). The rewards that arrive during
+step t are the increment
 
     r̃_t = R(u_{t+1}) - R(u_t),
 

@@ -1,6 +1,6 @@
 """The observation-delay transform: random arrivals, a usage rule and the augmented state.
 
-Timing contract (``DESIGN.md``): reset generates s_0; at step t the agent sends a_t and the
+Timing contract (``docs/transforms.md``): reset generates s_0; at step t the agent sends a_t and the
 environment generates s_{t+1}, r_t and the done flags of that transition. Every generated
 state s_n draws a delay d_n and arrives at step n + d_n; its reward and done flags travel
 with it. A usage rule (``rules.py``) picks the used state s_u among the arrived ones, and the
@@ -53,6 +53,7 @@ from torchrl_delay.transforms._common import (
     outside_env_error,
     reset_rows_mask,
     seeded_generator,
+    warn_statistics_after,
     write_executed_action,
 )
 from torchrl_delay.transforms._queue import ArrivalQueue
@@ -287,6 +288,7 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
     # ----------------------------------------------------------------- set-up
     def _allocate(self, data: TensorDictBase) -> None:
         """Creates the queue for this batch (at the first reset)."""
+        warn_statistics_after(self)
         batch_shape = data.batch_size
         n_envs = batch_shape.numel()
         action_spec = self._action_spec()
