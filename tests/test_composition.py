@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import examples, scenarios
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
@@ -22,6 +25,7 @@ from torchrl_delay import (
     UniformDelay,
     check_policy_keys,
     conservative_agent,
+    normal_agent,
 )
 from torchrl_delay.policy_keys import privileged_keys
 from torchrl_delay.testing import StepIndexEnv
@@ -68,6 +72,8 @@ def test_an_action_that_cannot_be_written_in_place_is_said():
     td["action"] = torch.ones(()).expand(1)  # an expanded view
     with pytest.warns(UserWarning, match="cannot be written in place"):
         env.step(td)
+    grad = env.reset().set("action", torch.ones(1, requires_grad=True) * 0.5)
+    assert env.step(grad)["action"].item() == 0.0  # a warm-up step: the no-op, written
 
 
 # --- privilege declared -----------------------------------------------------------------------
@@ -217,3 +223,61 @@ def test_a_normaliser_after_the_delay_is_warned_about_and_before_it_is_not():
     true = rollout["next", "true_observation"]
     torch.testing.assert_close(rollout["next", "observation"][2:], true[:-2], rtol=0, atol=0)
     assert torch.equal(true.squeeze(-1), 2.0 * torch.arange(1.0, 7.0) + 1.0)  # s * 2 + 1
+
+
+# --- random action delays x random observation delays, against a slow reference ---------------
+
+def _reference_env_rows(rollout, table_actions, table_states, max_state_delay, env):
+    """What one environment's agent sees and its actuator applies, from the timing contract
+    run step by step on plain lists (tests/reference.py for the observation side; the
+    most-recent-arrival actuator for the action side, over the actions the agent sent)."""
+    from reference import views_for_episode
+
+    steps = rollout["true_observation"][env, :, 0].long().tolist()
+    starts = [k for k, t in enumerate(steps) if t == 0] + [len(steps)]
+    state_cursor, views, applied = 0, [], []
+    for begin, end in zip(starts, starts[1:], strict=False):
+        length = end - begin
+        delays = table_states[env][state_cursor:state_cursor + length + 1]
+        state_cursor += length + 1
+        episode, _ = views_for_episode("normal", max_state_delay, max_state_delay, delays,
+                                       lambda t: 0.5 + 0.01 * t)
+        views.extend(episode[:length])
+        sent = [0.5 + 0.01 * v.step if v.used >= 0 else 0.0 for v in episode[:length]]
+        arrival = [t + table_actions[env][begin + t] for t in range(length)]
+        for t in range(length):
+            arrived = [n for n in range(t + 1) if arrival[n] <= t]
+            applied.append(sent[max(arrived)] if arrived else 0.0)
+    return views, applied
+
+
+@settings(max_examples=examples(25), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(scenarios(max_delay=6, max_batch=4, max_steps=30, max_length=12), st.data())
+def test_random_action_and_observation_delays_match_a_reference(scenario, data):
+    from conftest import TableDelay
+
+    batch, steps = scenario.batch, scenario.steps
+    action_max = data.draw(st.integers(0, 4))
+    row = st.lists(st.integers(0, action_max), min_size=steps + 1, max_size=steps + 1)
+    table_actions = data.draw(st.lists(row, min_size=batch, max_size=batch))
+    unbatched = batch == 1 and data.draw(st.booleans())
+    base = StepIndexEnv(batch_size=() if unbatched else (batch,),
+                        episode_length=scenario.lengths[0] if unbatched else scenario.lengths)
+    env = TransformedEnv(base, Compose(
+        DelayedAction(TableDelay(table_actions, max_delay=action_max)),
+        normal_agent(scenario.delays())))
+    rollout = env.rollout(steps, _policy(), break_when_any_done=False)
+    if unbatched:
+        rollout = rollout.unsqueeze(0)
+    for i in range(batch):
+        views, applied = _reference_env_rows(rollout, table_actions, scenario.table,
+                                             scenario.max_delay, i)
+        used = [float(v.used) if v.used >= 0 else 0.0 for v in views]
+        assert rollout["observation"][i, :, 0].tolist() == used
+        history = torch.tensor([v.history for v in views])
+        assert torch.allclose(rollout["action_history"][i, :, :, 0], history, atol=1e-6)
+        got = rollout["next", "applied_action"][i, :, 0]
+        assert torch.allclose(got, torch.tensor(applied), atol=1e-6), (got, applied)
+        torch.testing.assert_close(rollout["next", "actuator_action"][i],
+                                   rollout["next", "applied_action"][i])

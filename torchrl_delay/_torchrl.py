@@ -46,7 +46,7 @@ class UniformStartSliceSampler(SliceSampler):
 
 
 def draws_like_random_sampler(buffer: ReplayBuffer) -> bool:
-    """Whether :func:`random_indices` draws what ``buffer.sample()`` draws."""
+    """Whether `random_indices` draws what ``buffer.sample()`` draws."""
     return type(buffer.sampler) is RandomSampler and buffer.storage.ndim == 1
 
 

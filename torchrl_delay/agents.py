@@ -1,7 +1,7 @@
 """One-line constructors for the agents of the paper, as transforms.
 
-Each returns a :class:`~torchrl_delay.transforms.DelayedObservation` configured for one way
-of using delayed states; compose it with ``TransformedEnv`` like any TorchRL transform.
+Each returns a [`DelayedObservation`][torchrl_delay.transforms.DelayedObservation] configured for
+one way of using delayed states; compose it with ``TransformedEnv`` like any TorchRL transform.
 """
 
 from __future__ import annotations

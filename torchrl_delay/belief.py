@@ -126,9 +126,9 @@ def _initialise(module: nn.Module) -> None:
 
 
 class DelayedBeliefPolicy(TensorDictModuleBase):
-    """Acts with the last token of a :class:`BeliefTransformer`: a' = low + (high - low)
-    (tanh(u) + 1) / 2, u ~ N(loc, scale) under ``ExplorationType.RANDOM``; the squashed loc
-    otherwise, outside any exploration context included (as TorchRL's actors).
+    """Acts with the last token of a [`BeliefTransformer`][torchrl_delay.belief.BeliefTransformer]:
+    a' = low + (high - low) (tanh(u) + 1) / 2, u ~ N(loc, scale) under ``ExplorationType.RANDOM``;
+    the squashed loc otherwise, outside any exploration context included (as TorchRL's actors).
 
     Reads only what the delayed agent observes: ``state_key`` (s_{t-Δ}) and ``history_key``
     (a_{t-Δ}, ..., a_{t-1}).

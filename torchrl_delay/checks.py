@@ -1,9 +1,9 @@
 """The user's mistakes: one line that names the key (or the file) and what is allowed.
 
-Every refusal the library makes of something the user can fix is a :class:`UserError`: a
-config value (:class:`ConfigError`), a run folder in use, a file that cannot be written.
-The command-line entry points print it as one line on stderr and exit non-zero
-(:func:`report_user_errors`); a traceback is kept for bugs, and for user errors too when
+Every refusal the library makes of something the user can fix is a `UserError`: a
+config value ([`ConfigError`][torchrl_delay.checks.ConfigError]), a run folder in use, a file that
+cannot be written. The command-line entry points print it as one line on stderr and exit non-zero
+(`report_user_errors`); a traceback is kept for bugs, and for user errors too when
 ``TORCHRL_DELAY_TRACEBACK=1`` is set.
 """
 
@@ -45,7 +45,7 @@ class Interrupted(UserError):
 
 @contextmanager
 def report_user_errors() -> Iterator[None]:
-    """Turns a :class:`UserError` (and Ctrl-C) in the block into one line on stderr and its
+    """Turns a `UserError` (and Ctrl-C) in the block into one line on stderr and its
     exit code; with ``TORCHRL_DELAY_TRACEBACK=1`` the error propagates with its traceback."""
     try:
         yield

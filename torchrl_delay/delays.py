@@ -4,12 +4,14 @@ A delay process draws, for every generated state s_n of every environment in a b
 integer delay d_n in {0, ..., max_delay}; s_n arrives at step n + d_n (the timing contract,
 ``docs/transforms.md``). Every process knows its ``max_delay`` (the support's upper end), its
 ``pmf()`` over {0, ..., max_delay} (the stationary marginal for processes with memory) and
-its ``mean``, and samples from a seeded :class:`torch.Generator`.
+its ``mean``, and samples from a seeded `torch.Generator`.
 
 Processes with memory (a replayed trace, correlated lags) keep one state tensor per
-environment, created by :meth:`DelayProcess.initial_state` and passed back in and out of
-:meth:`DelayProcess.sample`, so that the transforms can hold it beside their queues and
-reset it per environment (:meth:`DelayProcess.reset_state`).
+environment, created by
+[`DelayProcess.initial_state`][torchrl_delay.delays.DelayProcess.initial_state] and passed back in
+and out of [`DelayProcess.sample`][torchrl_delay.delays.DelayProcess.sample], so that the transforms
+can hold it beside their queues and reset it per environment
+([`DelayProcess.reset_state`][torchrl_delay.delays.DelayProcess.reset_state]).
 """
 
 from __future__ import annotations
@@ -86,8 +88,9 @@ def _short(value: object, limit: int = 80) -> str:
 class DelayProcess(ABC):
     """A source of integer observation delays, batched over environments.
 
-    Subclasses define :attr:`max_delay`, :meth:`pmf` and :meth:`sample`. ``sample`` never
-    returns a value above ``max_delay``.
+    Subclasses define `max_delay`, [`pmf`][torchrl_delay.delays.DelayProcess.pmf] and
+    [`sample`][torchrl_delay.delays.DelayProcess.sample]. ``sample`` never returns a value above
+    ``max_delay``.
     """
 
     max_delay: int
@@ -98,7 +101,7 @@ class DelayProcess(ABC):
 
     @property
     def mean(self) -> float:
-        """E[d] under :meth:`pmf`."""
+        """E[d] under [`pmf`][torchrl_delay.delays.DelayProcess.pmf]."""
         pmf = self.pmf()
         return float((pmf * torch.arange(pmf.numel(), dtype=pmf.dtype)).sum())
 
@@ -240,7 +243,8 @@ class LogNormalDelay(PmfDelay):
 
     P(d = k) = P(k - 1/2 <= X < k + 1/2) for X ~ LogNormal(mu, sigma), k < cap, and the whole
     tail beyond cap - 1/2 sits at ``cap``. Its cap is usually far above any Δmax an agent
-    would wait for: use :meth:`quantile` for a pseudo-maximum (paper Appendix A.2).
+    would wait for: use [`quantile`][torchrl_delay.delays.DelayProcess.quantile] for a
+    pseudo-maximum (paper Appendix A.2).
     """
 
     def __init__(self, mu: float, sigma: float, cap: int):
@@ -383,8 +387,9 @@ class CorrelatedDelay(DelayProcess):
     """Temporally correlated lags: keep the previous lag with probability ``p_hold``.
 
     Otherwise a fresh lag is drawn from ``base`` (memoryless). The chain's stationary law is
-    ``base``'s pmf, so :meth:`pmf` and :attr:`mean` are the base's. The first state of an
-    episode always draws afresh.
+    ``base``'s pmf, so [`pmf`][torchrl_delay.delays.DelayProcess.pmf] and
+    [`mean`][torchrl_delay.delays.DelayProcess.mean] are the base's. The first state of an episode
+    always draws afresh.
     """
 
     def __init__(self, base: PmfDelay, p_hold: float):

@@ -9,7 +9,7 @@ Kim et al. (BPQL, NeurIPS 2023) adapted it to continuous actions with SAC ("dela
 the conservative-agent paper uses that adaptation as its model-based baseline. Here:
 
 - ``DynamicsModel``: an MLP that predicts the state change, f(s, a) = s + g(s, a), trained by
-  squared-error regression (:class:`~torchrl_delay.objectives.DynamicsLoss`) on the same
+  squared-error regression ([`DynamicsLoss`][torchrl_delay.objectives.DynamicsLoss]) on the same
   causal replay as the agent, whose transitions are released only once observed.
 - ``predict_state``: ŝ_t = f(... f(f(s_u, a_u), a_{u+1}) ..., a_{t-1}), vectorised over the
   batch; the loop runs over the (at most Δmax) history steps, which are sequential by nature.
@@ -96,16 +96,16 @@ class PredictiveActor(TensorDictModuleBase):
     """Acts with a state-space SAC actor on the state the model predicts from x_t.
 
     Args:
-        actor: a :func:`~torchrl_delay.models.make_actor` actor on the original state (its
+        actor: a [`make_actor`][torchrl_delay.models.make_actor] actor on the original state (its
             parameters are shared, not copied, so training it changes this policy).
-        model: the :class:`DynamicsModel` (shared too).
+        model: the [`DynamicsModel`][torchrl_delay.model_based.DynamicsModel] (shared too).
         state_size: the size of s_u at the front of x_t.
         history_length: H, the number of actions in x_t after s_u.
         augmented_key: where x_t is read (``"augmented_state"``).
         age_key: where the age t - u is read, or None for the conservative view (age H).
         prediction_key: where ŝ_t is written, for inspection.
 
-    Same exploration contract as :class:`~torchrl_delay.models.FastTanhActor`: a sample
+    Same exploration contract as [`FastTanhActor`][torchrl_delay.models.FastTanhActor]: a sample
     under ``ExplorationType.RANDOM``, the squashed mean otherwise.
     """
 

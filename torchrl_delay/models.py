@@ -105,7 +105,8 @@ def samples(default: ExplorationType = ExplorationType.DETERMINISTIC) -> bool:
 
 
 class FastTanhActor(TensorDictModuleBase):
-    """The policy of a :func:`make_actor` actor, acting without a distribution object.
+    """The policy of a [`make_actor`][torchrl_delay.models.make_actor] actor, acting without a
+    distribution object.
 
     Same parameters (shared, not copied), same actions as the ``ProbabilisticActor``: a
     reparameterised tanh-Gaussian sample under ``ExplorationType.RANDOM`` (the collector's

@@ -69,8 +69,8 @@ def check_policy_keys(
     with or without ``env``: keys under ``"next"``, any key whose last part starts with
     ``true_prefix``, and the privileged entries' default names that the library's transforms
     declare (``delay_drawn``, ``actuator_action``, ``true_return``, ...); with ``env``, also
-    every entry its transforms declare at the keys they were given (:func:`privileged_keys`).
-    Returns the checked keys.
+    every entry its transforms declare at the keys they were given
+    ([`privileged_keys`][torchrl_delay.policy_keys.privileged_keys]). Returns the checked keys.
     """
     keys = list(getattr(policy_or_keys, "in_keys", policy_or_keys))
     declared = {_as_tuple(k): "the environment's delay transforms"

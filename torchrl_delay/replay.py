@@ -3,16 +3,16 @@
 Under observation delays bounded by Δmax, the transition (s_k, a_k, r_k, s_{k+1}) is only
 known to the agent once s_{k+1} has arrived, which is certain by step k + 1 + Δmax (the
 conservative agent uses s_{k+1} exactly then). Writing it to the replay buffer at step k,
-as a collector would, lets the learner train on the future. :class:`CausalWriter` sits
-between the collector and a TorchRL replay buffer and holds each transition back until
-Δmax later transitions of the same environment have been collected, or its episode has
-ended (then everything pending of that episode is released, as the agent sees all of it
-at the end). Transitions whose augmented state is a warm-up one (t < Δ, flagged by
-``delay_warmup``) are released but not written: x_t does not exist yet.
+as a collector would, lets the learner train on the future.
+[`CausalWriter`][torchrl_delay.replay.CausalWriter] sits between the collector and a TorchRL replay
+buffer and holds each transition back until Δmax later transitions of the same environment have been
+collected, or its episode has ended (then everything pending of that episode is released, as the
+agent sees all of it at the end). Transitions whose augmented state is a warm-up one (t < Δ, flagged
+by ``delay_warmup``) are released but not written: x_t does not exist yet.
 
 A training segment that stops mid-episode cuts its episodes: ``extend(batch, cut=True)``
-(or :meth:`CausalWriter.flush` after the last ``extend``) marks the last transition of
-every environment as a truncation (``("next", "truncated")``
+(or [`CausalWriter.flush`][torchrl_delay.replay.CausalWriter.flush] after the last ``extend``) marks
+the last transition of every environment as a truncation (``("next", "truncated")``
 and the done key true, ``("next", "terminated")`` untouched), so the stored data says the
 episode ended there: a slice sampler splitting on done never joins it to the next
 segment's first episode, and a learner still bootstraps through it.

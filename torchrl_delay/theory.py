@@ -7,19 +7,21 @@ delay Δ, J*_max = J*_{Δmax} the conservative agent's, and J_meta = E_λ[J*_Δ]
 Bounds (functions of γ, R_max and a delay process):
 
 - Theorem 3.3, pairwise: |J*_Δ - J*_Δ'| <= γ^min(Δ,Δ') / (1 - γ) R_max |Δ - Δ'|
-  (:func:`pairwise_bound`);
+  ([`pairwise_bound`][torchrl_delay.theory.pairwise_bound]);
 - Theorem 3.3, distribution-dependent: 0 <= J_meta - J*_max
-  <= γ^Δmin / (1 - γ) R_max (Δmax - E_λ[Δ]) (:func:`distribution_bound`);
+  <= γ^Δmin / (1 - γ) R_max (Δmax - E_λ[Δ])
+  ([`distribution_bound`][torchrl_delay.theory.distribution_bound]);
 - Theorem 3.4, distribution-free: 0 <= J_meta - J*_max <= R_max / (1 - γ) (1 - γ^Δmax)
-  (:func:`distribution_free_bound`). Its proof subtracts an *upper* bound of J*_max as if it
-  were a lower bound, and the statement fails on MDPs where one step of delay costs nothing
-  and Δmax steps cost much: see :func:`one_step_memory_mdp` and ``tests/test_theory.py``.
+  ([`distribution_free_bound`][torchrl_delay.theory.distribution_free_bound]). Its proof subtracts
+  an *upper* bound of J*_max as if it were a lower bound, and the statement fails on MDPs where one
+  step of delay costs nothing and Δmax steps cost much: see
+  [`one_step_memory_mdp`][torchrl_delay.theory.one_step_memory_mdp] and ``tests/test_theory.py``.
 
-Exact solutions (:func:`optimal_performance`): for a finite MDP (P[s, a, s'], R[s, a]) the
-constant-delay MDP with delay Δ is the augmented MDP on x = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1})
-in S x A^Δ, with reward E[R(s_t, a) | x] under the belief of s_t (paper eqs. 3-5). It is
-solved by policy iteration with exact linear solves, under the cold-start protocol the proofs
-use: zero reward before step Δ, rewards of steps t >= Δ discounted by γ^t, and the warm-up
+Exact solutions ([`optimal_performance`][torchrl_delay.theory.optimal_performance]): for a finite
+MDP (P[s, a, s'], R[s, a]) the constant-delay MDP with delay Δ is the augmented MDP on x = (s_{t-Δ},
+a_{t-Δ}, ..., a_{t-1}) in S x A^Δ, with reward E[R(s_t, a) | x] under the belief of s_t (paper eqs.
+3-5). It is solved by policy iteration with exact linear solves, under the cold-start protocol the
+proofs use: zero reward before step Δ, rewards of steps t >= Δ discounted by γ^t, and the warm-up
 actions a_0, ..., a_{Δ-1} chosen (open loop, since nothing is observed yet) to maximise the
 result. All of it is vectorised: the Δ = 4, |S| = 5, |A| = 3 augmented MDP has 405 states.
 """

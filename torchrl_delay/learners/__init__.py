@@ -1,5 +1,5 @@
 """The agents of the train recipe, one config class each, registered by their ``algo.loss``
-name (:mod:`~torchrl_delay.learners.registry`); an agent defined outside the library
+name ([`registry`][torchrl_delay.learners.registry]); an agent defined outside the library
 registers itself the same way."""
 
 from torchrl_delay.learners.base import VIEW_KEYS, VIEWS, AlgoConfig, Learner

@@ -1,13 +1,15 @@
 """An agent as one config class: what it reads, how it is checked, and what it builds.
 
-Every agent of the train recipe is a dataclass that subclasses :class:`AlgoConfig` (the
-schema of its ``configs/algo`` files) and is registered under its ``loss`` name
-(:func:`~torchrl_delay.learners.registry.register_learner`). The base class holds what
+Every agent of the train recipe is a dataclass that subclasses
+[`AlgoConfig`][torchrl_delay.learners.base.AlgoConfig] (the schema of its ``configs/algo`` files)
+and is registered under its ``loss`` name
+([`register_learner`][torchrl_delay.learners.registry.register_learner]). The base class holds what
 all agents share: the view of the delays (``view``, with its ``freeze_length`` and
-``max_delay_quantile``) and the keys the actor and the critic read, checked against what
-the view writes. A subclass adds its own fields and checks, and :meth:`AlgoConfig.build`
-returns its :class:`Learner`: the actor, the policy that acts, the losses, the target
-updater. The recipe, the loop, the seeds code and the evaluation only call these methods;
+``max_delay_quantile``) and the keys the actor and the critic read, checked against what the view
+writes. A subclass adds its own fields and checks, and
+[`AlgoConfig.build`][torchrl_delay.learners.base.AlgoConfig.build] returns its
+[`Learner`][torchrl_delay.learners.base.Learner]: the actor, the policy that acts, the losses, the
+target updater. The recipe, the loop, the seeds code and the evaluation only call these methods;
 none of them dispatches on an agent's name.
 """
 
@@ -105,8 +107,9 @@ class Learner:
 
     @property
     def periodic_every(self) -> int:
-        """Every how many updates :meth:`periodic_losses` runs a burst of as many steps (VDPO's
-        KL schedule); 0: no burst."""
+        """Every how many updates
+        [`periodic_losses`][torchrl_delay.learners.base.Learner.periodic_losses] runs a burst of as
+        many steps (VDPO's KL schedule); 0: no burst."""
         return getattr(self.model_loss, "periodic_every", 0)
 
     def periodic_losses(self, batch) -> dict[str, torch.Tensor]:
@@ -143,7 +146,8 @@ class Learner:
 @dataclass
 class AlgoConfig:
     """What an agent is made of (the schema of ``configs/algo/*.yaml``): the fields every
-    agent has. A subclass per agent adds its own and implements :meth:`build`.
+    agent has. A subclass per agent adds its own and implements
+    [`build`][torchrl_delay.learners.base.AlgoConfig.build].
 
     Attributes:
         name: the agent's name (run folders are named after it).
@@ -167,7 +171,8 @@ class AlgoConfig:
     #: the ``loss`` name this class is registered under (set by each subclass)
     learner: ClassVar[str] = ""
     #: the seed stack that trains several seeds of the agent as one update
-    #: (:class:`~torchrl_delay.objectives.seed_stack.ParameterStack`'s subclass for its loss)
+    #: ([`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack]'s subclass for its
+    #: loss)
     seed_stack: ClassVar[type[ParameterStack] | None] = None
     #: why several seeds cannot share one stacked update, where ``seed_stack`` is None
     unstacked: ClassVar[str] = "the seed stacks update the SAC family's and DC/AC's losses only"

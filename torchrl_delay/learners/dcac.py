@@ -1,6 +1,6 @@
 """DC/AC, the Delay-Correcting Actor-Critic: x_t of the latest view as one vector, twin
 state-value critics, and the value target of partial trajectory resampling over
-sub-trajectories of Δmax steps (:class:`~torchrl_delay.objectives.DCACLoss`)."""
+sub-trajectories of Δmax steps ([`DCACLoss`][torchrl_delay.objectives.DCACLoss])."""
 
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ class DCACConfig(AlgoConfig):
 
     Attributes:
         dcac_target: the value target: ``"paper"`` (its paper's equations) or ``"rlrd"``
-            (the recursion of the authors' code; see :mod:`torchrl_delay.objectives.dcac`).
+            (the recursion of the authors' code; see
+            [`torchrl_delay.objectives.dcac`][torchrl_delay.objectives.dcac]).
     """
 
     learner: ClassVar[str] = "dcac"

@@ -1,10 +1,12 @@
 """The agents the train recipe knows, by their ``algo.loss`` name.
 
-:func:`register_learner` adds an :class:`~torchrl_delay.learners.base.AlgoConfig` subclass
-under its ``learner`` name and stores it in Hydra's ``ConfigStore`` as ``algo/<name>_schema``,
-the schema its config files name in their defaults list. An agent written outside the
-library registers itself the same way, in its own file; its config names that file in
-``algo.plugin``, which :func:`learner_schema` imports before looking the name up.
+[`register_learner`][torchrl_delay.learners.registry.register_learner] adds an
+[`AlgoConfig`][torchrl_delay.learners.base.AlgoConfig] subclass under its ``learner`` name and
+stores it in Hydra's ``ConfigStore`` as ``algo/<name>_schema``, the schema its config files name in
+their defaults list. An agent written outside the library registers itself the same way, in its own
+file; its config names that file in ``algo.plugin``, which
+[`learner_schema`][torchrl_delay.learners.registry.learner_schema] imports before looking the name
+up.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ __all__ = ["BPQLConfig", "NoLearnerConfig", "SACConfig", "tanh_gaussian_actor"]
 
 
 def tanh_gaussian_actor(train: TrainConfig, env: EnvBase, key: str) -> ProbabilisticActor:
-    """A tanh-Gaussian actor on ``key`` (:func:`~torchrl_delay.models.make_actor`), its
+    """A tanh-Gaussian actor on ``key`` ([`make_actor`][torchrl_delay.models.make_actor]), its
     shapes materialised on a real input, on the env's device."""
     action_spec = env.full_action_spec[env.action_key]
     actor = make_actor(key, features(env, key), action_spec, list(train.hidden)).to(env.device)
@@ -84,7 +84,7 @@ class SACConfig(AlgoConfig):
 @dataclass
 class BPQLConfig(AlgoConfig):
     """BPQL: the actor on x_t (``actor_key``), the beta critic Q(s, a) on the original
-    state (``critic_key``), :class:`~torchrl_delay.objectives.BPQLLoss`."""
+    state (``critic_key``), [`BPQLLoss`][torchrl_delay.objectives.BPQLLoss]."""
 
     learner: ClassVar[str] = "bpql"
     seed_stack: ClassVar[type | None] = SeedStack

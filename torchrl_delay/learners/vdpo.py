@@ -1,6 +1,6 @@
 """VDPO, Variational Delayed Policy Optimization: a reference SAC on the true state and a
 delayed policy, a causal transformer over x_t that reconstructs s_{t-Δ+1..t} and is cloned
-from the reference by KL (:mod:`torchrl_delay.objectives.vdpo`)."""
+from the reference by KL ([`torchrl_delay.objectives.vdpo`][torchrl_delay.objectives.vdpo])."""
 
 from __future__ import annotations
 

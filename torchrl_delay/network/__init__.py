@@ -1,12 +1,13 @@
 """The conservative agent across a real network link: plant, delay proxy, agent env.
 
-- :mod:`~torchrl_delay.network.plant`: a gymnasium task at a fixed control period, its states
+- [`plant`][torchrl_delay.network.plant]: a gymnasium task at a fixed control period, its states
   sent over UDP (``python -m torchrl_delay.network.plant``);
-- :mod:`~torchrl_delay.network.proxy`: a UDP relay that delays, reorders and drops, with the
+- [`proxy`][torchrl_delay.network.proxy]: a UDP relay that delays, reorders and drops, with the
   library's delay processes or a recorded trace, and records what each state took
   (``python -m torchrl_delay.network.proxy``);
-- :class:`LinkEnv`: the agent's TorchRL environment, with ``DelayedObservation``'s keys;
-- :mod:`~torchrl_delay.network.protocol`: the datagrams.
+- [`LinkEnv`][torchrl_delay.network.link_env.LinkEnv]: the agent's TorchRL environment, with
+  ``DelayedObservation``'s keys;
+- [`protocol`][torchrl_delay.network.protocol]: the datagrams.
 """
 
 

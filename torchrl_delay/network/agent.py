@@ -34,8 +34,9 @@ def link_rule(train: TrainConfig) -> tuple[str, int]:
 
 
 def link_env_for(train: TrainConfig, link: Address, **kwargs: Any) -> TransformedEnv:
-    """A :class:`LinkEnv` giving the policy of a run trained on ``train`` the inputs it had in
-    simulation (``kwargs`` go to :class:`LinkEnv`: clock, period, port, ...)."""
+    """A [`LinkEnv`][torchrl_delay.network.link_env.LinkEnv] giving the policy of a run trained on
+    ``train`` the inputs it had in simulation (``kwargs`` go to
+    [`LinkEnv`][torchrl_delay.network.link_env.LinkEnv]: clock, period, port, ...)."""
     rule, max_delay = link_rule(train)
     env = TransformedEnv(LinkEnv(train.env.id, link, max_delay, rule, **kwargs))
     return append_policy_inputs(env, train.algo)

@@ -34,7 +34,7 @@ def spawn(module: str, args: Sequence[str], timeout: float = 120.0) -> subproces
 def start_child(command: Sequence[str], name: str, timeout: float) -> subprocess.Popen:
     """Starts ``command``, waits for its first stdout line (a JSON object: it is ready), then
     drains both of its pipes for as long as it lives, so that a chatty child never blocks on
-    a full pipe; the last :data:`TAIL_LINES` lines of each are on ``process.tail``."""
+    a full pipe; the last `TAIL_LINES` lines of each are on ``process.tail``."""
     process = subprocess.Popen(list(command), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
     process.tail = {"stdout": deque(maxlen=TAIL_LINES), "stderr": deque(maxlen=TAIL_LINES)}
@@ -62,7 +62,8 @@ def _drain(pipe, tail: deque) -> None:
 
 @dataclass
 class LocalLink:
-    """A plant and a proxy on loopback, and the address a :class:`LinkEnv` binds.
+    """A plant and a proxy on loopback, and the address a
+    [`LinkEnv`][torchrl_delay.network.link_env.LinkEnv] binds.
 
     ``plant_args`` / ``proxy_args`` are the command-line options of each module (``--env``,
     ``--state-delay``, ...) beyond the addresses, which this class picks (free ports).

@@ -1,12 +1,12 @@
 """The agent's side of a live link: a TorchRL environment fed by datagrams, not a simulator.
 
-:class:`LinkEnv` writes the keys of :class:`~torchrl_delay.transforms.DelayedObservation`
-(``observation`` = the used state s_u, ``action_history``, ``augmented_state``, the mask and
-age for the normal and latest rules, ``delay_warmup``, ``delay_late_count``, ...) with the same
-ring, the same :mod:`usage rules <torchrl_delay.transforms.rules>` and the same writer
-(:class:`~torchrl_delay.transforms._view.AgentViewMixin`), so that a policy trained in
-simulation runs on it unchanged. What differs is where the arrivals come from: a state's
-arrival tick is the tick at which its datagram reached the agent, not a drawn delay.
+[`LinkEnv`][torchrl_delay.network.link_env.LinkEnv] writes the keys of
+[`DelayedObservation`][torchrl_delay.transforms.DelayedObservation] (``observation`` = the used
+state s_u, ``action_history``, ``augmented_state``, the mask and age for the normal and latest
+rules, ``delay_warmup``, ``delay_late_count``, ...) with the same ring, the same
+[usage rules][torchrl_delay.transforms.rules] and the same writer (`AgentViewMixin`), so that a
+policy trained in simulation runs on it unchanged. What differs is where the arrivals come from: a
+state's arrival tick is the tick at which its datagram reached the agent, not a drawn delay.
 
 The clock. Tick k of the agent is tick k of the plant: the plant announces each tick with a
 ``STATUS`` datagram, which the proxy forwards at once and in order with the states it
@@ -17,7 +17,8 @@ proxy or the plant is down), the agent waits until ``grace`` seconds past the ti
 time (real time: one period after the last status it saw, per tick; stepped: ``grace``) and
 then moves on by itself: the tick is counted in ``link_timeouts``, its due state is missing
 and the rule's fallback applies (``late="reuse"``: the last used state again). After
-``dead_after`` seconds without any ``STATUS`` it raises :class:`LinkDown`.
+``dead_after`` seconds without any ``STATUS`` it raises
+[`LinkDown`][torchrl_delay.network.link_env.LinkDown].
 
 Rewards and done flags come on time, with the ``STATUS`` of the tick (the plant's clock), as
 the transform gives them on time; a terminal state still travels late like every other.
@@ -35,8 +36,9 @@ What a missing state becomes:
 - *unused at episode end*: generated after the last decided state of an ended episode.
 
 Duplicates, malformed datagrams and datagrams of another episode are counted and dropped.
-Conservation, per :meth:`accounts`: every state the plant sent for an episode the agent took
-part in is decided (used, late or skipped), unused at an episode end, or pending.
+Conservation, per [`accounts`][torchrl_delay.network.link_env.LinkEnv.accounts]: every state the
+plant sent for an episode the agent took part in is decided (used, late or skipped), unused at an
+episode end, or pending.
 """
 
 from __future__ import annotations
@@ -110,15 +112,16 @@ class LinkEnv(AgentViewMixin, EnvBase):
         period: the plant's control period in seconds.
         grace: how long past a tick's expected time to wait for its ``STATUS``; defaults to
             half a period in real time and 2 s in stepped mode.
-        dead_after: seconds without any ``STATUS`` before :class:`LinkDown` (default 2 s).
+        dead_after: seconds without any ``STATUS`` before
+            [`LinkDown`][torchrl_delay.network.link_env.LinkDown] (default 2 s).
         host, port: this env's own address (default loopback, a free port).
         late: ``"reuse"`` (default) or ``"raise"``, for the conservative rule.
         warmup_action, noop_action, info, in_key and the key names: as
-            :class:`~torchrl_delay.transforms.DelayedObservation`; ``info`` among
-            :data:`LINK_INFO`.
+            [`DelayedObservation`][torchrl_delay.transforms.DelayedObservation]; ``info`` among
+            `LINK_INFO`.
         dtype: the dtype of the states the policy reads (the train recipe's is float32).
         record_arrivals: keep (episode, step, generation tick, arrival tick) of every state
-            that arrived, in :attr:`arrivals` (the measured delay histogram).
+            that arrived, in `arrivals` (the measured delay histogram).
         collect_garbage: at every reset, run Python's full garbage collection and then
             ``gc.freeze()`` the survivors, so that no full pass stalls the control loop inside
             an episode. Measured (``recipes/network_demo.py``, which turns it on): without it,

@@ -285,7 +285,8 @@ class Plant:
         return summary
 
     def stop(self) -> None:
-        """Ends :meth:`run` after the current tick (thread-safe)."""
+        """Ends [`run`][torchrl_delay.network.plant.Plant.run] after the current tick
+        (thread-safe)."""
         self.stopping = True
 
     def close(self) -> None:

@@ -16,7 +16,9 @@ sent the datagram (comparable across processes of one machine only). The body by
 - ``TICK`` (agent -> plant, stepped mode): advance until the plant's tick is ``tick``.
 - ``RESET`` (agent -> plant): end episode ``episode`` and start the next one.
 
-A datagram that does not parse raises :class:`MalformedDatagram`; receivers count and drop it.
+A datagram that does not parse raises
+[`MalformedDatagram`][torchrl_delay.network.protocol.MalformedDatagram]; receivers count and drop
+it.
 """
 
 from __future__ import annotations
@@ -91,7 +93,8 @@ def encode(datagram: Datagram) -> bytes:
 
 
 def decode(payload: bytes) -> Datagram:
-    """Parses one datagram; raises :class:`MalformedDatagram` naming what is wrong."""
+    """Parses one datagram; raises
+    [`MalformedDatagram`][torchrl_delay.network.protocol.MalformedDatagram] naming what is wrong."""
     if len(payload) < HEADER.size:
         raise MalformedDatagram(f"{len(payload)} bytes, shorter than the {HEADER.size}-byte header")
     magic, version, kind, episode, step, tick, sent = HEADER.unpack_from(payload)

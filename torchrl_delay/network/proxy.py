@@ -6,7 +6,7 @@
 
 Datagrams from the plant go to the agent, every other datagram to the plant. Each ``STATE``
 is held for a latency drawn from a delay process of the library (one draw per state, in the
-order the plant sent them, so a :class:`~torchrl_delay.delays.TraceDelay` is walked as the
+order the plant sent them, so a [`TraceDelay`][torchrl_delay.delays.TraceDelay] is walked as the
 ``DelayedObservation`` transform walks it) and dropped with probability ``--drop``; each
 ``ACTION`` likewise with ``--action-delay`` and ``--action-drop``. Control datagrams
 (``STATUS``, ``TICK``, ``RESET``) pass at once and in order: they are the plant's clock.
@@ -22,7 +22,7 @@ held d periods, or released just before the ``TICK`` of t + d + 1.
 ``--record`` writes one CSV row per delivered state: its episode, step and tick, the drawn
 delay, the time it was held, the latency since the plant sent it (ms), and ``ticks``, the
 tick delay it was delivered with: (the tick of the next ``STATUS`` forwarded after it) - n.
-:meth:`TraceDelay.from_csv(path, column="ticks") <torchrl_delay.delays.TraceDelay.from_csv>`
+[TraceDelay.from_csv(path, column="ticks")][torchrl_delay.delays.TraceDelay.from_csv]
 reads it back: measure a link, then train on what you measured.
 """
 
@@ -310,7 +310,7 @@ class DelayProxy:
         return summary
 
     def stop(self) -> None:
-        """Ends :meth:`run` within 50 ms (thread-safe)."""
+        """Ends [`run`][torchrl_delay.network.proxy.DelayProxy.run] within 50 ms (thread-safe)."""
         self.stopping = True
 
     def close(self) -> None:

@@ -1,4 +1,5 @@
-"""The update's hot path without its generic machinery, for the modules :mod:`models` builds.
+"""The update's hot path without its generic machinery, for the modules
+[`models`][torchrl_delay.models] builds.
 
 Profiling BPQL's update on this CPU (256x256, batch 256) showed SACLoss's forward at
 about three times its arithmetic: ``vmap`` over the stacked twin critics, one
@@ -6,9 +7,9 @@ about three times its arithmetic: ``vmap`` over the stacked twin critics, one
 replace them when the modules have a known shape, and refuse (return ``None``) when they
 do not, so that the caller falls back to SACLoss's generic path:
 
-- :class:`StackedMLP` runs the N stacked critics (the parameters ``convert_to_functional``
+- `StackedMLP` runs the N stacked critics (the parameters ``convert_to_functional``
   stacks for SAC) as one ``baddbmm`` per layer.
-- :class:`TanhGaussian` draws a' = low + (high - low)(tanh(u) + 1)/2, u ~ N(loc, scale),
+- `TanhGaussian` draws a' = low + (high - low)(tanh(u) + 1)/2, u ~ N(loc, scale),
   and its log-density, with the same random draws and formula as TorchRL's ``TanhNormal``.
 
 Both are checked against the generic path in ``tests/test_bpql_loss.py``.
@@ -41,7 +42,7 @@ class ConcatInputs(nn.Module):
 class StackedMLP:
     """N critics with stacked parameters, evaluated as batched matrix products.
 
-    Supports a TensorDictModule over a :class:`ConcatInputs` whose ``net`` is an
+    Supports a TensorDictModule over a `ConcatInputs` whose ``net`` is an
     ``nn.Sequential`` of ``nn.Linear`` layers and parameter-free activations (what
     ``make_qvalue`` builds).
     """

@@ -10,7 +10,7 @@ x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}). With twin critics Q_β1, Q_β2 and the
     L_π    = mean α log π(ã | x_t) - min_i Q_βi(s_t, ã),   ã ~ π(· | x_t) (reparameterised)
     L_α    = -mean log α (log π(ã | x_t) + H̄),   H̄ = -dim(A)
 
-TorchRL's :class:`~torchrl.objectives.SACLoss` (version 2, no value network) computes
+TorchRL's `SACLoss` (version 2, no value network) computes
 exactly these terms once its Q network reads the true state and its actor the augmented
 state, because it routes every input through the modules' ``in_keys``: so this class
 reuses it and adds what BPQL means on top. It names the two views in its accepted keys
@@ -23,10 +23,11 @@ The loss's own defaults are the paper's (α starts at Table 4's 0.2; TorchRL's l
 temperature loss). The train recipe's protocol (``configs/train.yaml``) departs from them
 for every SAC-family agent alike, towards BPQL's code, because its choices measured
 faster (the learner-choice ablation, ``BENCHMARKS.md``): α starting at 1 with the loss
--α (log π + H̄) (``alpha_init``, ``temperature_loss``; :mod:`.sac_family`), orthogonal
-weights and zero biases (:func:`~torchrl_delay.objectives.initialise_`), and the update
-order it chose (:meth:`critic_terms` / :meth:`actor_terms` for a critic-first step).
-Truncation is not termination: only ``terminated`` cuts the bootstrap.
+-α (log π + H̄) (``alpha_init``, ``temperature_loss``;
+[`sac_family`][torchrl_delay.objectives.sac_family]), orthogonal weights and zero biases
+([`initialise_`][torchrl_delay.objectives.initialise_]), and the update order it chose
+(`critic_terms` / `actor_terms` for a critic-first step). Truncation is not termination: only
+``terminated`` cuts the bootstrap.
 """
 
 from __future__ import annotations
@@ -62,22 +63,24 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         target_entropy: ``"auto"`` is -dim(A).
         temperature_loss: ``"log_alpha"`` (TorchRL's -log α (log π + H̄), the default) or
             ``"alpha"`` (BPQL's code's -α (log π + H̄));
-            see :mod:`torchrl_delay.objectives.sac_family`.
+            see [`torchrl_delay.objectives.sac_family`][torchrl_delay.objectives.sac_family].
         augmented_state_key, state_key: the two views' keys, when they are not the
-            defaults (the same as calling :meth:`set_keys` right after construction, which
-            would be too late for the check of the modules' keys).
-        **kwargs: the remaining keyword arguments of :class:`~torchrl.objectives.SACLoss`.
+            defaults (the same as calling
+            [`set_keys`][torchrl_delay.objectives.bpql.BPQLLoss.set_keys] right after construction,
+            which would be too late for the check of the modules' keys).
+        **kwargs: the remaining keyword arguments of `SACLoss`.
 
-    Re-map keys with :meth:`set_keys`, as for any TorchRL loss; on top of SAC's keys
-    (``action``, ``reward``, ``done``, ``terminated``, ``state_action_value``,
-    ``log_prob``, ``priority``) it accepts ``augmented_state`` (what the actor must read,
-    default ``"augmented_state"``) and ``state`` (what the critic must read, default
-    ``"true_observation"``, the key :class:`~torchrl_delay.DelayedObservation` writes).
+    Re-map keys with [`set_keys`][torchrl_delay.objectives.bpql.BPQLLoss.set_keys], as for any
+    TorchRL loss; on top of SAC's keys (``action``, ``reward``, ``done``, ``terminated``,
+    ``state_action_value``, ``log_prob``, ``priority``) it accepts ``augmented_state`` (what the
+    actor must read, default ``"augmented_state"``) and ``state`` (what the critic must read,
+    default ``"true_observation"``, the key [`DelayedObservation`][torchrl_delay.DelayedObservation]
+    writes).
 
     Returns, from ``forward``, a TensorDict with ``loss_actor``, ``loss_qvalue``,
     ``loss_alpha``, ``alpha`` and ``entropy``; sum the three losses and step one optimiser
     per parameter group (or one for all). Its forward is SACLoss's own: the reference the
-    seed stack (:class:`~torchrl_delay.objectives.seed_stack.SeedStack`, the train loop's
+    seed stack ([`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack], the train loop's
     update, for one seed or several) is held equal to.
     """
 
@@ -130,7 +133,7 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
         self.set_keys(augmented_state=augmented_state_key, state=state_key)
 
     def set_keys(self, **kwargs) -> None:
-        """As :meth:`LossModule.set_keys`; a re-mapping the modules do not fit is undone."""
+        """As `LossModule.set_keys`; a re-mapping the modules do not fit is undone."""
         previous = {name: getattr(self.tensor_keys, name) for name in kwargs
                     if name in self._AcceptedKeys.__dataclass_fields__}
         try:

@@ -1,9 +1,10 @@
 """DC/AC, the Delay-Correcting Actor-Critic (Bouteiller et al., ICLR 2021), as a TorchRL loss.
 
 The agent reads x_t = (s_u, a_{t-H}, ..., a_{t-1}, t - u): the latest arrived state, the
-whole action buffer and the state's age (:class:`~torchrl_delay.transforms.delayed_state.
-DelayedStateVector`), and learns from the rewards that arrive with its states, r̃
-(:class:`~torchrl_delay.transforms.arrived_reward.ArrivedReward`). Its critic is a twin
+whole action buffer and the state's age
+([`DelayedStateVector`][torchrl_delay.transforms.delayed_state.DelayedStateVector]), and learns from
+the rewards that arrive with its states, r̃
+([`ArrivedReward`][torchrl_delay.transforms.arrived_reward.ArrivedReward]). Its critic is a twin
 state-value V(x), with targets.
 
 Partial trajectory resampling. A sample is a sub-trajectory of T = H consecutive stored
@@ -36,8 +37,9 @@ is at least 1 (ω_1 >= 1), which DC/AC assumes (its environment adds one step of
 delay); a sample with ω_1 = 0 bootstraps at x̃_1 anyway and is counted (``first_step_off_policy``).
 
 ``target="rlrd"`` reproduces the recursion of the authors' ``rlrd/dcac.py`` instead, which
-differs from their paper's equations in two places (see :func:`dcac_targets`); it is there
-to measure both, not as a default.
+differs from their paper's equations in two places (see
+[`dcac_targets`][torchrl_delay.objectives.dcac.dcac_targets]); it is there to measure both, not as a
+default.
 """
 
 from __future__ import annotations
@@ -105,7 +107,7 @@ def dcac_targets(reward: torch.Tensor, log_prob: torch.Tensor, bootstrap: torch.
 class SliceSteps(NamedTuple):
     """What a batch of slices (..., B, T) says about its steps, each (..., B)."""
 
-    n: torch.Tensor  #: the usable steps (:func:`usable_steps`)
+    n: torch.Tensor  #: the usable steps (`usable_steps`)
     terminal: torch.Tensor  #: whether the transition out of x_{n-1} is terminal
     slice_terminal: torch.Tensor  #: whether the slice's last real transition is terminal
     needed: torch.Tensor  #: the resampled steps a term reads: n (n + 1 for ``"rlrd"``)
@@ -113,7 +115,8 @@ class SliceSteps(NamedTuple):
 
 def slice_steps(next_age: torch.Tensor, real: torch.Tensor, done: torch.Tensor,
                 terminated: torch.Tensor, target: str) -> SliceSteps:
-    """:class:`SliceSteps` from (..., B, T) ages of x_1..x_T, real-step mask and end flags."""
+    """[`SliceSteps`][torchrl_delay.objectives.dcac.SliceSteps] from (..., B, T) ages of x_1..x_T,
+    real-step mask and end flags."""
     n = usable_steps(next_age, real, done, terminated)
     length = real.long().cumprod(-1).sum(-1).clamp(min=1)
 
@@ -137,10 +140,10 @@ class DCACLoss(LossModule):
     """DC/AC's value, actor and temperature terms on sub-trajectory batches (B, T).
 
     Args:
-        actor_network: a :func:`~torchrl_delay.models.make_actor` actor on x (``state``).
-        value_network: V(x): a TensorDictModule over :class:`~torchrl_delay.objectives._fast.
-            ConcatInputs` of an MLP (what :func:`~torchrl_delay.models.make_value` builds),
-            duplicated ``num_value_nets`` times with target copies.
+        actor_network: a [`make_actor`][torchrl_delay.models.make_actor] actor on x (``state``).
+        value_network: V(x): a TensorDictModule over `ConcatInputs` of an MLP (what
+            [`make_value`][torchrl_delay.models.make_value] builds), duplicated ``num_value_nets``
+            times with target copies.
         layout: where the action buffer sits in x (the transform's ``layout``).
 
     Keyword Args:
@@ -152,9 +155,10 @@ class DCACLoss(LossModule):
         target: ``"paper"`` (the equations above) or ``"rlrd"`` (the authors' code).
         action_spec: the action spec (for the squashing bounds and -dim(A)).
 
-    Keys (:meth:`set_keys`): ``state`` (x, default ``"delayed_state"``), ``age`` (``"state_age"``),
-    ``reward`` (r̃, ``"arrived_reward"``, read under ``"next"``), ``done``, ``terminated``
-    (under ``"next"``), ``mask`` (the sampler's real-step flags, ``("collector", "mask")``).
+    Keys ([`set_keys`][torchrl_delay.objectives.bpql.BPQLLoss.set_keys]): ``state`` (x, default
+    ``"delayed_state"``), ``age`` (``"state_age"``), ``reward`` (r̃, ``"arrived_reward"``, read
+    under ``"next"``), ``done``, ``terminated`` (under ``"next"``), ``mask`` (the sampler's
+    real-step flags, ``("collector", "mask")``).
     """
 
     @dataclass

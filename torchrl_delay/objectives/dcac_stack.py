@@ -1,19 +1,21 @@
-"""K seeds' DC/AC losses trained as one: :class:`DCACLoss`'s terms with a leading seed dimension.
+"""K seeds' DC/AC losses trained as one: [`DCACLoss`][torchrl_delay.objectives.dcac.DCACLoss]'s
+terms with a leading seed dimension.
 
-:class:`DCACSeedStack` holds K :class:`~torchrl_delay.objectives.DCACLoss` es' parameters
-stacked (:class:`~torchrl_delay.objectives.seed_stack.ParameterStack`: the actor's (K, ...),
-the twin V's and their targets' (K, 2, ...), log α (K,)) and computes every seed's terms at
-once, each seed on its own (B, T) batch of slices and its own noise:
+[`DCACSeedStack`][torchrl_delay.objectives.dcac_stack.DCACSeedStack] holds K
+[`DCACLoss`][torchrl_delay.objectives.DCACLoss] es' parameters stacked
+([`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack]: the actor's (K, ...), the
+twin V's and their targets' (K, 2, ...), log α (K,)) and computes every seed's terms at once, each
+seed on its own (B, T) batch of slices and its own noise:
 
     y^k   = Σ_{i<n} γ^i (r̃_i - α^k log π^k(ã_i | x̃_i)) + γ^n (1 - terminal) min_j V̄_j^k(x̃_n)
     L_V^k = Σ_j mean_b (V_j^k(x_0) - y^k)²
     L_π^k = -mean_b [ Σ_{i<n} γ^i (-α^k log π^k(ã_i | x̃_i)) + γ^n (1 - terminal) min_j V_j^k(x̃_n) ]
 
-(:mod:`torchrl_delay.objectives.dcac` has the symbols and the ``"rlrd"`` variant, whose
-"largest n of the batch" is each seed's own), and steps on Σ_k of them.
+([`torchrl_delay.objectives.dcac`][torchrl_delay.objectives.dcac] has the symbols and the ``"rlrd"``
+variant, whose "largest n of the batch" is each seed's own), and steps on Σ_k of them.
 
 The resampling chain ã_i ~ π(· | x̃_i) is sequential along the slice, and a sample's step i
-is computed only while a term reads it (i < n, as :meth:`DCACLoss._resample`). Across
+is computed only while a term reads it (i < n, as `DCACLoss._resample`). Across
 seeds, step i runs on as many rows as the seed that needs the most: each seed's needed rows
 are gathered to the front, the padding rows are computed and dropped. Each seed's noise is
 one (B, A) draw a step for the whole chain, as its own loss draws it, so seed k of a stack
@@ -35,11 +37,14 @@ __all__ = ["DCACSeedStack"]
 
 
 class DCACSeedStack(ParameterStack):
-    """K seeds' :class:`DCACLoss` es, trained as one (see the module docstring); the
-    arguments are :class:`~torchrl_delay.objectives.seed_stack.ParameterStack`'s. With
-    ``sequential``, the value step comes first and the actor's terms take a new resampling
-    on the updated V (:meth:`DCACLoss.critic_terms`, then :meth:`DCACLoss.actor_terms`);
-    else one resampling feeds one step on every term (:meth:`DCACLoss.forward`)."""
+    """K seeds' [`DCACLoss`][torchrl_delay.objectives.dcac.DCACLoss] es, trained as one (see the
+    module docstring); the arguments are
+    [`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack]'s. With ``sequential``,
+    the value step comes first and the actor's terms take a new resampling on the updated V
+    ([`DCACLoss.critic_terms`][torchrl_delay.objectives.dcac.DCACLoss.critic_terms], then
+    [`DCACLoss.actor_terms`][torchrl_delay.objectives.dcac.DCACLoss.actor_terms]); else one
+    resampling feeds one step on every term
+    ([`DCACLoss.forward`][torchrl_delay.objectives.dcac.DCACLoss.forward])."""
 
     critic_network = "value_network"
     #: a single-seed run updates through DCACLoss: at one seed the stack's update took 1.15x
@@ -185,9 +190,11 @@ class DCACSeedStack(ParameterStack):
     def update(self, batch: Mapping[NestedKey, torch.Tensor],
                noise: torch.Tensor) -> dict[str, torch.Tensor]:
         """One update of every seed: ``batch`` holds (K, B, T, ...) tensors by key
-        (:attr:`in_keys`), ``noise`` (R, K, T, B, A) the seeds' :meth:`draw_noise`. Returns
-        the per-seed :attr:`metrics`, each (K,) (the actor's resampling's, where there are
-        two, as a single-seed sequential update logs them)."""
+        ([`in_keys`][torchrl_delay.objectives.seed_stack.ParameterStack.in_keys]), ``noise`` (R, K,
+        T, B, A) the seeds'
+        [`draw_noise`][torchrl_delay.objectives.dcac_stack.DCACSeedStack.draw_noise]. Returns the
+        per-seed `metrics`, each (K,) (the actor's resampling's, where there are two, as a
+        single-seed sequential update logs them)."""
         if self.sequential:
             critic = self.terms(batch, noise[0], actor=False, critic=True)
             self._step(critic["loss_value"].sum())

@@ -1,8 +1,9 @@
-"""The dynamics model's regression loss (delayed-SAC's model, :mod:`torchrl_delay.model_based`).
+"""The dynamics model's regression loss (delayed-SAC's model,
+[`torchrl_delay.model_based`][torchrl_delay.model_based]).
 
 A TorchRL ``LossModule`` so that it follows the same conventions as the agent's loss: keys
-re-mapped with :meth:`set_keys`, ``in_keys`` for the replay writer, and a ``loss_*`` entry
-the train loop sums with the others.
+re-mapped with [`set_keys`][torchrl_delay.objectives.bpql.BPQLLoss.set_keys], ``in_keys`` for the
+replay writer, and a ``loss_*`` entry the train loop sums with the others.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ class DynamicsLoss(LossModule):
     """Squared error of f(s_t, a_t) against s_{t+1}, summed over features, batch mean.
 
     Args:
-        model: f(state, action) -> next state (e.g. :class:`~torchrl_delay.DynamicsModel`).
+        model: f(state, action) -> next state (e.g.
+            [`DynamicsModel`][torchrl_delay.model_based.DynamicsModel]).
 
     Returns, from ``forward``: ``loss_model`` (to minimise) and ``model_error`` (the root
     mean squared error per feature, detached, for logging).
@@ -35,7 +37,7 @@ class DynamicsLoss(LossModule):
     class _AcceptedKeys:
         """Attributes:
             state: s_t (and s_{t+1} under ``"next"``); defaults to ``"true_observation"``,
-                which :class:`~torchrl_delay.DelayedObservation` writes.
+                which [`DelayedObservation`][torchrl_delay.DelayedObservation] writes.
             action: a_t; defaults to ``"action"``.
         """
 

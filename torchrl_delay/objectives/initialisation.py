@@ -6,7 +6,8 @@ the target critics start as copies. It must be applied to the *loss*, after it i
 TorchRL's ``SACLoss`` stacks ``num_qvalue_nets`` copies of the critic and resamples each
 stacked weight uniformly between the original's minimum and maximum
 (``LossModule.convert_to_functional``), which would turn an orthogonal critic into a
-uniform one with about twice its scale. So :func:`initialise_` writes the stacked tensors
+uniform one with about twice its scale. So
+[`initialise_`][torchrl_delay.objectives.initialisation.initialise_] writes the stacked tensors
 themselves, one orthogonal matrix per critic.
 """
 

@@ -10,12 +10,14 @@ own sample:
 Both move log α the same way (up while the entropy is below H̄); the second scales the
 gradient by α, which Adam's normalisation mostly undoes. Both stop the gradient at log π.
 
-Split terms: :meth:`SACFamilyMixin.critic_terms` is the critic regression alone (its target
-draws a' ~ π(· | x_{t+1})), :meth:`SACFamilyMixin.actor_terms` the actor and temperature
-terms alone (drawing ã ~ π(· | x_t)), each from TorchRL's own ``qvalue_v2_loss`` and
-``actor_loss``. Calling them in that order draws the same noise as ``forward`` does; with
-an optimiser step between them, the actor reads the critic just updated (BPQL's code's
-order, ``update_order: sequential``) at no extra cost.
+Split terms:
+[`SACFamilyMixin.critic_terms`][torchrl_delay.objectives.sac_family.SACFamilyMixin.critic_terms] is
+the critic regression alone (its target draws a' ~ π(· | x_{t+1})),
+[`SACFamilyMixin.actor_terms`][torchrl_delay.objectives.sac_family.SACFamilyMixin.actor_terms] the
+actor and temperature terms alone (drawing ã ~ π(· | x_t)), each from TorchRL's own
+``qvalue_v2_loss`` and ``actor_loss``. Calling them in that order draws the same noise as
+``forward`` does; with an optimiser step between them, the actor reads the critic just updated
+(BPQL's code's order, ``update_order: sequential``) at no extra cost.
 """
 
 from __future__ import annotations
@@ -68,9 +70,9 @@ class SACFamilyMixin:
 
 
 class SACFamilyLoss(SACFamilyMixin, SACLoss):
-    """TorchRL's :class:`~torchrl.objectives.SACLoss` with ``temperature_loss`` as a keyword
+    """TorchRL's `SACLoss` with ``temperature_loss`` as a keyword
     (``"log_alpha"``, TorchRL's, the default; or ``"alpha"``, BPQL's code's) and the split
-    terms of :class:`SACFamilyMixin`."""
+    terms of [`SACFamilyMixin`][torchrl_delay.objectives.sac_family.SACFamilyMixin]."""
 
     def __init__(self, *args, temperature_loss: str = "log_alpha", **kwargs) -> None:
         self.temperature_loss = check_temperature_loss(temperature_loss)

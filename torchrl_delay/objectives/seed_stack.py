@@ -1,10 +1,11 @@
 """K seeds' SAC-family losses trained as one: parameters stacked on a leading seed dimension.
 
-:class:`SeedStack` takes K built losses of one configuration (:class:`BPQLLoss` or
-:class:`SACFamilyLoss`, one per seed, each with its own initialisation) and holds copies of
-their parameters stacked on a leading dimension of size K: the actor's (K, ...), the twin
-critics' and their targets' (K, 2, ...), log α (K,). One update computes every seed's
-terms at once, each seed on its own batch and its own noise:
+[`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack] takes K built losses of one
+configuration ([`BPQLLoss`][torchrl_delay.objectives.bpql.BPQLLoss] or
+[`SACFamilyLoss`][torchrl_delay.objectives.sac_family.SACFamilyLoss], one per seed, each with its
+own initialisation) and holds copies of their parameters stacked on a leading dimension of size K:
+the actor's (K, ...), the twin critics' and their targets' (K, 2, ...), log α (K,). One update
+computes every seed's terms at once, each seed on its own batch and its own noise:
 
     L_Q^k  = mean_b Σ_i (Q_i^k(s_b, a_b) - y_b^k)²,
              y_b^k = r_b + γ (1 - d_b) (min_i Q̄_i^k(s'_b, a'_b) - α^k log π^k(a'_b | x'_b))
@@ -15,20 +16,23 @@ terms at once, each seed on its own batch and its own noise:
 state for BPQL, one key for SAC), and steps on Σ_k of them. Because no seed's term reads
 another seed's parameters, each seed's gradient is its own loss's; Adam and the soft
 update act element by element, so stacked they equal K separate ones. What differs from K
-separate :class:`~torchrl_delay.objectives.BPQLLoss` updates is only the summation order
+separate [`BPQLLoss`][torchrl_delay.objectives.BPQLLoss] updates is only the summation order
 inside the batched matrix products (``tests/test_seed_stack.py``).
 
 Every linear layer of every seed and twin is one ``baddbmm``
-(:meth:`~torchrl_delay.objectives._fast.StackedMLP.grouped`): the per-op cost of a small
+(`grouped`): the per-op cost of a small
 update (about 15 µs an op on this CPU, most of a 64x64 update) is paid once for K seeds.
 
-:class:`ParameterStack` holds what every seed stack shares (DC/AC's is
-:class:`~torchrl_delay.objectives.dcac_stack.DCACSeedStack`): the stacked parameters, one
-Adam, the soft update. :meth:`~ParameterStack.load` copies the K losses' parameters and Adam
-states in; :meth:`~ParameterStack.store` copies them back, so each seed's checkpoint keeps
-the single-seed format; :meth:`~ParameterStack.sync_actors` refreshes the per-seed actors
-that act in the envs. The train loop draws each seed's noise with
-:meth:`~ParameterStack.draw_noise`, in the order its own loss draws it.
+[`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack] holds what every seed stack
+shares (DC/AC's is [`DCACSeedStack`][torchrl_delay.objectives.dcac_stack.DCACSeedStack]): the
+stacked parameters, one Adam, the soft update.
+[`load`][torchrl_delay.objectives.seed_stack.ParameterStack.load] copies the K losses' parameters
+and Adam states in; [`store`][torchrl_delay.objectives.seed_stack.ParameterStack.store] copies them
+back, so each seed's checkpoint keeps the single-seed format;
+[`sync_actors`][torchrl_delay.objectives.seed_stack.ParameterStack.sync_actors] refreshes the
+per-seed actors that act in the envs. The train loop draws each seed's noise with
+[`draw_noise`][torchrl_delay.objectives.seed_stack.ParameterStack.draw_noise], in the order its own
+loss draws it.
 """
 
 from __future__ import annotations
@@ -100,9 +104,12 @@ class ParameterStack:
     dimension: the actor's (K, ...), the critics' and their targets' (K, N, ...), log α (K,),
     with one Adam over them (the per-seed Adam's three groups) and the soft update.
 
-    A subclass sets the loss attribute of its critics (:attr:`critic_network`), says which
-    losses it takes (:meth:`refusal`), what a batch must hold (:attr:`in_keys`), how a seed
-    draws its noise (:meth:`draw_noise`) and the update itself (:meth:`update`).
+    A subclass sets the loss attribute of its critics (`critic_network`), says which
+    losses it takes ([`refusal`][torchrl_delay.objectives.seed_stack.ParameterStack.refusal]), what
+    a batch must hold ([`in_keys`][torchrl_delay.objectives.seed_stack.ParameterStack.in_keys]), how
+    a seed draws its noise
+    ([`draw_noise`][torchrl_delay.objectives.seed_stack.ParameterStack.draw_noise]) and the update
+    itself ([`update`][torchrl_delay.objectives.seed_stack.ParameterStack.update]).
 
     Args:
         losses: K losses of one configuration (same class, keys, sizes and choices).
@@ -116,7 +123,8 @@ class ParameterStack:
     #: the loss attribute of the critics (its ``_params`` and ``target_..._params`` hold
     #: their parameters and their targets')
     critic_network: str = "qvalue_network"
-    #: the per-seed metrics :meth:`update` returns, each of shape (K,)
+    #: the per-seed metrics [`update`][torchrl_delay.objectives.seed_stack.ParameterStack.update]
+    #: returns, each of shape (K,)
     metrics: tuple[str, ...] = ()
     #: whether a single-seed run takes its updates from the stack (K = 1) rather than from
     #: its loss: where the stack at one seed is at least as fast as the loss
@@ -169,7 +177,8 @@ class ParameterStack:
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        """The batch entries :meth:`update` reads, each stacked to (K, *batch, ...)."""
+        """The batch entries [`update`][torchrl_delay.objectives.seed_stack.ParameterStack.update]
+        reads, each stacked to (K, *batch, ...)."""
         raise NotImplementedError
 
     def draw_noise(self, batch_size: int, action_size: int,
@@ -180,9 +189,10 @@ class ParameterStack:
 
     def update(self, batch: Mapping[NestedKey, torch.Tensor],
                noise: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One update of every seed: ``batch`` holds (K, ...) tensors by key (:attr:`in_keys`),
-        ``noise`` the seeds' :meth:`draw_noise` stacked on dimension 1. Returns the per-seed
-        :attr:`metrics`, each (K,)."""
+        """One update of every seed: ``batch`` holds (K, ...) tensors by key
+        ([`in_keys`][torchrl_delay.objectives.seed_stack.ParameterStack.in_keys]), ``noise`` the
+        seeds' [`draw_noise`][torchrl_delay.objectives.seed_stack.ParameterStack.draw_noise] stacked
+        on dimension 1. Returns the per-seed `metrics`, each (K,)."""
         raise NotImplementedError
 
     # --- parameters ------------------------------------------------------------------
@@ -227,7 +237,8 @@ class ParameterStack:
     def store(self, losses: Sequence[LossModule],
               optimizers: Sequence[torch.optim.Optimizer]) -> None:
         """Copies the stack back into the K losses and their Adams (the reverse of
-        :meth:`load`), e.g. before each seed writes its checkpoint."""
+        [`load`][torchrl_delay.objectives.seed_stack.ParameterStack.load]), e.g. before each seed
+        writes its checkpoint."""
         self._check(losses, optimizers)
         self.sync_actors(losses)
         for k, loss in enumerate(losses):
@@ -267,8 +278,10 @@ class ParameterStack:
 
 
 class SeedStack(ParameterStack):
-    """The SAC family's losses of K seeds (:class:`BPQLLoss` or :class:`SACFamilyLoss`),
-    trained as one (see the module docstring); the arguments are :class:`ParameterStack`'s.
+    """The SAC family's losses of K seeds ([`BPQLLoss`][torchrl_delay.objectives.bpql.BPQLLoss] or
+    [`SACFamilyLoss`][torchrl_delay.objectives.sac_family.SACFamilyLoss]), trained as one (see the
+    module docstring); the arguments are
+    [`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack]'s.
     """
 
     metrics = METRICS

@@ -1,10 +1,10 @@
 """VDPO's delayed-policy terms (Wu et al., NeurIPS 2024), as a TorchRL loss.
 
 VDPO learns two policies. The *reference* policy is SAC on the true state s_t, learned from
-learner-side data (our causal replay; :class:`~torchrl_delay.objectives.SACFamilyLoss` on
-``true_observation``). The *delayed* policy (:class:`~torchrl_delay.belief.BeliefTransformer`)
-reads x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) and is trained, in VDPO's variational view, by
-behaviour cloning of the reference:
+learner-side data (our causal replay; [`SACFamilyLoss`][torchrl_delay.objectives.SACFamilyLoss] on
+``true_observation``). The *delayed* policy
+([`BeliefTransformer`][torchrl_delay.belief.BeliefTransformer]) reads x_t = (s_{t-Δ}, a_{t-Δ}, ...,
+a_{t-1}) and is trained, in VDPO's variational view, by behaviour cloning of the reference:
 
     L_rec = mean_i ‖ŝ_i − s_{t-Δ+i+1}‖² / S                   (the belief: reconstruct the states)
     L_KL  = mean_i mean_dims KL(π_δ(· | x_t)_i ‖ π_ref(· | s_{t-Δ+i+1}))
@@ -42,12 +42,13 @@ class VDPOBeliefLoss(LossModule):
         reference_actor: the reference SAC actor on the true state (read, never trained here).
         kl_weight: the KL term's weight (1 in VDPO).
         kl_every: 1 puts the KL term in every update; k > 1 leaves it out of them and the
-            train loop runs k KL-only steps after every k-th update (:meth:`kl_terms`,
-            VDPO's schedule: 1000 KL steps every 1000 steps), the same count in bursts.
+            train loop runs k KL-only steps after every k-th update
+            ([`kl_terms`][torchrl_delay.objectives.vdpo.VDPOBeliefLoss.kl_terms], VDPO's schedule:
+            1000 KL steps every 1000 steps), the same count in bursts.
 
-    Keys (:meth:`set_keys`): ``state`` (s_{t-Δ}, ``"observation"``), ``history``
-    (``"action_history"``), ``true_states`` (s_{t-Δ+1..t} concatenated,
-    ``"true_state_window"``).
+    Keys ([`set_keys`][torchrl_delay.objectives.bpql.BPQLLoss.set_keys]): ``state`` (s_{t-Δ},
+    ``"observation"``), ``history`` (``"action_history"``), ``true_states`` (s_{t-Δ+1..t}
+    concatenated, ``"true_state_window"``).
     """
 
     @dataclass
@@ -82,8 +83,9 @@ class VDPOBeliefLoss(LossModule):
 
     @property
     def periodic_every(self) -> int:
-        """Every how many updates the train loop runs a burst of :meth:`kl_terms` (0: never,
-        the KL term is in every update)."""
+        """Every how many updates the train loop runs a burst of
+        [`kl_terms`][torchrl_delay.objectives.vdpo.VDPOBeliefLoss.kl_terms] (0: never, the KL term
+        is in every update)."""
         return self.kl_every if self.kl_every > 1 else 0
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

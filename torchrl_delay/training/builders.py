@@ -1,8 +1,8 @@
 """Builds what a train config names: the delayed env, the replay buffer, the learner.
 
-Each takes the validated :class:`~torchrl_delay.training.config.TrainConfig`; what is the
+Each takes the validated [`TrainConfig`][torchrl_delay.training.config.TrainConfig]; what is the
 agent's own (extra transforms, its buffer, its networks and losses) its config class
-builds (:mod:`torchrl_delay.learners`).
+builds (`torchrl_delay.learners`).
 """
 
 from __future__ import annotations
@@ -82,8 +82,9 @@ def delay_transform(train: TrainConfig) -> DelayedObservation | None:
     """The agent's view of the delays: the transform its ``algo.view`` names.
 
     ``train.check_arrivals``: the conservative view simulates every arrival and checks each
-    due state's (:class:`DelayedObservation`'s ``check_arrivals=True``; it does anyway where
-    a state can be late)."""
+    due state's
+    ([`DelayedObservation`][torchrl_delay.transforms.observation_delay.DelayedObservation]'s
+    ``check_arrivals=True``; it does anyway where a state can be late)."""
     algo = train.algo
     if algo.view == "none":
         return None
@@ -104,7 +105,7 @@ def delay_transform(train: TrainConfig) -> DelayedObservation | None:
 
 def make_replay_buffer(train: TrainConfig, device: torch.device) -> TensorDictReplayBuffer:
     """The buffer the agent's updates sample from (its config's
-    :meth:`~torchrl_delay.learners.AlgoConfig.replay_buffer`)."""
+    [`replay_buffer`][torchrl_delay.learners.base.AlgoConfig.replay_buffer])."""
     return train.algo.replay_buffer(train, device)
 
 

@@ -3,7 +3,7 @@
 A run killed at any moment leaves either the previous checkpoint or the new one, never a
 half-written file, because ``os.replace`` is atomic on POSIX file systems. A write that
 fails (a full disk, a folder made read-only) removes its temporary file and raises a
-:class:`~torchrl_delay.checks.WriteError` naming the file; the previous file is untouched,
+`WriteError` naming the file; the previous file is untouched,
 so the run resumes from it once the disk has room.
 """
 
@@ -70,18 +70,18 @@ def _free_space(folder: Path) -> str:
 
 
 def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to ``path`` atomically (:func:`_atomic_write`)."""
+    """``torch.save`` to ``path`` atomically (`_atomic_write`)."""
     _atomic_write(path, lambda handle: torch.save(obj, handle))
 
 
 def atomic_write_json(obj: Any, path: Path) -> None:
-    """``obj`` as indented JSON to ``path`` atomically (:func:`_atomic_write`)."""
+    """``obj`` as indented JSON to ``path`` atomically (`_atomic_write`)."""
     text = json.dumps(obj, indent=2, default=str) + "\n"
     _atomic_write(path, lambda handle: handle.write(text.encode()))
 
 
 def atomic_write_text(text: str, path: Path) -> None:
-    """``text`` to ``path`` atomically (:func:`_atomic_write`)."""
+    """``text`` to ``path`` atomically (`_atomic_write`)."""
     _atomic_write(path, lambda handle: handle.write(text.encode()))
 
 
@@ -101,7 +101,7 @@ def buffer_state(buffer: ReplayBuffer) -> dict[str, Any]:
 
 
 def restore_buffer(buffer: ReplayBuffer, state: dict[str, Any]) -> None:
-    """Puts back what :func:`buffer_state` saved, at the same storage indices."""
+    """Puts back what `buffer_state` saved, at the same storage indices."""
     if state["size"]:
         buffer.extend(TensorDict(state["data"], batch_size=[state["size"]]))
         if "writer" in state:

@@ -1,16 +1,17 @@
 """The train recipe's configuration schema: one dataclass per config group, checked where
 it is defined.
 
-:class:`TrainConfig` holds the recipe's keys with their defaults; one
-:class:`~torchrl_delay.learners.AlgoConfig` per agent (:data:`LEARNERS`),
-:class:`EnvConfig` and one :class:`DelayConfig` per delay kind are the schemas of the files
-in ``configs/algo``, ``configs/env`` and ``configs/delay``, which are thin instances of them
-(each names its schema in its defaults list). Importing this module registers the schemas in
-Hydra's ``ConfigStore``, so that composing ``configs/train.yaml`` types every value (Hydra
-refuses ``lr=abc`` or an unknown key naming it); ``__post_init__`` makes the checks that
-types cannot (ranges, choices, keys that must agree), and :func:`validate` runs all of it
-on a plain dict, such as a config saved with a run. Every refusal is a :class:`ConfigError`
-whose message names the key and what is allowed.
+[`TrainConfig`][torchrl_delay.training.config.TrainConfig] holds the recipe's keys with their
+defaults; one [`AlgoConfig`][torchrl_delay.learners.AlgoConfig] per agent (`LEARNERS`),
+[`EnvConfig`][torchrl_delay.training.config.EnvConfig] and one
+[`DelayConfig`][torchrl_delay.training.config.DelayConfig] per delay kind are the schemas of the
+files in ``configs/algo``, ``configs/env`` and ``configs/delay``, which are thin instances of them
+(each names its schema in its defaults list). Importing this module registers the schemas in Hydra's
+``ConfigStore``, so that composing ``configs/train.yaml`` types every value (Hydra refuses
+``lr=abc`` or an unknown key naming it); ``__post_init__`` makes the checks that types cannot
+(ranges, choices, keys that must agree), and [`validate`][torchrl_delay.training.config.validate]
+runs all of it on a plain dict, such as a config saved with a run. Every refusal is a
+[`ConfigError`][torchrl_delay.checks.ConfigError] whose message names the key and what is allowed.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ class EnvConfig:
 class DelayConfig:
     """A delay process (the schema of ``configs/delay/*.yaml``, one subclass per kind).
 
-    A subclass sets ``kind`` and builds its process in :meth:`process`; Δmax, the
+    A subclass sets ``kind`` and builds its process in `process`; Δmax, the
     conservative agent's Δ and the causal replay delay, is that process's ``max_delay``.
 
     Attributes:
@@ -387,7 +388,7 @@ ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order"
 
 
 def complete(cfg: Mapping) -> dict:
-    """``cfg`` with :data:`ADDED_KEYS` filled in where a saved config lacks them."""
+    """``cfg`` with `ADDED_KEYS` filled in where a saved config lacks them."""
     return {**ADDED_KEYS, **cfg}
 
 
@@ -401,7 +402,8 @@ def _typed(schema: type, values: Mapping, where: str) -> Any:
 
 
 def delay_config(delay: Mapping) -> DelayConfig:
-    """The :class:`DelayConfig` of a delay config's values (its ``kind`` picks the schema)."""
+    """The [`DelayConfig`][torchrl_delay.training.config.DelayConfig] of a delay config's values
+    (its ``kind`` picks the schema)."""
     kind = delay.get("kind")
     if kind not in DELAY_CONFIGS:
         fail("delay.kind", kind, ", ".join(DELAY_CONFIGS))
@@ -409,7 +411,8 @@ def delay_config(delay: Mapping) -> DelayConfig:
 
 
 def delay_process(delay: Mapping) -> DelayProcess | None:
-    """The :class:`~torchrl_delay.delays.DelayProcess` of a delay config (None: no delay)."""
+    """The [`DelayProcess`][torchrl_delay.delays.DelayProcess] of a delay config (None: no
+    delay)."""
     return delay_config(delay).process()
 
 
@@ -430,7 +433,7 @@ _ABSENT = object()
 
 
 def algo_values(algo: Mapping, schema: type[AlgoConfig]) -> dict:
-    """``algo`` without the fields of :data:`SHARED_ALGO_DEFAULTS` that ``schema`` lacks and
+    """``algo`` without the fields of `SHARED_ALGO_DEFAULTS` that ``schema`` lacks and
     that hold their old default (a config saved before each agent had its own schema)."""
     own = {f.name for f in dataclasses.fields(schema)}
     return {key: value for key, value in algo.items()
@@ -438,8 +441,9 @@ def algo_values(algo: Mapping, schema: type[AlgoConfig]) -> dict:
 
 
 def train_config(cfg: Mapping) -> TrainConfig:
-    """A train config's values as a checked :class:`TrainConfig`: its algo's ``loss`` picks
-    the agent's schema (:data:`LEARNERS`), its delay's ``kind`` the delay's."""
+    """A train config's values as a checked
+    [`TrainConfig`][torchrl_delay.training.config.TrainConfig]: its algo's ``loss`` picks the
+    agent's schema (`LEARNERS`), its delay's ``kind`` the delay's."""
     delay, algo = cfg.get("delay"), cfg.get("algo")
     kind = delay.get("kind") if isinstance(delay, Mapping) else None
     if kind not in DELAY_CONFIGS:
@@ -459,7 +463,8 @@ def train_config(cfg: Mapping) -> TrainConfig:
 
 def validate(cfg: Mapping) -> TrainConfig:
     """Checks a composed (or saved) train config; returns it typed, as a
-    :class:`TrainConfig` (the one object the loop and the builders read)."""
+    [`TrainConfig`][torchrl_delay.training.config.TrainConfig] (the one object the loop and the
+    builders read)."""
     return train_config(cfg)
 
 

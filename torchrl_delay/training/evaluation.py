@@ -1,6 +1,6 @@
 """Evaluating a saved policy, with an optional MP4, and reading run folders for plots.
 
-A run folder written by :func:`~torchrl_delay.training.train` holds ``config.json`` (the
+A run folder written by [`train`][torchrl_delay.training.train] holds ``config.json`` (the
 resolved config), ``policy.pt`` (the acting policy's weights), ``evaluations.json`` (the
 evaluation curve) and ``summary.json`` (written last, when the run finished).
 """

@@ -2,11 +2,11 @@
 finish it.
 
 The runs of an agent with a seed stack (whose config names one and whose loss it can
-batch, :func:`~torchrl_delay.training.segments.stack_refusal`) take the stack's update with
-``seeds=[...]``, and with one seed where the stack is as fast there
+batch, [`stack_refusal`][torchrl_delay.training.segments.stack_refusal]) take the stack's update
+with ``seeds=[...]``, and with one seed where the stack is as fast there
 (``ParameterStack.single_seed``: the SAC family's, not DC/AC's); every other run updates
-through its own losses. The segments are :mod:`~torchrl_delay.training.segments`'s, the run's
-objects :mod:`~torchrl_delay.training.run`'s.
+through its own losses. The segments are [`segments`][torchrl_delay.training.segments]'s, the run's
+objects [`run`][torchrl_delay.training.run]'s.
 
 Training runs in *segments* of ``checkpoint_every`` frames. Each segment starts from
 seeds derived from (seed, segment index), with fresh episodes; it ends by releasing the
@@ -92,13 +92,12 @@ def close_logger(logger) -> None:
 def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Trains (or resumes, or skips a finished run); returns the run's summary.
 
-    Holds the run folder's lock throughout (:mod:`torchrl_delay.training.run_lock`): a
+    Holds the run folder's lock throughout (`torchrl_delay.training.run_lock`): a
     second process given the same ``run_dir`` is refused instead of interleaving with it.
-    A folder that is not the run's (:func:`~torchrl_delay.training.run_folder.
-    check_run_folder`) is refused before the lock is taken. After each checkpoint,
-    ``progress.json`` says how many frames the run has, so a queue can tell how much of a
-    resumable run is left without loading its checkpoint. Ctrl-C ends it with
-    :class:`~torchrl_delay.checks.Interrupted`, naming the frames the checkpoint holds.
+    A folder that is not the run's (`check_run_folder`) is refused before the lock is taken. After
+    each checkpoint, ``progress.json`` says how many frames the run has, so a queue can tell how
+    much of a resumable run is left without loading its checkpoint. Ctrl-C ends it with
+    `Interrupted`, naming the frames the checkpoint holds.
     """
     run_dir = Path(validate(cfg).run_dir)  # a rejected config writes nothing, not even the lock
     check_run_folder(run_dir)
@@ -137,7 +136,7 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
 
 @contextmanager
 def interruptible(runs: Sequence[Run]) -> Iterator[None]:
-    """Ctrl-C in the block becomes :class:`~torchrl_delay.checks.Interrupted`, which says
+    """Ctrl-C in the block becomes `Interrupted`, which says
     where each run's checkpoint stands and how to go on."""
     try:
         yield
@@ -164,10 +163,11 @@ class Opening:
 
 
 def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
-    """The :class:`Opening` of ``cfg``'s run folder, or the summary of a finished run (there
-    is nothing to do). Reads only: a request that would train something else than the run
-    the folder holds is refused here (:func:`~torchrl_delay.training.records.check_same_run`,
-    naming each differing key), so that a caller can check every run before writing any."""
+    """The [`Opening`][torchrl_delay.training.loop.Opening] of ``cfg``'s run folder, or the summary
+    of a finished run (there is nothing to do). Reads only: a request that would train something
+    else than the run the folder holds is refused here
+    ([`check_same_run`][torchrl_delay.training.records.check_same_run], naming each differing key),
+    so that a caller can check every run before writing any."""
     train = validate(cfg)
     run_dir = Path(train.run_dir)
     check_run_folder(run_dir)
@@ -196,9 +196,10 @@ def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
 
 
 def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) -> Run:
-    """Builds the run of an :class:`Opening` (resumed from its checkpoint if it has one) and
-    writes its record: ``config.json``, ``run_files.json`` and ``extra_files`` (name -> text,
-    e.g. the recipe's Hydra config). The caller holds the run folder's lock."""
+    """Builds the run of an [`Opening`][torchrl_delay.training.loop.Opening] (resumed from its
+    checkpoint if it has one) and writes its record: ``config.json``, ``run_files.json`` and
+    ``extra_files`` (name -> text, e.g. the recipe's Hydra config). The caller holds the run
+    folder's lock."""
     cfg, run_dir, state = opening.cfg, opening.run_dir, opening.state
     if opening.note:
         print(opening.note)
@@ -231,8 +232,9 @@ def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) ->
 def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
              ) -> Run | dict[str, Any]:
     """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
-    finished run (there is nothing to do): :func:`inspect_run`, then :func:`start_run`. The
-    caller holds the run folder's lock."""
+    finished run (there is nothing to do): [`inspect_run`][torchrl_delay.training.loop.inspect_run],
+    then [`start_run`][torchrl_delay.training.loop.start_run]. The caller holds the run folder's
+    lock."""
     opened = inspect_run(cfg)
     return start_run(opened, extra_files) if isinstance(opened, Opening) else opened
 

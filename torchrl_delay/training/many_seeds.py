@@ -4,17 +4,17 @@ Each seed is the run its single-seed command makes (``seed=k``): its own envs, d
 streams, network initialisation, replay buffer, causal writer, torch RNG stream, run
 folder (the same files, lock and resume) and logger. What the seeds share is the update:
 their losses' parameters are stacked on a leading seed dimension (the agent's
-``AlgoConfig.seed_stack``: :class:`~torchrl_delay.objectives.seed_stack.SeedStack` for the
-SAC family, :class:`~torchrl_delay.objectives.dcac_stack.DCACSeedStack` for DC/AC), so every
-layer of every seed and twin is one batched matrix product and the per-op overhead is paid
+``AlgoConfig.seed_stack``: [`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack] for the
+SAC family, [`DCACSeedStack`][torchrl_delay.objectives.dcac_stack.DCACSeedStack] for DC/AC), so
+every layer of every seed and twin is one batched matrix product and the per-op overhead is paid
 once.
 
 Lockstep: the seeds collect a batch each, in turn, then take one stacked update per
 collected frame. Each seed's draws (the collector's actions, its replay indices, the
 loss's noise) come from its own RNG stream, swapped in around each of its steps
-(:meth:`Run.own_rng`), in the order its single-seed run draws them; so seed k of a
-K-seed run collects the same transitions, samples the same indices and draws the same
-noise as the single-seed run, and only the summation order inside the batched matrix
+([`Run.own_rng`][torchrl_delay.training.run.Run.own_rng]), in the order its single-seed run draws
+them; so seed k of a K-seed run collects the same transitions, samples the same indices and draws
+the same noise as the single-seed run, and only the summation order inside the batched matrix
 products differs (``tests/test_many_seeds.py``).
 
 Resume: each seed checkpoints into its own folder, in the single-seed format (a seed can
@@ -67,7 +67,7 @@ def train_seeds(cfgs: Sequence[Mapping],
     """Trains the runs of ``cfgs`` (one experiment, one config per seed) in one process;
     returns their summaries, in order. Refuses configs that differ beyond the seed, and
     agents whose losses cannot be stacked, before anything is built. ``extra_files``: per
-    config, the files :func:`~torchrl_delay.training.loop.open_run` adds to its folder."""
+    config, the files [`open_run`][torchrl_delay.training.loop.open_run] adds to its folder."""
     trains = _check(cfgs)
     for train in trains:
         check_run_folder(Path(train.run_dir))

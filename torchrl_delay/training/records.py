@@ -2,20 +2,22 @@
 
 A run folder says what was trained: ``config.json`` (and the copy inside ``checkpoint.pt``)
 holds the config the run trains with. A resume or a re-run asks for a config of its own;
-:func:`config_differences` compares the two, key by key (nested keys dotted), and
-:func:`check_same_run` refuses a difference in anything that changes training, naming each
-key with both values. Changing ``total_frames`` of an unfinished run is the one change
-allowed, down to the frames it has trained (and said: extended, or shortened);
-the keys of :data:`NEUTRAL_KEYS` (where the logs go, progress bars, thread counts) may
-change freely.
+[`config_differences`][torchrl_delay.training.records.config_differences] compares the two, key by
+key (nested keys dotted), and [`check_same_run`][torchrl_delay.training.records.check_same_run]
+refuses a difference in anything that changes training, naming each key with both values. Changing
+``total_frames`` of an unfinished run is the one change allowed, down to the frames it has trained
+(and said: extended, or shortened); the keys of `NEUTRAL_KEYS` (where the logs go, progress bars,
+thread counts) may change freely.
 
-:func:`environment` is what a record says it ran on: the versions of the libraries that
-decide the numbers, and the CPU. :func:`code_record` adds the code: the library's git commit
-and, for an agent defined outside the library, its file's SHA-256. A run keeps one such
-record per stretch of training (``code_history``: a resume on other code, versions or CPU
-starts a new entry, and says so), so a run trained on two code versions says which frames
-each trained. :func:`read_json` and :func:`read_torch` read a record's
-files and turn a truncated or foreign file into one line naming it and what to do.
+[`environment`][torchrl_delay.training.records.environment] is what a record says it ran on: the
+versions of the libraries that decide the numbers, and the CPU.
+[`code_record`][torchrl_delay.training.records.code_record] adds the code: the library's git commit
+and, for an agent defined outside the library, its file's SHA-256. A run keeps one such record per
+stretch of training (``code_history``: a resume on other code, versions or CPU starts a new entry,
+and says so), so a run trained on two code versions says which frames each trained.
+[`read_json`][torchrl_delay.training.records.read_json] and
+[`read_torch`][torchrl_delay.training.records.read_torch] read a record's files and turn a truncated
+or foreign file into one line naming it and what to do.
 """
 
 from __future__ import annotations
@@ -77,7 +79,8 @@ def check_same_run(recorded: Mapping[str, Any], requested: Mapping[str, Any], *,
 
     ``frames``: what the run has trained. A larger ``total_frames`` extends an unfinished
     run (the returned note says so); a finished run is never extended. Raises
-    :class:`ConfigError` naming every differing key with both values."""
+    [`ConfigError`][torchrl_delay.checks.ConfigError] naming every differing key with both
+    values."""
     differences = config_differences(recorded, requested)
     extension = [d for d in differences if d[0] == "total_frames"]
     others = [d for d in differences if d[0] != "total_frames"]
@@ -101,7 +104,8 @@ def check_same_run(recorded: Mapping[str, Any], requested: Mapping[str, Any], *,
 
 
 def read_json(path: Path) -> Any:
-    """``path``'s JSON, or a :class:`RecordError` naming it (missing or unreadable)."""
+    """``path``'s JSON, or a [`RecordError`][torchrl_delay.training.records.RecordError] naming it
+    (missing or unreadable)."""
     try:
         return json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -113,8 +117,8 @@ def read_json(path: Path) -> Any:
 
 
 def read_torch(path: Path, what: str, remedy: str) -> Any:
-    """``torch.load`` of ``path``, or a :class:`RecordError` naming it, ``what`` it should
-    be and the ``remedy``."""
+    """``torch.load`` of ``path``, or a [`RecordError`][torchrl_delay.training.records.RecordError]
+    naming it, ``what`` it should be and the ``remedy``."""
     try:
         return torch.load(path, map_location="cpu", weights_only=False)
     except FileNotFoundError:
@@ -137,7 +141,7 @@ def cpu_model() -> str:
 
 
 def environment() -> dict[str, Any]:
-    """The versions of :data:`VERSIONED`, Python's, the CPU model and its core count."""
+    """The versions of `VERSIONED`, Python's, the CPU model and its core count."""
     versions = {}
     for name in VERSIONED:
         try:
@@ -184,9 +188,9 @@ def code_record(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 def code_changes(before: Mapping[str, Any], now: Mapping[str, Any],
                  ignore: Collection[str] = ()) -> list[str]:
-    """What differs between two :func:`code_record` entries, each as ``what: old -> new``,
-    but for the keys in ``ignore`` (``git_commit``, a package of :data:`VERSIONED`,
-    ``python``, ``cpu``, ``plugin``)."""
+    """What differs between two [`code_record`][torchrl_delay.training.records.code_record] entries,
+    each as ``what: old -> new``, but for the keys in ``ignore`` (``git_commit``, a package of
+    `VERSIONED`, ``python``, ``cpu``, ``plugin``)."""
     changes = []
     if "git_commit" not in ignore and before.get("git_commit") != now.get("git_commit"):
         changes.append(f"git_commit: {before.get('git_commit')} -> {now.get('git_commit')}")

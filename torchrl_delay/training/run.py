@@ -1,9 +1,10 @@
-"""One training run's objects and counters (:class:`Run`), and what derives its seeds.
+"""One training run's objects and counters ([`Run`][torchrl_delay.training.run.Run]), and what
+derives its seeds.
 
-A :class:`Run` holds the envs, the learner, its optimiser, the causal replay and the
-counters of one seed of one experiment; :meth:`Run.state_dict` is its checkpoint. The
-segments that advance it are :mod:`~torchrl_delay.training.segments`'s; the loop that
-opens, checkpoints and finishes it is :mod:`~torchrl_delay.training.loop`'s.
+A [`Run`][torchrl_delay.training.run.Run] holds the envs, the learner, its optimiser, the causal
+replay and the counters of one seed of one experiment; `Run.state_dict` is its checkpoint. The
+segments that advance it are [`segments`][torchrl_delay.training.segments]'s; the loop that
+opens, checkpoints and finishes it is [`loop`][torchrl_delay.training.loop]'s.
 """
 
 from __future__ import annotations
@@ -78,10 +79,10 @@ LOGGED_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
 
 
 class Run:
-    """One training run's objects and counters; :meth:`state_dict` is its checkpoint.
+    """One training run's objects and counters; `state_dict` is its checkpoint.
 
     ``cfg`` is the run's record (the plain config it saves); ``train``, its validated
-    :class:`~torchrl_delay.training.config.TrainConfig`, is what everything reads.
+    [`TrainConfig`][torchrl_delay.training.config.TrainConfig], is what everything reads.
     """
 
     def __init__(self, cfg: Mapping) -> None:
@@ -117,9 +118,10 @@ class Run:
         self.segment_start = time.perf_counter()
         self.segment_end = 0  # the frame count at which the running segment cuts its episodes
         #: this run's torch RNG state while other runs of the process use the global one
-        #: (several seeds in one process, :mod:`torchrl_delay.training.many_seeds`)
+        #: (several seeds in one process,
+        #: [`torchrl_delay.training.many_seeds`][torchrl_delay.training.many_seeds])
         self.rng_state: tuple[torch.Tensor, torch.Tensor | None] | None = None
-        #: one :func:`~torchrl_delay.training.records.code_record` per stretch of training,
+        #: one [`code_record`][torchrl_delay.training.records.code_record] per stretch of training,
         #: each with the frame count it began at (``from_frames``)
         self.code_history: list[dict[str, Any]] = []
 
@@ -130,7 +132,7 @@ class Run:
                 env.close()
 
     def record_code(self, code: Mapping[str, Any]) -> list[str]:
-        """Starts a stretch of :attr:`code_history` at the current frames where ``code``
+        """Starts a stretch of `code_history` at the current frames where ``code``
         differs from the last stretch's (or there is none yet: a new run, or a checkpoint
         from before the history was kept); returns what differs from the last stretch."""
         changes = code_changes(self.code_history[-1], code) if self.code_history else []
@@ -139,7 +141,8 @@ class Run:
         return changes
 
     def take_own_rng(self) -> None:
-        """From now on the run keeps its own RNG stream (see :meth:`own_rng`)."""
+        """From now on the run keeps its own RNG stream (see
+        [`own_rng`][torchrl_delay.training.run.Run.own_rng])."""
         self.rng_state = (torch.get_rng_state(), torch.cuda.get_rng_state(self.device)
                           if self.device.type == "cuda" else None)
 

@@ -6,12 +6,12 @@ another program's ``config.json``) is refused, naming the folder and what it hol
 anything is written into it: a run never overwrites a file it did not write.
 
 Inside its folder a run writes files by name and records each name in ``run_files.json``
-before the file is first written (:class:`RunFiles`). A resume then touches only those:
+before the file is first written (`RunFiles`). A resume then touches only those:
 the CSV rows a logger wrote after the last checkpoint are dropped from the recorded CSV
-files alone (:func:`drop_csv_rows_after`), and a CSV of the user's own beside them is left
+files alone (`drop_csv_rows_after`), and a CSV of the user's own beside them is left
 as it is. In a run folder saved without a ``run_files.json``, the CSV files are those the
 train loop's CSV logger writes, ``logs/scalars/<metric>.csv``, for the metrics the loop
-logs (:data:`OLD_RECORD_METRICS`).
+logs (`OLD_RECORD_METRICS`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ RECORD_NAME = "config.json"
 #: the names of the files the run wrote into its folder, relative to it
 FILES_NAME = "run_files.json"
 #: what the library may leave in a folder before its record is written: the lock a
-#: process takes before it opens the run (:mod:`~torchrl_delay.training.run_lock`)
+#: process takes before it opens the run (`run_lock`)
 LIBRARY_NAMES = frozenset({"run.lock"})
 #: the train loop's logged metrics: the CSV files of a run folder with no ``run_files.json``
 OLD_RECORD_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy",
@@ -53,7 +53,7 @@ def is_run_record(path: Path) -> bool:
 
 def check_run_folder(run_dir: Path) -> None:
     """Refuses a ``run_dir`` that holds files this library did not write and no run record
-    (:class:`~torchrl_delay.checks.ConfigError`, naming the folder and some of its files).
+    ([`ConfigError`][torchrl_delay.checks.ConfigError], naming the folder and some of its files).
 
     Reads only: a new folder, an empty one, one holding only the lock of a run that never
     wrote its record, and a run folder pass."""
@@ -80,7 +80,7 @@ def check_run_folder(run_dir: Path) -> None:
 class RunFiles:
     """The names of the files a run wrote into ``run_dir``, kept in ``run_files.json``.
 
-    :meth:`claim` records names before their files are first written, so that a run killed
+    `claim` records names before their files are first written, so that a run killed
     at any moment has recorded every file it left."""
 
     def __init__(self, run_dir: Path) -> None:

@@ -2,7 +2,7 @@
 
 Two processes training the same ``run_dir`` (a sweep and a hand-started multirun, or two
 sweeps) would interleave their checkpoints and logs into a run that neither of them took.
-:func:`hold_run_lock` takes an exclusive ``flock`` on ``run_dir/run.lock`` and refuses,
+`hold_run_lock` takes an exclusive ``flock`` on ``run_dir/run.lock`` and refuses,
 naming the holder's pid, when another process has it. The kernel releases a ``flock`` when
 its holder dies, even by SIGKILL, so a crashed run never leaves a stale lock behind (a pid
 file would). A folder the lock created, left holding nothing but the lock (the run was
@@ -51,7 +51,7 @@ def _holder_pid(path: Path) -> str:
 
 @contextmanager
 def hold_run_lock(run_dir: Path) -> Iterator[None]:
-    """Holds ``run_dir``'s lock for the ``with`` block; raises :class:`RunInUseError`."""
+    """Holds ``run_dir``'s lock for the ``with`` block; raises `RunInUseError`."""
     run_dir = Path(run_dir)
     created = not run_dir.exists()
     try:
@@ -61,7 +61,7 @@ def hold_run_lock(run_dir: Path) -> Iterator[None]:
                           f"{error.filename}); choose a writable runs_root or run_dir") from None
     path = run_dir / LOCK_NAME
     with open(path, "a+") as handle:
-        # a few tries: :func:`run_lock_holder`'s probe holds the lock for an instant
+        # a few tries: `run_lock_holder`'s probe holds the lock for an instant
         if not _try_lock(handle, attempts=5):
             raise RunInUseError(
                 f"{run_dir} is being trained by another process (pid {_holder_pid(path)}); "

@@ -2,12 +2,13 @@
 
 Each segment starts its collector from seeds derived from (seed, segment index), stores
 every collected batch causally, updates, evaluates when due and logs. The runs of an agent
-with a seed stack (``AlgoConfig.seed_stack``: the SAC family's :class:`~torchrl_delay.
-objectives.seed_stack.SeedStack`, DC/AC's :class:`~torchrl_delay.objectives.dcac_stack.
-DCACSeedStack`) take their updates from it, one run or several in lockstep
-(:func:`run_stacked_segment`): one batched forward, backward, Adam step and soft update for
-all. Every other learner updates through its own losses (:func:`run_segment`,
-:meth:`~torchrl_delay.training.run.Run.update`).
+with a seed stack (``AlgoConfig.seed_stack``: the SAC family's
+[`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack], DC/AC's
+[`DCACSeedStack`][torchrl_delay.objectives.dcac_stack.DCACSeedStack]) take their updates from it,
+one run or several in lockstep
+([`run_stacked_segment`][torchrl_delay.training.segments.run_stacked_segment]): one batched forward,
+backward, Adam step and soft update for all. Every other learner updates through its own losses
+([`run_segment`][torchrl_delay.training.segments.run_segment], `update`).
 """
 
 from __future__ import annotations
@@ -170,11 +171,11 @@ def run_stacked_segment(runs: list[Run], loggers: Mapping[int, Any], progress=No
 def stacked_updates(stack: ParameterStack, runs: list[Run], count: int
                     ) -> list[dict[str, float]]:
     """``count`` stacked updates; each seed samples its batch and draws its noise from its
-    own stream, in its single-seed order (the batch, then :meth:`~torchrl_delay.objectives.
-    seed_stack.ParameterStack.draw_noise`'s draws).
+    own stream, in its single-seed order (the batch, then
+    [`draw_noise`][torchrl_delay.objectives.seed_stack.ParameterStack.draw_noise]'s draws).
 
     From a flat uniform replay (the SAC family's) the indices are ``buffer.sample()``'s own
-    draw (:func:`~torchrl_delay._torchrl.random_indices`), and the batch is gathered from the
+    draw (`random_indices`), and the batch is gathered from the
     storage's tensors key by key: 0.08 ms a seed against 0.25 ms for ``sample()`` at 256
     transitions (measured here), the difference being TorchRL's per-call wrappers. Any other
     sampler (DC/AC's slices) is called as it is."""

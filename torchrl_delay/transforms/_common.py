@@ -52,16 +52,17 @@ def outside_env_error(transform: Transform) -> None:
 def write_executed_action(action: torch.Tensor, executed: torch.Tensor, owner: str) -> None:
     """Writes ``executed`` into the policy's ``action`` tensor in place, so that the step's
     data (the collector's root ``action``, which the inverse pass's copy shares tensors with)
-    says what the environment executed. Where the tensor cannot be written (it requires
-    grad, or is an expanded view), warns: the root then holds the policy's action."""
-    if action.requires_grad or action.stride().count(0) or not action.is_contiguous():
+    says what the environment executed. A tensor that requires grad is written outside
+    autograd (its warm-up rows have no x_t to learn from); an expanded view cannot be
+    written, and is warned about: the root then holds the policy's action."""
+    if action.stride().count(0) or not action.is_contiguous():
         warnings.warn(
-            f"{owner}: the policy's action tensor cannot be written in place (it requires "
-            "grad or is an expanded view), so the step's 'action' holds the policy's action "
-            "where the warm-up action was executed: train through CausalWriter, or drop the "
-            "transitions flagged delay_warmup", stacklevel=3)
+            f"{owner}: the policy's action tensor is an expanded view and cannot be written "
+            "in place, so the step's 'action' holds the policy's action where the warm-up "
+            "action was executed: train through CausalWriter, or drop the transitions "
+            "flagged delay_warmup", stacklevel=3)
         return
-    action.copy_(executed)
+    action.data.copy_(executed)
 
 
 #: TorchRL's transforms that fit statistics to the observations they see
@@ -120,7 +121,7 @@ def _seeded_transforms(env: TransformedEnv) -> list:
 
 def _seed_through(env: TransformedEnv) -> None:
     """Makes ``env.set_seed(seed)`` seed its delay transforms too (TorchRL's
-    ``TransformedEnv.set_seed`` seeds the base env only), each with :func:`delay_seed`."""
+    ``TransformedEnv.set_seed`` seeds the base env only), each with `delay_seed`."""
     if env.__dict__.get("_delay_seeding"):
         return
     seed_env = type(env).set_seed  # the class's method
@@ -243,7 +244,7 @@ class SeededTransform(Transform):
     Its *running state* (the arrival queue, built at the first reset; the generator; the
     usage rule's per-environment memory) travels with it:
 
-    - :meth:`clone` gives an independent copy: rolling the clone out leaves the original's
+    - `clone` gives an independent copy: rolling the clone out leaves the original's
       queue, counters and generator where they were (TorchRL's ``Transform.clone`` copies
       attributes shallowly, which would share the queue);
     - ``state_dict()`` holds it under ``_extra_state`` as plain tensors and numbers, and

@@ -191,7 +191,7 @@ class ArrivalQueue:
 
     def restart(self, tick: int, first: bool) -> None:
         """Every environment's episode begins at ``tick`` on an outside clock: the previous
-        episodes end at ``tick - 1`` (their counters as :meth:`begin_episodes` keeps them) and
+        episodes end at ``tick - 1`` (their counters as `begin_episodes` keeps them) and
         nothing of the new one is used or decided yet."""
         self.tick = tick - 1
         self.begin_episodes(torch.ones(self.n_envs, dtype=torch.bool, device=self.start.device),

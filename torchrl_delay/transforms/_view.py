@@ -1,15 +1,15 @@
 """The agent's view of one tick, written from an arrival queue and a rule's decision.
 
-Shared by :class:`~torchrl_delay.transforms.DelayedObservation` (arrivals simulated) and
-:class:`~torchrl_delay.network.LinkEnv` (arrivals from a network link), so that a policy
-trained on one runs on the other unchanged: the same keys, shapes, dtypes and values.
+Shared by [`DelayedObservation`][torchrl_delay.transforms.DelayedObservation] (arrivals simulated)
+and [`LinkEnv`][torchrl_delay.network.link_env.LinkEnv] (arrivals from a network link), so that a
+policy trained on one runs on the other unchanged: the same keys, shapes, dtypes and values.
 
-A class using :class:`AgentViewMixin` sets, before its first ``_emit``: ``_queue`` (an
-:class:`~torchrl_delay.transforms._queue.ArrivalQueue`), ``_n_envs``, ``_batch_shape``,
+A class using `AgentViewMixin` sets, before its first ``_emit``: ``_queue`` (an
+`ArrivalQueue`), ``_n_envs``, ``_batch_shape``,
 ``_flat_batch``, ``_action_shape``, ``_action_dims``, the view's key names and ``info``
-(as :class:`DelayedObservation` documents them), ``true_keys`` (``[]`` where no true state
-exists), ``history_length``, ``window``, ``max_delay``, ``variable_length``, and calls
-:meth:`_bind_view` once the queue exists.
+(as [`DelayedObservation`][torchrl_delay.transforms.observation_delay.DelayedObservation] documents
+them), ``true_keys`` (``[]`` where no true state exists), ``history_length``, ``window``,
+``max_delay``, ``variable_length``, and calls `_bind_view` once the queue exists.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ class AgentViewMixin:
     @property
     def privileged_keys(self) -> list:
         """The entries a policy must not read: the true current state (what learners'
-        critics read, :attr:`true_keys`) and the drawn delay, which the agent cannot know."""
+        critics read, `true_keys`) and the drawn delay, which the agent cannot know."""
         info_keys = getattr(self, "info_keys", {})
         return [*self.true_keys, *([info_keys["drawn"]] if "drawn" in info_keys else [])]
 

@@ -51,7 +51,8 @@ class DelayedAction(SeededTransform):
     """
 
     invertible = True
-    #: the privileged entry's name at the default key (:attr:`privileged_keys`)
+    #: the privileged entry's name at the default key
+    #: ([`privileged_keys`][torchrl_delay.transforms.action_delay.DelayedAction.privileged_keys])
     privileged_defaults: tuple[str, ...] = ("actuator_action",)
 
     @property

@@ -3,8 +3,8 @@
 Under observation delays the rewards travel with the states (the timing contract,
 ``docs/transforms.md``), so what has reached the agent by step t is
 R(u_t) = r_0 + ... + r_{u_t - 1}, the return up to its used state s_{u_t}
-(:class:`DelayedObservation`'s ``delay_return`` entry). The rewards that arrive during
-step t are the increment
+([`DelayedObservation`][torchrl_delay.transforms.observation_delay.DelayedObservation]'s
+``delay_return`` entry). The rewards that arrive during step t are the increment
 
     r̃_t = R(u_{t+1}) - R(u_t),
 
@@ -18,10 +18,10 @@ DC/AC learns from r̃ rather than from r_t = r(s_t, a_t): r̃_t depends only on 
 before s_{u_{t+1}} was generated, which is what lets it resample the later actions of a
 sub-trajectory (Bouteiller et al., 2021, Section 4). The terminal step's flush is the
 exception: it holds rewards of later actions too, and the termination itself comes on time
-(in DC/AC's environment it travels with the terminal state). :class:`~torchrl_delay.
-objectives.DCACLoss` therefore stops its resampled target before a terminal step beyond the
-sample's first, so neither the flush nor the fall enters a target the resampled actions
-could have changed.
+(in DC/AC's environment it travels with the terminal state).
+[`DCACLoss`][torchrl_delay.objectives.DCACLoss] therefore stops its resampled target before a
+terminal step beyond the sample's first, so neither the flush nor the fall enters a target the
+resampled actions could have changed.
 """
 
 from __future__ import annotations
@@ -38,13 +38,14 @@ __all__ = ["ArrivedReward"]
 class ArrivedReward(Transform):
     """Writes r̃_t, the rewards that arrived during step t, under ``out_key`` (next).
 
-    Place it after a :class:`~torchrl_delay.DelayedObservation` that emits ``return`` among
-    its ``info`` entries. It keeps the true return so far under ``true_return_key`` and a
+    Place it after a [`DelayedObservation`][torchrl_delay.DelayedObservation] that emits ``return``
+    among its ``info`` entries. It keeps the true return so far under ``true_return_key`` and a
     copy of the delivered one under ``delivered_key`` in the tensordict itself (as TorchRL's
     ``RewardSum`` keeps ``episode_reward``; the delay transform's own entries are dropped
     from the step's input), so it holds no state of its own: resets, clones and checkpoints
     need nothing from it. Policies must not read the true return: it is declared in
-    :attr:`privileged_keys`, which :func:`~torchrl_delay.check_policy_keys` refuses.
+    [`privileged_keys`][torchrl_delay.transforms.arrived_reward.ArrivedReward.privileged_keys],
+    which [`check_policy_keys`][torchrl_delay.check_policy_keys] refuses.
 
     Args:
         return_key: the delivered return R(u_t) (``DelayedObservation(info=["return"])``).
@@ -54,7 +55,8 @@ class ArrivedReward(Transform):
         terminated_key: the terminal flag (a truncation delivers nothing more).
     """
 
-    #: the privileged entry's name at the default key (:attr:`privileged_keys`)
+    #: the privileged entry's name at the default key
+    #: ([`privileged_keys`][torchrl_delay.transforms.arrived_reward.ArrivedReward.privileged_keys])
     privileged_defaults: tuple[str, ...] = ("true_return",)
 
     @property

@@ -2,9 +2,10 @@
 the state's age, one-hot.
 
 x_t = (s_u, a_{t-H}, ..., a_{t-1}, onehot(t - u)) with H = Δmax, the whole action buffer
-(unmasked, as DC/AC's model reads it) and the age in {0, ..., H}. :class:`StateLayout` says
-where each part sits, so that a loss can put resampled actions into the buffer of a stored
-x_t without rebuilding it (:meth:`StateLayout.with_last_actions`).
+(unmasked, as DC/AC's model reads it) and the age in {0, ..., H}.
+[`StateLayout`][torchrl_delay.transforms.delayed_state.StateLayout] says where each part sits, so
+that a loss can put resampled actions into the buffer of a stored x_t without rebuilding it
+(`StateLayout.with_last_actions`).
 """
 
 from __future__ import annotations
@@ -64,8 +65,8 @@ class StateLayout:
 class DelayedStateVector(Transform):
     """Writes ``out_key`` = [``state_key``, flattened ``history_key``, onehot(``age_key``)].
 
-    Place it after a :class:`~torchrl_delay.DelayedObservation` with a variable-length rule
-    (``"latest"``: the state, the last H = Δmax actions and the age t - u <= H).
+    Place it after a [`DelayedObservation`][torchrl_delay.DelayedObservation] with a variable-length
+    rule (``"latest"``: the state, the last H = Δmax actions and the age t - u <= H).
     """
 
     def __init__(self, state_key: NestedKey = "observation",

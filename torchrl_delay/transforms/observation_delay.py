@@ -15,11 +15,11 @@ policy sees
   masked entries zeroed (for the conservative rule exactly (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1})).
 
 The true current state s_t stays under ``"true_" + in_key`` for learners (BPQL's beta critic);
-policies must not read it (:func:`torchrl_delay.check_policy_keys`). Rewards and done flags stay
-on time under their usual keys: the episode ends when the environment ends, and learners keep
-causality through the replay writer. Bookkeeping entries (prefix ``"delay_"``, see
-``info``): ``warmup`` (the policy's action was replaced), ``late_count`` (this episode),
-``used_step`` (u, -1 if none), what arrived with the used state: ``used_delay`` (d_u),
+policies must not read it ([`torchrl_delay.check_policy_keys`][torchrl_delay.check_policy_keys]).
+Rewards and done flags stay on time under their usual keys: the episode ends when the environment
+ends, and learners keep causality through the replay writer. Bookkeeping entries (prefix
+``"delay_"``, see ``info``): ``warmup`` (the policy's action was replaced), ``late_count`` (this
+episode), ``used_step`` (u, -1 if none), what arrived with the used state: ``used_delay`` (d_u),
 ``reward`` (r_{u-1}), ``done`` and ``return`` (r_0 + ... + r_{u-1}, the episode's rewards up
 to s_u: what a delayed reward stream has delivered, as DC/AC's environment sends it), and
 ``drawn``: the delay d_t drawn for the state generated
@@ -87,7 +87,7 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
     Args:
         delay: the delay process (``torchrl_delay.delays``).
         rule: ``"conservative"`` (default), ``"normal"``, ``"latest"``, ``"freeze"`` or a
-            :class:`~torchrl_delay.transforms.rules.UsageRule`.
+            [`UsageRule`][torchrl_delay.transforms.rules.UsageRule].
         max_delay: the conservative agent's Δ. Defaults to ``delay.max_delay``. A smaller
             value is a pseudo-maximum (paper Appendix A.2): a state that arrives after its
             step is late, and ``late`` says what happens. For ``"freeze"``, the augmented
@@ -104,8 +104,8 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
         info_prefix: the prefix of the bookkeeping entries (``"delay_warmup"``, ...).
             Flat keys, not nested groups: each nested group costs TorchRL's step loop about
             45 us a step on a 2-core CPU, against about 10 us for a flat entry.
-        info: which bookkeeping entries to emit, among :data:`INFO_ENTRIES`, or ``"all"``.
-            Defaults to :data:`DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
+        info: which bookkeeping entries to emit, among `INFO_ENTRIES`, or ``"all"``.
+            Defaults to `DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
             be late. Each entry costs time on every step; the feedback entries (``used_delay``,
             ``reward``, ``done``, ``return``, ``drawn``) also a ring.
         check_arrivals: the conservative rule only. ``None`` (default): simulate arrivals and

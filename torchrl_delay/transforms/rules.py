@@ -6,17 +6,19 @@ state s_n was generated at tick start[i] + n and sits in slot (start[i] + n) mod
 maps (tick, per-environment starts, previously used ticks, arrival ticks) to the tick of the
 state it uses now. Vectorised over the batch: no loop over environments, none over the queue.
 
-- :class:`ConservativeRule` (paper Section 3.1): uses s_{t-Δ} for t >= Δ. Every environment
-  uses the state of tick - Δ, so the read is one slice of the ring: O(1) and no gather. A state
-  that has not arrived by then is *late*: raise, or reuse the last used state (Appendix A.2).
-- :class:`NormalRule` (paper Definition 1, eq. 8): states are used in generation order, at
-  most one new state a step: u_t = u_{t-1} + 1 if s_{u_{t-1}+1} has arrived, else u_{t-1}.
-- :class:`LatestRule` (as DC/AC's code): the most recently generated state that has arrived.
-  States it jumps over are *skipped* and counted.
-- :class:`FreezeRule` (paper Appendix A.1, after Katsikopoulos and Engelbrecht 2003): the
-  latest rule while the augmented state fits its maximum length; otherwise it *freezes*
-  (no state is usable, so the transform executes the no-op) until a timely state arrives,
-  then restarts from it. Frozen steps are counted.
+- [`ConservativeRule`][torchrl_delay.transforms.rules.ConservativeRule] (paper Section 3.1): uses
+  s_{t-Δ} for t >= Δ. Every environment uses the state of tick - Δ, so the read is one slice of the
+  ring: O(1) and no gather. A state that has not arrived by then is *late*: raise, or reuse the last
+  used state (Appendix A.2).
+- [`NormalRule`][torchrl_delay.transforms.rules.NormalRule] (paper Definition 1, eq. 8): states are
+  used in generation order, at most one new state a step: u_t = u_{t-1} + 1 if s_{u_{t-1}+1} has
+  arrived, else u_{t-1}.
+- [`LatestRule`][torchrl_delay.transforms.rules.LatestRule] (as DC/AC's code): the most recently
+  generated state that has arrived. States it jumps over are *skipped* and counted.
+- [`FreezeRule`][torchrl_delay.transforms.rules.FreezeRule] (paper Appendix A.1, after Katsikopoulos
+  and Engelbrecht 2003): the latest rule while the augmented state fits its maximum length;
+  otherwise it *freezes* (no state is usable, so the transform executes the no-op) until a timely
+  state arrives, then restarts from it. Frozen steps are counted.
 """
 
 from __future__ import annotations
@@ -105,7 +107,8 @@ class ConservativeRule(UsageRule):
     Args:
         max_delay: the agent's Δ (Δmax, or a pseudo-maximum below the process's maximum).
         late: what to do when s_{t-Δ} has not arrived at t: ``"raise"`` a
-            :class:`LateStateError`, or ``"reuse"`` the state used at t - 1.
+            [`LateStateError`][torchrl_delay.transforms.rules.LateStateError], or ``"reuse"`` the
+            state used at t - 1.
         check_arrivals: compare arrival ticks at all. The transform turns it off when the
             delay process can never exceed Δ, since then no state can be late.
     """
@@ -221,19 +224,19 @@ def _latest_arrived(tick: int, arrival: torch.Tensor) -> torch.Tensor:
 class FreezeRule(UsageRule):
     """The freeze agent (paper Appendix A.1; Katsikopoulos and Engelbrecht 2003).
 
-    It uses the most recent arrived state s_u, as :class:`LatestRule`, while its augmented
-    state (s_u, a_u, ..., a_{t-1}) holds at most ``max_length`` actions (age t - u <=
-    ``max_length``). When the age would exceed that, it *freezes*: no state is usable, so
-    the transform executes the no-op (``warmup_action``), and the step is counted as
-    frozen. It stays frozen until a *timely* state arrives, one at most ``timely`` steps
-    old, and restarts from it: x = (s) when ``timely`` is 0.
+    It uses the most recent arrived state s_u, as
+    [`LatestRule`][torchrl_delay.transforms.rules.LatestRule], while its augmented state (s_u, a_u,
+    ..., a_{t-1}) holds at most ``max_length`` actions (age t - u <= ``max_length``). When the age
+    would exceed that, it *freezes*: no state is usable, so the transform executes the no-op
+    (``warmup_action``), and the step is counted as frozen. It stays frozen until a *timely* state
+    arrives, one at most ``timely`` steps old, and restarts from it: x = (s) when ``timely`` is 0.
 
     Departure from the source, and why: read strictly, a timely state is the current one
     (age 0). Under a delay process that never delivers a state at once (the paper's
     support Λ = {1, ..., Δmax}) the agent would then never restart; ``timely`` defaults to
     the process's minimum delay, the freshest state the channel can deliver. Pass
     ``timely=0`` for the strict reading. With ``max_length`` >= the process's maximum delay
-    it never freezes and equals :class:`LatestRule`.
+    it never freezes and equals [`LatestRule`][torchrl_delay.transforms.rules.LatestRule].
 
     Per-environment frozen flags live on the rule (one rule per transform, as the queue).
     """
