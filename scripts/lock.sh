@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Writes requirements.lock: every dependency of torchrl_delay (and its test, bench and docs extras) at one
-# exact version, with its hashes, which scripts/setup.sh installs. The committed results
-# were measured on these versions (each result file records the versions it ran on, and
-# BENCHMARKS.md marks those that differ from the lock).
+# Writes requirements.lock: every dependency of torchrl_delay and of the extras the README's
+# commands need (recipes, test, bench and docs) at one exact version, with its hashes, which
+# scripts/setup.sh installs. The committed results were measured on these versions (each
+# result file records the versions it ran on, and BENCHMARKS.md marks those that differ from
+# the lock).
 #
 #   bash scripts/lock.sh            # re-resolve, keeping the pinned versions where they fit
 #   bash scripts/lock.sh --upgrade  # the newest releases that pyproject.toml's ranges allow
@@ -19,6 +20,7 @@ if [ ! -x "$TOOLS/bin/pip-compile" ]; then
   "$TOOLS/bin/pip" install --quiet "pip-tools==7.7.0"
 fi
 CUSTOM_COMPILE_COMMAND="bash scripts/lock.sh" "$TOOLS/bin/pip-compile" --quiet \
-  --generate-hashes --strip-extras --no-emit-index-url --extra test --extra bench --extra docs --unsafe-package torch \
+  --generate-hashes --strip-extras --no-emit-index-url \
+  --extra recipes --extra test --extra bench --extra docs --unsafe-package torch \
   --constraint scripts/lock-constraints.txt \
   --output-file requirements.lock "$@" pyproject.toml

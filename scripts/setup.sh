@@ -3,9 +3,11 @@
 #
 # torch comes first and pinned: asking pip for an open torch range with no torch installed
 # can pull a multi-GB CUDA build; 2.13.0 is the CPU build this project is tested with.
-# Every other dependency comes from requirements.lock (exact versions, hash-checked: the
-# ones the committed results were measured on; scripts/lock.sh says how to upgrade them),
-# then the package itself without resolving anything more.
+# Every other dependency, those of the recipes, test, bench and docs extras included, comes
+# from requirements.lock (exact versions, hash-checked: the ones the committed results were
+# measured on; scripts/lock.sh says how to upgrade them), then the package itself without
+# resolving anything more. To install the library into an environment of one's own instead,
+# see the README (pip install, with torch first).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"

@@ -6,6 +6,8 @@ delay streams (serial, parallel, either nesting)."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 import torch
 from conftest import examples, scenarios
@@ -236,7 +238,7 @@ def _reference_env_rows(rollout, table_actions, table_states, max_state_delay, e
     steps = rollout["true_observation"][env, :, 0].long().tolist()
     starts = [k for k, t in enumerate(steps) if t == 0] + [len(steps)]
     state_cursor, views, applied = 0, [], []
-    for begin, end in zip(starts, starts[1:], strict=False):
+    for begin, end in itertools.pairwise(starts):
         length = end - begin
         delays = table_states[env][state_cursor:state_cursor + length + 1]
         state_cursor += length + 1
