@@ -25,14 +25,20 @@ from torchrl_delay import (
     check_policy_keys,
     constant_delay_agent,
 )
+from torchrl_delay.checks import OneLineParser
 
 
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-delay", type=int, default=5, help="Δmax, in steps")
     parser.add_argument("--steps", type=int, default=20, help="steps to roll out")
     parser.add_argument("--seed", type=int, default=0)
-    return parser.parse_args()
+    args = parser.parse_args()
+    for flag, value, low in (("--max-delay", args.max_delay, 0), ("--steps", args.steps, 1),
+                             ("--seed", args.seed, 0)):
+        if value < low:
+            parser.error(f"{flag}: got {value}; allowed: an integer >= {low}")
+    return args
 
 
 def rollout(transform: DelayedObservation, policy, steps: int, seed: int):

@@ -7,22 +7,23 @@ MuJoCo (``MUJOCO_GL=egl`` by default; use ``osmesa`` for software rendering).
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 from pathlib import Path
 
-from torchrl_delay.checks import ConfigError, UserError, report_user_errors
+from torchrl_delay.checks import ConfigError, OneLineParser, UserError, report_user_errors
 from torchrl_delay.training.evaluation import evaluate_saved_policy
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=12345)
     parser.add_argument("--video", type=Path, default=None, help="MP4 of the first episode")
     args = parser.parse_args(argv)
+    if args.video is not None and args.video.suffix.lower() != ".mp4":
+        parser.error(f"--video: got {str(args.video)!r}; allowed: a file path ending in .mp4")
     if not args.run_dir.is_dir():
         parser.error(f"run_dir: {args.run_dir}: no such folder")
     if not (args.run_dir / "policy.pt").exists():

@@ -19,7 +19,6 @@ Writes ``--out``.json and .md (the tables BENCHMARKS.md includes) and ``--out``_
 
 from __future__ import annotations
 
-import argparse
 import gc
 import json
 import statistics
@@ -30,6 +29,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_delay.checks import OneLineParser, report_user_errors
 from torchrl_delay.network.agent import link_env_for, link_rule
 from torchrl_delay.network.launch import LocalLink
 from torchrl_delay.training.config import delay_process, validate
@@ -255,28 +255,43 @@ def plot(summary: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, default=REPO / "benchmarks" / "runs" / "network_demo")
-    parser.add_argument("--train", action="store_true")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--period", type=float, default=0.02)
-    parser.add_argument("--max-steps", type=int, default=200)
+    parser = OneLineParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, default=REPO / "benchmarks" / "runs" / "network_demo",
+                        help="where the trained runs are (or go, with --train)")
+    parser.add_argument("--train", action="store_true", help="train the agents first")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="run seeds")
+    parser.add_argument("--episodes", type=int, default=10, help="live episodes a run")
+    parser.add_argument("--period", type=float, default=0.02, help="control period in s")
+    parser.add_argument("--max-steps", type=int, default=200, help="steps an episode")
     parser.add_argument("--seed", type=int, default=12345, help="evaluation seed")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" /
-                        "network_link")
+                        "network_link", help="the results' path, without a suffix")
     args = parser.parse_args(argv)
+    for flag, value, ok, allowed in (
+            ("--episodes", args.episodes, args.episodes >= 1, "an integer >= 1"),
+            ("--period", args.period, args.period > 0, "seconds > 0"),
+            ("--max-steps", args.max_steps, args.max_steps >= 1, "an integer >= 1"),
+            ("--seeds", args.seeds, min(args.seeds) >= 0, "integers >= 0"),
+            ("--seed", args.seed, args.seed >= 0, "an integer >= 0")):
+        if not ok:
+            parser.error(f"{flag}: got {value!r}; allowed: {allowed}")
     torch.set_num_threads(1)
     if args.train:
-        train(args.runs, args.seeds)
-    work = args.out.parent / (args.out.name + "_runs")
-    work.mkdir(parents=True, exist_ok=True)
-    results = []
-    for algo in AGENTS:
-        dirs = [d for d in run_dirs(args.runs, algo) if int(d.name.removeprefix("seed"))
-                in args.seeds]
+        with report_user_errors():
+            train(args.runs, args.seeds)
+    found = {algo: [d for d in run_dirs(args.runs, algo)
+                    if int(d.name.removeprefix("seed")) in args.seeds] for algo in AGENTS}
+    for algo, dirs in found.items():
         if not dirs:
             parser.error(f"--runs: no finished {algo} run under {args.runs}; pass --train")
+    work = args.out.parent / (args.out.name + "_runs")
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        parser.error(f"--out: cannot create {work} ({error.strerror or error})")
+    results = []
+    for algo in AGENTS:
+        dirs = found[algo]
         for run_dir in dirs:
             results.append(live(run_dir, args.episodes, args.period, args.max_steps,
                                 args.seed, work))

@@ -7,12 +7,12 @@ steps, mean ± sample std (ddof 1) over seeds, one panel per environment and del
 
 from __future__ import annotations
 
-import argparse
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from torchrl_delay.checks import OneLineParser, report_user_errors
 from torchrl_delay.training.evaluation import read_runs
 
 
@@ -38,12 +38,21 @@ def curves(runs: list[dict]) -> dict[tuple[str, str], dict[str, tuple]]:
     return out
 
 
+#: the figure formats --out may name
+FORMATS = (".png", ".pdf", ".svg")
+
+
 def main(argv: list[str] | None = None) -> Path:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
-    parser.add_argument("--out", type=Path, default=Path("curves.png"))
+    parser.add_argument("--out", type=Path, default=Path("curves.png"),
+                        help="the figure: .png, .pdf or .svg")
     args = parser.parse_args(argv)
-    runs = read_runs(args.runs)
+    if args.out.suffix.lower() not in FORMATS or args.out.is_dir():
+        parser.error(f"--out: got {str(args.out)!r}; allowed: a file path ending in "
+                     f"{', '.join(FORMATS)}")
+    with report_user_errors():  # a damaged summary.json: one line naming it
+        runs = read_runs(args.runs)
     if not runs:
         parser.error(f"runs: no finished run (summary.json) under {[str(r) for r in args.runs]}")
     import matplotlib
@@ -62,8 +71,11 @@ def main(argv: list[str] | None = None) -> Path:
         ax.set_ylabel("evaluation return")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=120)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.out, dpi=120)
+    except OSError as error:
+        parser.error(f"--out: cannot write {args.out} ({error.strerror or error})")
     print(f"wrote {args.out} ({len(runs)} runs, {len(panels)} panels)")
     return args.out
 

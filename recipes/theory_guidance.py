@@ -16,6 +16,7 @@ import argparse
 import torch
 
 from torchrl_delay import TruncatedPoissonDelay, UniformDelay
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.theory import (
     distribution_bound,
     distribution_free_bound,
@@ -27,7 +28,7 @@ from torchrl_delay.theory import (
 
 
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gamma", type=float, default=0.99)
     parser.add_argument("--r-max", type=float, default=1.0)
     parser.add_argument("--max-delay", type=int, default=4)
@@ -37,7 +38,20 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--states", type=int, default=4, help="random MDP: |S|")
     parser.add_argument("--actions", type=int, default=2, help="random MDP: |A|")
     parser.add_argument("--seed", type=int, default=0)
-    return parser.parse_args()
+    args = parser.parse_args()
+    checks = [("--gamma", args.gamma, 0 < args.gamma < 1, "a number in (0, 1)"),
+              ("--r-max", args.r_max, args.r_max > 0, "a number > 0"),
+              ("--max-delay", args.max_delay, args.max_delay >= 0, "an integer >= 0"),
+              ("--low", args.low, 0 <= args.low <= args.max_delay,
+               f"an integer in 0..--max-delay ({args.max_delay})"),
+              ("--rate", args.rate, args.rate > 0, "a number > 0"),
+              ("--states", args.states, args.states >= 1, "an integer >= 1"),
+              ("--actions", args.actions, args.actions >= 1, "an integer >= 1"),
+              ("--seed", args.seed, args.seed >= 0, "an integer >= 0")]
+    for flag, value, ok, allowed in checks:
+        if not ok:
+            parser.error(f"{flag}: got {value!r}; allowed: {allowed}")
+    return args
 
 
 def main() -> None:

@@ -7,8 +7,8 @@ of the composition (``.hydra/config.yaml``, ``.hydra/overrides.yaml``), the logg
 metrics, ``evaluations.json``, ``checkpoint.pt``, ``policy.pt`` and ``summary.json``; all of
 it only once the run is this process's (not while another process trains it, not when the
 config is refused). A killed run resumes from its last checkpoint when started again, with
-the same values (a different one is refused, naming it; a larger ``total_frames`` extends
-it); a finished one is skipped. Sweeps: ``python recipes/train.py -m seed=0,1,2
+the same values (a different one is refused, naming it; another ``total_frames``, not below
+the frames it has, extends or shortens it, and says which); a finished one is skipped. Sweeps: ``python recipes/train.py -m seed=0,1,2
 algo=bpql,conservative_bpql``. Several seeds in one process, each its own run (the same
 folders and files as ``seed=k``), with one stacked update for all: ``python
 recipes/train.py seeds=[0,1,2,3,4]``.
@@ -20,13 +20,16 @@ written is one line on stderr and exit status 2; Ctrl-C says where the checkpoin
 
 from __future__ import annotations
 
+import itertools
+import re
+import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_delay.checks import report_user_errors
+from torchrl_delay.checks import first_lines, report_user_errors
 from torchrl_delay.training import train, train_seeds, validate
 from torchrl_delay.training.config import ConfigError
 
@@ -75,6 +78,74 @@ def run(cfg: DictConfig) -> list[dict]:
                        [hydra_files(c) for c in merged])
 
 
+#: Hydra's own flags that take a value, and those after which nothing is composed here
+HYDRA_VALUE_FLAGS = {"-cd", "--config-dir", "-cp", "--config-path", "-cn", "--config-name",
+                     "-p", "--package", "--cfg", "-c", "--experimental-rerun"}
+HYDRA_INFO_FLAGS = {"-h", "--help", "--hydra-help", "--info", "-i", "--cfg", "-c", "--version",
+                    "-sc", "--shell-completion", "--experimental-rerun"}
+
+
+def check_command_line(argv: list[str]) -> None:
+    """Composes the command line's overrides as Hydra will, before Hydra runs, so that what
+    Hydra would print as several lines (an unknown key, a value of the wrong type, a group
+    option that does not exist) is one line naming it; with ``-m``, every job of the
+    command line's sweep is composed and checked before the first one trains."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if HYDRA_INFO_FLAGS & set(argv):
+        return
+    overrides, flags, index = [], {}, 0
+    while index < len(argv):
+        arg = argv[index]
+        if arg in HYDRA_VALUE_FLAGS and index + 1 < len(argv):
+            flags[arg], index = argv[index + 1], index + 2
+            continue
+        if not arg.startswith("-"):
+            overrides.append(arg)
+        index += 1
+    config_dir = flags.get("-cd") or flags.get("--config-dir")
+    if config_dir:
+        overrides.append(f"hydra.searchpath=[file://{Path(config_dir).resolve()}]")
+    name = flags.get("-cn") or flags.get("--config-name") or "train"
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+        choices = [[f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()]
+                   if o.is_sweep_override() else [o.input_line] for o in parsed]
+        multirun = "-m" in argv or "--multirun" in argv
+        jobs = itertools.product(*choices) if multirun else [overrides]
+        with initialize_config_dir(str(CONFIGS), version_base="1.3"):
+            for job in jobs:
+                cfg = compose(name, overrides=list(job))
+                if multirun:  # a later job's mistake, found before the first one trains
+                    check_job(cfg, list(job))
+    except (HydraException, OmegaConfBaseException) as error:
+        raise ConfigError(f"overrides: {first_lines(error)}{_group_choices(error)}") from None
+
+
+def check_job(cfg: DictConfig, job: list[str]) -> None:
+    """One job of a sweep: its config checked as its run will check it."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        validate(OmegaConf.to_container(cfg, resolve=True))
+    except ConfigError as error:
+        raise ConfigError(f"{' '.join(job)}: {error}") from None
+    except OmegaConfBaseException:
+        return  # the run names it, as for one run (a bare schema's missing values)
+
+
+def _group_choices(error: BaseException) -> str:
+    """For ``Could not find 'algo/bpq'``: the group's options (its config files)."""
+    found = re.search(r"Could not find '(\w+)/", str(error))
+    if found is None or not (CONFIGS / found.group(1)).is_dir():
+        return ""
+    files = sorted(p.stem for p in (CONFIGS / found.group(1)).glob("*.yaml"))
+    return f"; allowed: {', '.join(files)}"
+
+
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     with report_user_errors():  # the user's to fix: one line, no traceback
@@ -87,4 +158,6 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    with report_user_errors():
+        check_command_line(sys.argv[1:])
     main()

@@ -9,14 +9,16 @@ cannot be written. The command-line entry points print it as one line on stderr 
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, NoReturn
 
-__all__ = ["TRACEBACK_VARIABLE", "ConfigError", "Interrupted", "UserError", "WriteError",
-           "check_choice", "check_int", "fail", "report_user_errors"]
+__all__ = ["TRACEBACK_VARIABLE", "ConfigError", "Interrupted", "OneLineParser", "UserError",
+           "WriteError", "check_choice", "check_int", "fail", "first_lines",
+           "report_user_errors"]
 
 #: set to 1 to see the traceback of a user error too
 TRACEBACK_VARIABLE = "TORCHRL_DELAY_TRACEBACK"
@@ -41,6 +43,25 @@ class Interrupted(UserError):
     """Training stopped by Ctrl-C; nothing is lost past the last checkpoint."""
 
     exit_code = 130
+
+
+def first_lines(error: BaseException) -> str:
+    """The first line of an error's message and of its cause's (a wrapper such as Hydra's
+    says which input failed, its cause why), as one line."""
+    lines = [str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__]
+    cause = error.__cause__
+    if cause is not None and str(cause).strip():
+        lines.append(str(cause).strip().splitlines()[0])
+    return "; ".join(lines)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr (exit status 2), naming the
+    argument; ``--help`` still shows the usage."""
+
+    def error(self, message: str):
+        print(f"error: {message}", file=sys.stderr)
+        sys.exit(2)
 
 
 @contextmanager

@@ -91,6 +91,24 @@ class DelayProcess(ABC):
     Subclasses define `max_delay`, [`pmf`][torchrl_delay.delays.DelayProcess.pmf] and
     [`sample`][torchrl_delay.delays.DelayProcess.sample]. ``sample`` never returns a value above
     ``max_delay``.
+
+    Examples:
+        Every process answers the same questions, and draws one delay per environment from a
+        seeded generator:
+
+        >>> import torch
+        >>> from torchrl_delay import DelayProcess, UniformDelay
+        >>> delay = UniformDelay(1, 3)
+        >>> isinstance(delay, DelayProcess)
+        True
+        >>> delay.max_delay, delay.min_delay, round(delay.mean, 6), delay.quantile(0.5)
+        (3, 1, 2.0, 2)
+        >>> generator = torch.Generator().manual_seed(0)
+        >>> delays, state = delay.sample(4, generator, delay.initial_state(4))
+        >>> delays.shape, delays.dtype, bool(((delays >= 1) & (delays <= 3)).all())
+        (torch.Size([4]), torch.int64, True)
+        >>> state is None  # a memoryless process keeps no state
+        True
     """
 
     max_delay: int
@@ -183,7 +201,17 @@ class PmfDelay(DelayProcess):
 
 
 class ConstantDelay(PmfDelay):
-    """Every state arrives exactly ``delay`` steps after it was generated."""
+    """Every state arrives exactly ``delay`` steps after it was generated.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_delay import ConstantDelay
+        >>> delay = ConstantDelay(2)
+        >>> delay.max_delay, delay.pmf().tolist()
+        (2, [0.0, 0.0, 1.0])
+        >>> delay.sample(3, torch.Generator())[0].tolist()  # draws no random number
+        [2, 2, 2]
+    """
 
     def __init__(self, delay: int):
         self.delay = check_non_negative_int(delay, "delay")
@@ -204,6 +232,16 @@ class UniformDelay(PmfDelay):
 
     The paper's definition samples from Λ = {1, ..., Δmax}, while its truncated Poisson
     includes 0: ``low`` states which one a run uses.
+
+    Examples:
+        >>> from torchrl_delay import UniformDelay
+        >>> delay = UniformDelay(1, 3)  # the paper's Λ = {1, ..., Δmax}
+        >>> delay.max_delay
+        3
+        >>> [round(p, 4) for p in delay.pmf().tolist()]  # P(d = 0), ..., P(d = 3)
+        [0.0, 0.3333, 0.3333, 0.3333]
+        >>> UniformDelay(0, 3).pmf().tolist()
+        [0.25, 0.25, 0.25, 0.25]
     """
 
     def __init__(self, low: int, high: int):
@@ -222,7 +260,16 @@ class UniformDelay(PmfDelay):
 
 
 class TruncatedPoissonDelay(PmfDelay):
-    """Poisson(rate) truncated to {0, ..., max_delay} and renormalised (paper Section 4.2)."""
+    """Poisson(rate) truncated to {0, ..., max_delay} and renormalised (paper Section 4.2).
+
+    Examples:
+        >>> from torchrl_delay import TruncatedPoissonDelay
+        >>> delay = TruncatedPoissonDelay(rate=2.0, max_delay=5)
+        >>> delay.max_delay, delay.pmf().shape, round(float(delay.pmf().sum()), 6)
+        (5, torch.Size([6]), 1.0)
+        >>> round(delay.mean, 3)  # below the rate: the tail beyond 5 is cut off
+        1.927
+    """
 
     def __init__(self, rate: float, max_delay: int):
         self.rate = _check_positive_finite(rate, "rate")
@@ -245,6 +292,14 @@ class LogNormalDelay(PmfDelay):
     tail beyond cap - 1/2 sits at ``cap``. Its cap is usually far above any Δmax an agent
     would wait for: use [`quantile`][torchrl_delay.delays.DelayProcess.quantile] for a
     pseudo-maximum (paper Appendix A.2).
+
+    Examples:
+        >>> from torchrl_delay import LogNormalDelay
+        >>> delay = LogNormalDelay(mu=1.0, sigma=0.5, cap=50)
+        >>> delay.max_delay  # the cap: far above what an agent would wait for
+        50
+        >>> delay.quantile(0.99)  # a pseudo-maximum: P(d <= 9) >= 0.99
+        9
     """
 
     def __init__(self, mu: float, sigma: float, cap: int):
@@ -266,7 +321,15 @@ class LogNormalDelay(PmfDelay):
 
 
 class EmpiricalDelay(PmfDelay):
-    """Any pmf over {0, ..., len(pmf) - 1}, e.g. a histogram of measured latencies."""
+    """Any pmf over {0, ..., len(pmf) - 1}, e.g. a histogram of measured latencies.
+
+    Examples:
+        >>> from torchrl_delay import EmpiricalDelay
+        >>> EmpiricalDelay([0.5, 0.0, 0.5]).max_delay
+        2
+        >>> EmpiricalDelay.from_counts([3, 1]).pmf().tolist()  # 3 states on time, 1 a step late
+        [0.75, 0.25]
+    """
 
     def __init__(self, pmf: Sequence[float] | torch.Tensor):
         super().__init__(pmf, name="pmf")
@@ -285,6 +348,21 @@ class TraceDelay(DelayProcess):
     Each environment walks the trace from the start and wraps around at its end; the walk
     goes on across episode resets (a network does not restart when the robot does).
     ``max_delay`` defaults to the trace's maximum; a smaller cap is an error, not a clip.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_delay import TraceDelay
+        >>> trace = TraceDelay([1, 2, 0])
+        >>> trace.max_delay
+        2
+        >>> state = trace.initial_state(2)  # two environments, each at the trace's start
+        >>> for _ in range(4):
+        ...     delays, state = trace.sample(2, torch.Generator(), state)
+        ...     print(delays.tolist())
+        [1, 1]
+        [2, 2]
+        [0, 0]
+        [1, 1]
     """
 
     def __init__(self, delays: Sequence[int] | torch.Tensor, max_delay: int | None = None):
@@ -390,6 +468,22 @@ class CorrelatedDelay(DelayProcess):
     ``base``'s pmf, so [`pmf`][torchrl_delay.delays.DelayProcess.pmf] and
     [`mean`][torchrl_delay.delays.DelayProcess.mean] are the base's. The first state of an episode
     always draws afresh.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_delay import CorrelatedDelay, UniformDelay
+        >>> delay = CorrelatedDelay(UniformDelay(0, 4), p_hold=0.9)
+        >>> torch.equal(delay.pmf(), UniformDelay(0, 4).pmf())  # the base's stationary law
+        True
+        >>> always = CorrelatedDelay(UniformDelay(0, 4), p_hold=1.0)
+        >>> generator = torch.Generator().manual_seed(0)
+        >>> state = always.initial_state(1)
+        >>> lags = []
+        >>> for _ in range(6):
+        ...     lag, state = always.sample(1, generator, state)
+        ...     lags.append(int(lag))
+        >>> len(set(lags))  # p_hold=1 keeps the episode's first lag
+        1
     """
 
     def __init__(self, base: PmfDelay, p_hold: float):

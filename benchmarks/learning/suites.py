@@ -19,7 +19,7 @@ from typing import Any
 from omegaconf import OmegaConf
 from store import REPO, load_results, run_rate
 
-from torchrl_delay.checks import ConfigError
+from torchrl_delay.checks import ConfigError, first_lines
 
 CONFIGS = REPO / "configs"
 #: steps/s assumed for a kind before any of its runs has finished
@@ -81,17 +81,7 @@ def _compose(overrides: list[str], hydra_config: bool = False):
         with initialize_config_dir(str(CONFIGS), version_base="1.3"):
             return compose("train", overrides=overrides, return_hydra_config=hydra_config)
     except (HydraException, OmegaConfBaseException) as error:
-        raise SuiteError(f"{' '.join(overrides)}: {_first_lines(error)}") from None
-
-
-def _first_lines(error: BaseException) -> str:
-    """The first line of an error's message and of its cause's (Hydra's wrapper says which
-    override failed, its cause why)."""
-    lines = [str(error).strip().splitlines()[0]]
-    cause = error.__cause__
-    if cause is not None and str(cause).strip():
-        lines.append(str(cause).strip().splitlines()[0])
-    return "; ".join(lines)
+        raise SuiteError(f"overrides {' '.join(overrides)}: {first_lines(error)}") from None
 
 
 def read_suite_file(path: Path):
@@ -100,12 +90,14 @@ def read_suite_file(path: Path):
     from omegaconf.errors import OmegaConfBaseException
     from yaml import YAMLError
 
+    if Path(path).is_dir():
+        raise SuiteError(f"{path}: a folder; allowed: a suite file (YAML)")
     if not Path(path).is_file():
         raise SuiteError(f"{path}: no such file")
     try:
         suite = OmegaConf.load(path)
     except (YAMLError, OmegaConfBaseException, UnicodeDecodeError) as error:
-        raise SuiteError(f"{path}: not readable as YAML ({_first_lines(error)})") from None
+        raise SuiteError(f"{path}: not readable as YAML ({first_lines(error)})") from None
     if not OmegaConf.is_dict(suite):
         raise SuiteError(f"{path}: got a {type(suite).__name__.replace('Config', '').lower()}"
                          f" or nothing; allowed: a mapping with blocks (a list of lists of "

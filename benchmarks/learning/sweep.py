@@ -26,7 +26,6 @@ status and the time the rest of the suite should take at the finished runs' spee
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import os
 import signal
@@ -51,6 +50,7 @@ from suites import (
     suite_seeds_per_process,
 )
 
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.training.run_lock import run_lock_holder
 
 #: how often a running multirun's finished runs become result files, each with its queue
@@ -253,7 +253,7 @@ def list_jobs(suite: str | Path, results_root: Path, parallel: int, seeds_per_pr
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cpu_scale",
                         help="configs/benchmark/<suite>.yaml, or a suite file's path")
     parser.add_argument("--launcher", default="local", help="configs/hydra/launcher/<name>")
@@ -288,7 +288,8 @@ def main() -> int:
         return sweep(args.suite, results_root, args.launcher, args.jobs,
                      args.seeds_per_process, args.overrides)
     except SuiteError as error:
-        return _one_line(f"--suite: {error}")
+        where = "overrides" if str(error).startswith("overrides ") else "--suite"
+        return _one_line(f"{where}: {error}".replace("overrides: overrides ", "overrides: "))
 
 
 def _one_line(message: str) -> int:

@@ -77,6 +77,9 @@ def import_plugin(plugin: str) -> None:
             importlib.import_module(plugin)
     except ConfigError:
         raise
+    except SystemExit as error:  # a plugin that exits at import would end the run in silence
+        raise ConfigError(f"algo.plugin: {plugin} called sys.exit({error.code!r}) at import; "
+                          "allowed: a file that defines and registers an agent") from None
     except ImportError as error:
         raise ConfigError(f"algo.plugin: got {plugin!r}, which cannot be imported ({error}); "
                           "allowed: a module on sys.path or a .py file") from error

@@ -33,11 +33,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.network.protocol import Datagram, Flag, Kind, MalformedDatagram, decode, encode
 from torchrl_delay.network.sockets import (
     LOOPBACK,
     Address,
     bind_udp,
+    check_resolvable,
     parse_address,
     receive,
     resolve,
@@ -90,6 +92,7 @@ class PlantConfig:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: > 0")
         if isinstance(self.to, str):  # the command line's --to
             self.to = parse_address(self.to, "--to")
+        check_resolvable(self.to, "--to")
         if self.summary is not None:
             check_writable(Path(self.summary), "summary")
 
@@ -296,7 +299,7 @@ class Plant:
 
 def arguments() -> argparse.ArgumentParser:
     """The command line's options."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", required=True, help="gymnasium id, e.g. InvertedPendulum-v5")
     parser.add_argument("--to", required=True, help="HOST:PORT of the proxy or the agent")
     parser.add_argument("--host", default=LOOPBACK)
@@ -316,7 +319,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = arguments().parse_args(argv)
     try:
         plant = Plant(PlantConfig.from_namespace(args, env_id=args.env))
-    except ValueError as error:  # a bad argument or a port in use: one line
+    except (ValueError, OSError) as error:  # a bad argument or a port in use: one line
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     # SIGTERM and SIGINT end the run at the next tick, so the summary is still written

@@ -42,6 +42,7 @@ from typing import Any
 
 import torch
 
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.delays import DelayProcess, TraceDelay
 from torchrl_delay.network.plant import CLOCKS, check_writable
 from torchrl_delay.network.protocol import Kind, MalformedDatagram, decode
@@ -319,7 +320,7 @@ class DelayProxy:
 
 def arguments() -> argparse.ArgumentParser:
     """The command line's options."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plant", required=True, help="HOST:PORT of the plant")
     parser.add_argument("--agent", required=True, help="HOST:PORT of the agent")
     parser.add_argument("--host", default=LOOPBACK)

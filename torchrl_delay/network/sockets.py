@@ -8,8 +8,8 @@ import select
 import socket
 import time
 
-__all__ = ["LOOPBACK", "Address", "bind_udp", "free_port", "parse_address", "receive",
-           "resolve", "send"]
+__all__ = ["LOOPBACK", "Address", "bind_udp", "check_resolvable", "free_port", "parse_address",
+           "receive", "resolve", "send"]
 
 #: the default host of every endpoint; any other address must be given by the user
 LOOPBACK = "127.0.0.1"
@@ -46,6 +46,18 @@ def resolve(address: Address) -> Address:
     except OSError:
         return address
     return info[0][4][0], port
+
+
+def check_resolvable(address: Address, what: str) -> None:
+    """Refuses an address whose host name does not resolve (every datagram sent to it would
+    fail in silence); ``what`` names the argument."""
+    host, port = address
+    try:
+        socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except OSError as error:
+        raise ValueError(f"{what}: got {host}:{port}, whose host does not resolve "
+                         f"({error.strerror or error}); allowed: an IP address or a known "
+                         "host name") from None
 
 
 def bind_udp(host: str, port: int, role: str) -> socket.socket:

@@ -77,8 +77,9 @@ def check_same_run(recorded: Mapping[str, Any], requested: Mapping[str, Any], *,
                    run_dir: Path, frames: int, finished: bool) -> str | None:
     """Refuses a request that would train something other than the recorded run.
 
-    ``frames``: what the run has trained. A larger ``total_frames`` extends an unfinished
-    run (the returned note says so); a finished run is never extended. Raises
+    ``frames``: what the run has trained. Another ``total_frames``, not below ``frames``,
+    extends or shortens an unfinished run (the returned note says which); a finished run is
+    never changed. Raises
     [`ConfigError`][torchrl_delay.checks.ConfigError] naming every differing key with both
     values."""
     differences = config_differences(recorded, requested)
