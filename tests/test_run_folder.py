@@ -348,3 +348,60 @@ def test_the_plant_refuses_bad_arguments_in_one_line_before_it_is_ready(args, me
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     _one_line(out, message)
     assert "ready" not in out.stdout
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["lr=abc"], "overrides: Error merging override lr=abc; Value 'abc' of type 'str' could "
+                 "not be converted to Float"),
+    (["algo=bpq"], "overrides: In 'train': Could not find 'algo/bpq'; allowed: bpql, "),
+    (["lrr=1e-3"], "Key 'lrr' not in 'TrainConfig'"),
+])
+def test_a_hydra_composition_error_at_the_recipe_is_one_line(tmp_path, args, message):
+    _one_line(_recipe(f"runs_root={tmp_path / 'runs'}", *args), message)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_sweeps_later_job_is_refused_before_the_first_trains(tmp_path):
+    root = tmp_path / "runs"
+    out = _recipe("-m", "seed=0,-1", f"runs_root={root}", *TINY)
+    _one_line(out, "seed=-1 ")
+    assert "seed: got -1; allowed: an integer >= 0" in out.stderr and not root.exists()
+
+
+def test_a_plugin_that_exits_at_import_is_one_line(tmp_path):
+    plugin = tmp_path / "agent.py"
+    plugin.write_text("import sys\nsys.exit(0)\n")
+    with pytest.raises(ConfigError, match=r"called sys.exit\(0\) at import"):
+        import_plugin(str(plugin))
+
+
+@pytest.mark.parametrize(("script", "args", "message"), [
+    ("plot.py", ["runs", "--out", "curves.xyz"], "--out: got 'curves.xyz'; allowed: a file "
+                                                 "path ending in .png, .pdf, .svg"),
+    ("theory_guidance.py", ["--gamma", "1"], "--gamma: got 1.0; allowed: a number in (0, 1)"),
+    ("theory_guidance.py", ["--low", "6", "--max-delay", "3"], "--low: got 6; allowed: an "
+                                                                "integer in 0..--max-delay (3)"),
+    ("demo_timeline.py", ["--steps", "0"], "--steps: got 0; allowed: an integer >= 1"),
+    ("network_demo.py", ["--episodes", "0"], "--episodes: got 0; allowed: an integer >= 1"),
+    ("evaluate.py", ["some_run", "--video", "out.txt"], "--video: got 'out.txt'; allowed: a "
+                                                        "file path ending in .mp4"),
+    ("evaluate.py", ["some_run", "--episodes", "abc"], "argument --episodes: invalid int"),
+])
+def test_the_other_recipes_refuse_bad_arguments_in_one_line(tmp_path, script, args, message):
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / script), *args],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    _one_line(out, message)
+    assert sorted(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--host", "999.1.1.1"], "plant: cannot bind 999.1.1.1:0"),
+    (["--to", "no.such.host.invalid:5600"], "--to: got no.such.host.invalid:5600, whose host "
+                                            "does not resolve"),
+])
+def test_the_plant_refuses_an_address_it_cannot_use_in_one_line(args, message):
+    base = ["--env", "InvertedPendulum-v5", "--max-ticks", "5"]
+    to = [] if "--to" in args else ["--to", "127.0.0.1:9"]
+    out = subprocess.run([sys.executable, "-m", "torchrl_delay.network.plant", *base, *to,
+                          *args], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    _one_line(out, message)
