@@ -54,7 +54,21 @@ def make_actor(
     hidden: Sequence[int] = (256, 256),
     action_key: NestedKey = "action",
 ) -> ProbabilisticActor:
-    """π(a | ``in_key``): a tanh-squashed Gaussian within ``action_spec``'s bounds."""
+    """π(a | ``in_key``): a tanh-squashed Gaussian within ``action_spec``'s bounds.
+
+    Examples:
+        An actor on the augmented state x_t of a Δ = 3 agent (1 state feature, 3 actions):
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_delay import make_actor
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> spec = StepIndexEnv().action_spec  # one action in [-1, 1]
+        >>> actor = make_actor("augmented_state", 1 + 3, spec, hidden=(32, 32))
+        >>> out = actor(TensorDict({"augmented_state": torch.randn(5, 4)}, batch_size=[5]))
+        >>> out["action"].shape, bool((out["action"].abs() <= 1).all())
+        (torch.Size([5, 1]), True)
+    """
     action_dim = action_spec.shape[-1]
     net = TensorDictModule(
         nn.Sequential(_mlp(in_features, 2 * action_dim, hidden), LocScale()),
@@ -81,6 +95,18 @@ def make_qvalue(
     """Q(state, a) over the concatenation of ``state_keys`` and the action.
 
     ``in_features`` counts the state features and the action's together.
+
+    Examples:
+        BPQL's beta critic Q(s_t, a_t), on the true state (1 feature) and the action (1):
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_delay import make_qvalue
+        >>> qvalue = make_qvalue(["true_observation"], 1 + 1, hidden=(32, 32))
+        >>> data = TensorDict({"true_observation": torch.randn(5, 1),
+        ...                    "action": torch.rand(5, 1)}, batch_size=[5])
+        >>> qvalue(data)["state_action_value"].shape
+        torch.Size([5, 1])
     """
     return ValueOperator(
         ConcatInputs(_mlp(in_features, 1, hidden)),
@@ -113,6 +139,19 @@ class FastTanhActor(TensorDictModuleBase):
     mode), the squashed location under ``DETERMINISTIC`` and, as TorchRL's actor, outside
     any exploration context (its ``default_interaction_type``). Building TorchRL's
     ``TanhNormal`` for every environment step cost about as much as the step itself.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from torchrl_delay import FastTanhActor, make_actor
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> env = StepIndexEnv()
+        >>> actor = make_actor("observation", 1, env.action_spec, hidden=(16,))
+        >>> fast = FastTanhActor(actor)  # the same parameters
+        >>> data = env.reset()
+        >>> with set_exploration_type(ExplorationType.DETERMINISTIC):
+        ...     torch.allclose(fast(data.clone())["action"], actor(data.clone())["action"])
+        True
     """
 
     def __init__(self, actor: ProbabilisticActor) -> None:

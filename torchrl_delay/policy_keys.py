@@ -39,13 +39,35 @@ def _declaring(env: EnvBase):
 
 def true_state_keys(env: EnvBase) -> list[NestedKey]:
     """The keys under which the delay transforms of ``env`` keep the true current state (what
-    a learner's critic may read, and a policy may not)."""
+    a learner's critic may read, and a policy may not).
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import ConstantDelay, DelayedObservation, true_state_keys
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> env = TransformedEnv(StepIndexEnv(), DelayedObservation(ConstantDelay(2)))
+        >>> true_state_keys(env)
+        ['true_observation']
+        >>> delayed = DelayedObservation(ConstantDelay(2), true_prefix="now_")
+        >>> true_state_keys(TransformedEnv(StepIndexEnv(), delayed))
+        ['now_observation']
+    """
     return [key for owner in _declaring(env) for key in getattr(owner, "true_keys", [])]
 
 
 def privileged_keys(env: EnvBase) -> list[NestedKey]:
     """Every entry the delay transforms of ``env`` declare a policy must not read: the true
-    state, the delays drawn, the actuator's applied action, the true return."""
+    state, the delays drawn, the actuator's applied action, the true return.
+
+    Examples:
+        >>> from torchrl.envs import Compose, TransformedEnv
+        >>> from torchrl_delay import ConstantDelay, DelayedAction, DelayedObservation
+        >>> from torchrl_delay import privileged_keys
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> delays = Compose(DelayedAction(ConstantDelay(1)), DelayedObservation(ConstantDelay(2)))
+        >>> privileged_keys(TransformedEnv(StepIndexEnv(), delays))
+        ['actuator_action', 'true_observation']
+    """
     return [key for owner in _declaring(env) for key in owner.privileged_keys]
 
 
@@ -71,6 +93,27 @@ def check_policy_keys(
     declare (``delay_drawn``, ``actuator_action``, ``true_return``, ...); with ``env``, also
     every entry its transforms declare at the keys they were given
     ([`privileged_keys`][torchrl_delay.policy_keys.privileged_keys]). Returns the checked keys.
+
+    Examples:
+        >>> from torchrl_delay import check_policy_keys
+        >>> check_policy_keys(["augmented_state"])  # what has arrived: allowed
+        ['augmented_state']
+        >>> check_policy_keys(["true_observation"])  # the true current state: refused
+        Traceback (most recent call last):
+        ...
+        ValueError: policy in_keys must not read 'true_observation' (privileged, ...
+        >>> check_policy_keys([("next", "observation")])  # the future: refused
+        Traceback (most recent call last):
+        ...
+        ValueError: policy in_keys must not read ('next', 'observation') (privileged, ...
+
+        A policy module is checked by its ``in_keys``:
+
+        >>> from torchrl_delay import make_actor
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> actor = make_actor("augmented_state", 4, StepIndexEnv().action_spec, hidden=(8,))
+        >>> check_policy_keys(actor)
+        ['augmented_state']
     """
     keys = list(getattr(policy_or_keys, "in_keys", policy_or_keys))
     declared = {_as_tuple(k): "the environment's delay transforms"

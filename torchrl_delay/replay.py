@@ -51,6 +51,28 @@ class CausalWriter:
             beside ``keys`` when the batches have it.
 
     Batches have the collector's layout: any environment batch dims, then time last.
+
+    Examples:
+        Under a constant delay of 2, the last 2 transitions of a batch wait for the next
+        batch (or a flush), and the 2 warm-up transitions are never written:
+
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import CausalWriter, constant_delay_agent
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> env = TransformedEnv(StepIndexEnv(), constant_delay_agent(2))
+        >>> buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+        >>> writer = CausalWriter(buffer, delay=2)
+        >>> writer.extend(env.rollout(5))  # steps 0 to 4: writes step 2 only
+        1
+        >>> writer.counts()
+        {'collected': 5, 'written': 1, 'excluded': 2, 'pending': 2}
+        >>> writer.flush()  # collection stops: steps 3 and 4, the last one as a truncation
+        2
+        >>> writer.counts()
+        {'collected': 5, 'written': 3, 'excluded': 2, 'pending': 0}
+        >>> sorted(buffer[:]["true_observation"].flatten().tolist())
+        [2.0, 3.0, 4.0]
     """
 
     def __init__(

@@ -82,6 +82,31 @@ class BPQLLoss(SACFamilyMixin, SACLoss):
     per parameter group (or one for all). Its forward is SACLoss's own: the reference the
     seed stack ([`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack], the train loop's
     update, for one seed or several) is held equal to.
+
+    Examples:
+        The actor reads x_t, the twin beta critic s_t (``true_observation``):
+
+        >>> import torch
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import BPQLLoss, UniformDelay, conservative_agent
+        >>> from torchrl_delay import make_actor, make_qvalue
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> _ = torch.manual_seed(0)
+        >>> env = TransformedEnv(StepIndexEnv(), conservative_agent(UniformDelay(1, 3)))
+        >>> actor = make_actor("augmented_state", 1 + 3, env.action_spec, hidden=(32, 32))
+        >>> qvalue = make_qvalue(["true_observation"], 1 + 1, hidden=(32, 32))
+        >>> loss = BPQLLoss(actor, qvalue)
+        >>> terms = loss(env.rollout(8))
+        >>> sorted(terms.keys())
+        ['alpha', 'entropy', 'loss_actor', 'loss_alpha', 'loss_qvalue']
+        >>> (terms["loss_actor"] + terms["loss_qvalue"] + terms["loss_alpha"]).backward()
+
+        A critic on the augmented state is refused (that would be conservative-SAC):
+
+        >>> BPQLLoss(actor, make_qvalue(["augmented_state"], 4 + 1, hidden=(32,)))
+        Traceback (most recent call last):
+        ...
+        ValueError: qvalue_network: reads the augmented state 'augmented_state'; ...
     """
 
     @dataclass

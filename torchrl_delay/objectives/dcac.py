@@ -159,6 +159,34 @@ class DCACLoss(LossModule):
     ``"delayed_state"``), ``age`` (``"state_age"``), ``reward`` (r̃, ``"arrived_reward"``, read
     under ``"next"``), ``done``, ``terminated`` (under ``"next"``), ``mask`` (the sampler's
     real-step flags, ``("collector", "mask")``).
+
+    Examples:
+        The latest agent's vector x_t and the arrived rewards r̃, on sub-trajectories of
+        T = H = 3 consecutive steps:
+
+        >>> import torch
+        >>> from torchrl.envs import Compose, TransformedEnv
+        >>> from torchrl_delay import UniformDelay, latest_agent, make_actor
+        >>> from torchrl_delay.models import make_value
+        >>> from torchrl_delay.objectives import DCACLoss
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> from torchrl_delay.transforms import ArrivedReward, DelayedStateVector
+        >>> _ = torch.manual_seed(0)
+        >>> vector = DelayedStateVector()
+        >>> delayed = latest_agent(UniformDelay(1, 3), info=["warmup", "return"], seed=0)
+        >>> env = TransformedEnv(StepIndexEnv(), Compose(delayed, ArrivedReward(), vector))
+        >>> env.observation_spec["delayed_state"].shape  # 1 state, 3 actions, 4 ages one-hot
+        torch.Size([8])
+        >>> layout = vector.layout  # set with the specs
+        >>> actor = make_actor("delayed_state", layout.size, env.action_spec, hidden=(32,))
+        >>> value = make_value("delayed_state", layout.size, hidden=(32,))
+        >>> loss = DCACLoss(actor, value, layout, action_spec=env.action_spec)
+        >>> terms = loss(env.rollout(12).reshape(4, 3))  # 4 slices of 3 steps
+        >>> sorted(terms.keys())  # doctest: +NORMALIZE_WHITESPACE
+        ['alpha', 'entropy', 'first_step_off_policy', 'loss_actor', 'loss_alpha',
+         'loss_value', 'steps_used']
+        >>> 1 <= float(terms["steps_used"]) <= 3
+        True
     """
 
     @dataclass

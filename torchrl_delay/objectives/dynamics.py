@@ -31,6 +31,24 @@ class DynamicsLoss(LossModule):
     Train it on observed transitions only: the causal replay writer releases a transition
     once its next state has arrived, so the model never learns from what the agent has
     not seen.
+
+    Examples:
+        ``StepIndexEnv``'s dynamics are s_{t+1} = s_t + 1, so that model makes no error:
+
+        >>> import torch
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import constant_delay_agent
+        >>> from torchrl_delay.objectives import DynamicsLoss
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> class PlusOne(torch.nn.Module):
+        ...     def forward(self, state, action):
+        ...         return state + 1
+        >>> loss = DynamicsLoss(PlusOne())
+        >>> loss.in_keys
+        ['true_observation', 'action', ('next', 'true_observation')]
+        >>> data = TransformedEnv(StepIndexEnv(), constant_delay_agent(2)).rollout(5)
+        >>> {name: float(value) for name, value in loss(data).items()}
+        {'loss_model': 0.0, 'model_error': 0.0}
     """
 
     @dataclass

@@ -52,6 +52,21 @@ def initialise_(loss: LossModule, scheme: str) -> LossModule:
     ``"default"`` leaves PyTorch's initialisation (and TorchRL's resampling of the stacked
     critics) as it is. ``"orthogonal"`` is described in the module docstring; the target
     critics are then copied from the critics, as at any loss's construction.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_delay import BPQLLoss, make_actor, make_qvalue
+        >>> from torchrl_delay.objectives import initialise_
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> actor = make_actor("augmented_state", 4, StepIndexEnv().action_spec, hidden=(32,))
+        >>> loss = BPQLLoss(actor, make_qvalue(["true_observation"], 2, hidden=(32,)))
+        >>> initialise_(loss, "orthogonal") is loss  # in place
+        True
+        >>> first = next(m for m in actor.modules() if isinstance(m, torch.nn.Linear))  # 4 -> 32
+        >>> torch.allclose(first.weight.T @ first.weight, torch.eye(4), atol=1e-5)
+        True
+        >>> bool((first.bias == 0).all())
+        True
     """
     if scheme not in INIT_SCHEMES:
         raise ValueError(f"init: got {scheme!r}; allowed: {', '.join(INIT_SCHEMES)}")

@@ -72,7 +72,25 @@ class SACFamilyMixin:
 class SACFamilyLoss(SACFamilyMixin, SACLoss):
     """TorchRL's `SACLoss` with ``temperature_loss`` as a keyword
     (``"log_alpha"``, TorchRL's, the default; or ``"alpha"``, BPQL's code's) and the split
-    terms of [`SACFamilyMixin`][torchrl_delay.objectives.sac_family.SACFamilyMixin]."""
+    terms of [`SACFamilyMixin`][torchrl_delay.objectives.sac_family.SACFamilyMixin].
+
+    Examples:
+        SAC on the environment's own observation, with BPQL's code's temperature loss, its
+        terms split for a critic-first update:
+
+        >>> from torchrl_delay import make_actor, make_qvalue
+        >>> from torchrl_delay.objectives import SACFamilyLoss
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> env = StepIndexEnv()
+        >>> actor = make_actor("observation", 1, env.action_spec, hidden=(16,))
+        >>> qvalue = make_qvalue(["observation"], 1 + 1, hidden=(16,))
+        >>> loss = SACFamilyLoss(actor, qvalue, temperature_loss="alpha")
+        >>> data = env.rollout(6)
+        >>> sorted(loss.critic_terms(data).keys())
+        ['loss_qvalue']
+        >>> sorted(loss.actor_terms(data).keys())
+        ['alpha', 'entropy', 'loss_actor', 'loss_alpha']
+    """
 
     def __init__(self, *args, temperature_loss: str = "log_alpha", **kwargs) -> None:
         self.temperature_loss = check_temperature_loss(temperature_loss)

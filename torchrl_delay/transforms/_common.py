@@ -254,6 +254,24 @@ class SeededTransform(Transform):
       would have been);
     - ``.to(device)`` moves every tensor of it. A generator cannot change device, so on a
       new device it is replaced by one seeded from a draw of the old.
+
+    Examples:
+        Both delay transforms are seeded transforms, and ``env.set_seed`` seeds them too, so
+        one seed fixes the delays drawn:
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import DelayedAction, DelayedObservation, UniformDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> from torchrl_delay.transforms import SeededTransform
+        >>> isinstance(DelayedAction(UniformDelay(0, 5)), SeededTransform)
+        True
+        >>> def drawn(seed):
+        ...     delayed = DelayedObservation(UniformDelay(0, 5), info="drawn")
+        ...     env = TransformedEnv(StepIndexEnv(), delayed)
+        ...     env.set_seed(seed)
+        ...     return env.rollout(8)["delay_drawn"].flatten().tolist()
+        >>> drawn(1) == drawn(1), drawn(1) == drawn(2)
+        (True, False)
     """
 
     _seed: int | None = None

@@ -48,6 +48,24 @@ class DelayedAction(SeededTransform):
         pending_key: where the last D sent actions go.
         applied_key: where the action the environment applied goes.
         seed: seeds the transform's generator (see ``DelayedObservation``).
+
+    Examples:
+        Under a constant action delay of 2 the actuator applies a_{t-2}, and the initial
+        no-op until the first action arrives:
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import ConstantDelay, DelayedAction
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> env = TransformedEnv(StepIndexEnv(), DelayedAction(ConstantDelay(2)))
+        >>> def policy(td):  # a_t = (t + 1) / 8, t the observation
+        ...     return td.set("action", (td["observation"] + 1) / 8)
+        >>> data = env.rollout(5, policy)
+        >>> data["action"].flatten().tolist()  # sent
+        [0.125, 0.25, 0.375, 0.5, 0.625]
+        >>> data["next", "actuator_action"].flatten().tolist()  # applied
+        [0.0, 0.0, 0.125, 0.25, 0.375]
+        >>> data["next", "pending_actions"][-1].flatten().tolist()  # a_3, a_4: in flight
+        [0.5, 0.625]
     """
 
     invertible = True

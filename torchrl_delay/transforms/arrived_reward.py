@@ -53,6 +53,24 @@ class ArrivedReward(Transform):
         true_return_key: the running true return R(t).
         delivered_key: R(u_t) as of the last step, read back at the next one.
         terminated_key: the terminal flag (a truncation delivers nothing more).
+
+    Examples:
+        ``StepIndexEnv``'s rewards are r_t = t. Under a constant delay of 2 they arrive
+        late, and at the terminal step the rest arrives at once, so the arrived rewards
+        sum to the episode's return:
+
+        >>> from torchrl.envs import Compose, TransformedEnv
+        >>> from torchrl_delay import ConstantDelay, DelayedObservation
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> from torchrl_delay.transforms import ArrivedReward
+        >>> delayed = DelayedObservation(ConstantDelay(2), info=["warmup", "return"])
+        >>> env = TransformedEnv(StepIndexEnv(episode_length=5),
+        ...                      Compose(delayed, ArrivedReward()))
+        >>> data = env.rollout(10)  # stops at the episode's end, after step 4
+        >>> data["next", "reward"].flatten().tolist()
+        [0.0, 1.0, 2.0, 3.0, 4.0]
+        >>> data["next", "arrived_reward"].flatten().tolist()
+        [0.0, 0.0, 0.0, 1.0, 9.0]
     """
 
     #: the privileged entry's name at the default key

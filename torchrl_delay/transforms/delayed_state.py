@@ -23,7 +23,18 @@ __all__ = ["DelayedStateVector", "StateLayout"]
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Where the parts of x_t sit in its vector: [state | H actions, oldest first | age]."""
+    """Where the parts of x_t sit in its vector: [state | H actions, oldest first | age].
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_delay.transforms import StateLayout
+        >>> layout = StateLayout(state_size=1, history_length=3, action_size=1)
+        >>> layout.size, layout.history_start, layout.history_end  # [s | a a a | 4 ages]
+        (8, 1, 4)
+        >>> x = torch.arange(8.0)
+        >>> layout.with_last_actions(x, torch.full((3, 1), 9.0), count=1).tolist()
+        [0.0, 1.0, 2.0, 9.0, 4.0, 5.0, 6.0, 7.0]
+    """
 
     state_size: int
     history_length: int
@@ -67,6 +78,22 @@ class DelayedStateVector(Transform):
 
     Place it after a [`DelayedObservation`][torchrl_delay.DelayedObservation] with a variable-length
     rule (``"latest"``: the state, the last H = Δmax actions and the age t - u <= H).
+
+    Examples:
+        >>> from torchrl.envs import Compose, TransformedEnv
+        >>> from torchrl_delay import UniformDelay, latest_agent
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> from torchrl_delay.transforms import DelayedStateVector
+        >>> vector = DelayedStateVector()
+        >>> delayed = latest_agent(UniformDelay(1, 3), seed=0)
+        >>> env = TransformedEnv(StepIndexEnv(), Compose(delayed, vector))
+        >>> env.observation_spec["delayed_state"].shape  # 1 state, 3 actions, 4 ages one-hot
+        torch.Size([8])
+        >>> vector.layout  # set with the specs
+        StateLayout(state_size=1, history_length=3, action_size=1)
+        >>> x = env.rollout(5)["delayed_state"]
+        >>> x.shape, bool((x[:, -4:].sum(-1) == 1).all())
+        (torch.Size([5, 8]), True)
     """
 
     def __init__(self, state_key: NestedKey = "observation",

@@ -138,6 +138,26 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
     rule, a process that never exceeds Δ, and no feedback entry requested), no delays are
     drawn: by Proposition 3.1 they could not change any output. Ask for ``info="all"`` to
     simulate and inspect every arrival.
+
+    Examples:
+        ``StepIndexEnv``'s observation is its own step index, so each entry names the state
+        it holds. Under the latest rule, the used state s_u and its age t - u add up to the
+        current step t, and the age never exceeds the process's maximum delay:
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import DelayedObservation, UniformDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> transform = DelayedObservation(UniformDelay(1, 3), rule="latest", seed=0)
+        >>> env = TransformedEnv(StepIndexEnv(), transform)
+        >>> data = env.rollout(20)
+        >>> data["augmented_state"].shape  # (s_u, a_{t-3}, a_{t-2}, a_{t-1}), a_{<u} zeroed
+        torch.Size([20, 4])
+        >>> usable = ~data["delay_warmup"]  # s_0 has arrived
+        >>> now = data["true_observation"]  # s_t: for a learner's critic, not for a policy
+        >>> bool((data["observation"] + data["state_age"] == now)[usable].all())
+        True
+        >>> bool((data["state_age"] <= 3).all())
+        True
     """
 
     invertible = True

@@ -54,7 +54,21 @@ def per_env(ticks: int | torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 
 
 class LateStateError(RuntimeError):
-    """A state was due (t - Δ) but had not arrived, and the rule was told to raise."""
+    """A state was due (t - Δ) but had not arrived, and the rule was told to raise.
+
+    Examples:
+        A trace whose every third state is 3 steps late, against an agent that waits Δ = 1:
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import DelayedObservation, LateStateError, TraceDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> transform = DelayedObservation(TraceDelay([0, 0, 3]), max_delay=1)  # late="raise"
+        >>> try:
+        ...     TransformedEnv(StepIndexEnv(), transform).rollout(8)
+        ... except LateStateError as error:
+        ...     print(error)
+        state s_2 of environment 0 had not arrived at step 3 (max_delay=1): ...
+    """
 
 
 @dataclass
@@ -77,7 +91,23 @@ class RuleStep:
 
 
 class UsageRule(ABC):
-    """Chooses the used state from the arrival ring (``window`` slots, ticks mod window)."""
+    """Chooses the used state from the arrival ring (``window`` slots, ticks mod window).
+
+    Examples:
+        A transform takes a rule by name or as an object; each rule sizes the action
+        history and the arrival ring from the process's maximum delay (here 5):
+
+        >>> from torchrl_delay import ConservativeRule, DelayedObservation, LatestRule
+        >>> from torchrl_delay import NormalRule, UniformDelay
+        >>> from torchrl_delay.transforms import UsageRule
+        >>> rules = [ConservativeRule(max_delay=2), NormalRule(), LatestRule()]
+        >>> all(isinstance(rule, UsageRule) for rule in rules)
+        True
+        >>> [(rule.name, rule.history_length(5), rule.window(5)) for rule in rules]
+        [('conservative', 2, 3), ('normal', 5, 6), ('latest', 5, 6)]
+        >>> DelayedObservation(UniformDelay(0, 5), rule=NormalRule()).history_length
+        5
+    """
 
     name: str
 
@@ -111,6 +141,21 @@ class ConservativeRule(UsageRule):
             state used at t - 1.
         check_arrivals: compare arrival ticks at all. The transform turns it off when the
             delay process can never exceed Δ, since then no state can be late.
+
+    Examples:
+        A pseudo-maximum Δ = 1 below a trace whose every third state is 3 steps late: each
+        late state is replaced by the state used the step before, and counted:
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import ConservativeRule, DelayedObservation, TraceDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> rule = ConservativeRule(max_delay=1, late="reuse")
+        >>> transform = DelayedObservation(TraceDelay([0, 0, 3]), rule=rule)  # s_2, s_5 late
+        >>> data = TransformedEnv(StepIndexEnv(), transform).rollout(8)
+        >>> data["observation"].flatten().tolist()  # s_{t-1}, but s_1 at t = 3, s_4 at t = 6
+        [0.0, 0.0, 1.0, 1.0, 3.0, 4.0, 4.0, 6.0]
+        >>> transform.late_states.tolist()
+        [2]
     """
 
     name = "conservative"
@@ -164,6 +209,21 @@ class NormalRule(UsageRule):
 
     Its age t - u never exceeds the process's maximum delay D (the next state s_{u+1} is at
     most D steps late), so the ring and the padded action history are sized by D.
+
+    Examples:
+        Under random delays the used state u_t never goes back and moves at most one state
+        a step (``delay_used_step`` is u_t):
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import DelayedObservation, NormalRule, UniformDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> transform = DelayedObservation(UniformDelay(0, 3), rule=NormalRule(),
+        ...                                info=["warmup", "used_step"], seed=0)
+        >>> used = TransformedEnv(StepIndexEnv(), transform).rollout(20)["delay_used_step"]
+        >>> set(used.flatten().diff().tolist()) <= {0, 1}
+        True
+        >>> transform.skipped_states.tolist()  # it never skips a state
+        [0]
     """
 
     name = "normal"
@@ -187,7 +247,23 @@ class NormalRule(UsageRule):
 
 
 class LatestRule(UsageRule):
-    """The most recently generated state that has arrived (as DC/AC's implementation)."""
+    """The most recently generated state that has arrived (as DC/AC's implementation).
+
+    Examples:
+        Its used state never goes back, and is never older than the process's maximum
+        delay (the states it jumps over are counted in ``skipped_states``):
+
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_delay import DelayedObservation, LatestRule, UniformDelay
+        >>> from torchrl_delay.testing import StepIndexEnv
+        >>> transform = DelayedObservation(UniformDelay(0, 3), rule=LatestRule(),
+        ...                                info=["warmup", "used_step"], seed=0)
+        >>> data = TransformedEnv(StepIndexEnv(), transform).rollout(20)
+        >>> bool((data["delay_used_step"].flatten().diff() >= 0).all())
+        True
+        >>> bool((data["state_age"] <= 3).all())
+        True
+    """
 
     name = "latest"
 
