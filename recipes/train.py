@@ -9,8 +9,9 @@ it only once the run is this process's (not while another process trains it, not
 config is refused). A killed run resumes from its last checkpoint when started again, with
 the same values (a different one is refused, naming it; another ``total_frames``, not below
 the frames it has, extends or shortens it, and says which); a finished one is skipped.
-Sweeps: ``python recipes/train.py -m seed=0,1,2 algo=bpql,conservative_bpql``. Several seeds in one process, each its own run (the same
-folders and files as ``seed=k``), with one stacked update for all: ``python
+Sweeps: ``python recipes/train.py -m seed=0,1,2 algo=bpql,conservative_bpql``. Several
+seeds in one process, each its own run (the same folders and files as ``seed=k``), with one
+stacked update for all: ``python
 recipes/train.py seeds=[0,1,2,3,4]``.
 
 A mistake in the config, a run folder in use or not the run's, or a file that cannot be
