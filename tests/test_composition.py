@@ -283,3 +283,22 @@ def test_random_action_and_observation_delays_match_a_reference(scenario, data):
         assert torch.allclose(got, torch.tensor(applied), atol=1e-6), (got, applied)
         torch.testing.assert_close(rollout["next", "actuator_action"][i],
                                    rollout["next", "applied_action"][i])
+
+
+def test_the_warmup_flag_is_emitted_whatever_info_asks_for():
+    env = TransformedEnv(StepIndexEnv(episode_length=50),
+                         DelayedObservation(UniformDelay(0, 3), seed=0, info=["return"]))
+    rollout = env.rollout(6, _policy())
+    assert rollout["delay_warmup"][:3].all() and not rollout["delay_warmup"][3:].any()
+    with pytest.raises(ValueError, match=r"declared by DelayedObservation"):
+        check_policy_keys(["true_observation"])
+
+
+def test_the_dcac_vector_is_built_when_the_env_is_stepped_before_its_specs_are_read():
+    from torchrl_delay import latest_agent
+    from torchrl_delay.transforms import DelayedStateVector
+
+    env = TransformedEnv(StepIndexEnv(episode_length=50),
+                         Compose(latest_agent(UniformDelay(0, 2), seed=0), DelayedStateVector()))
+    rollout = env.rollout(4, _policy())
+    assert rollout["delayed_state"].shape == (4, 1 + 2 + 3)

@@ -76,9 +76,11 @@ def _default_privileged() -> dict[str, str]:
     from torchrl_delay.network.link_env import LinkEnv
     from torchrl_delay.transforms import ArrivedReward, DelayedAction, DelayedObservation
 
-    return {name: cls.__name__ for cls in (DelayedObservation, DelayedAction, ArrivedReward,
-                                           LinkEnv)
-            for name in cls.privileged_defaults}
+    declared: dict[str, str] = {}
+    for cls in (DelayedObservation, DelayedAction, ArrivedReward, LinkEnv):
+        for name in cls.privileged_defaults:
+            declared.setdefault(name, cls.__name__)  # the first class that declares it
+    return declared
 
 
 def check_policy_keys(

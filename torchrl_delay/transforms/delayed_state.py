@@ -118,10 +118,14 @@ class DelayedStateVector(Transform):
         return observation_spec
 
     def _vector(self, tensordict: TensorDictBase) -> TensorDictBase:
-        layout = self.layout
         state = tensordict.get(self.state_key)
         batch = state.shape[: state.ndim - 1]
-        history = tensordict.get(self.history_key).reshape(*batch, -1).to(state.dtype)
+        raw_history = tensordict.get(self.history_key)
+        if self.layout is None:  # stepped before its specs were read: the data's layout
+            self.layout = StateLayout(state.shape[-1], raw_history.shape[len(batch)],
+                                      raw_history.shape[len(batch) + 1:].numel())
+        layout = self.layout
+        history = raw_history.reshape(*batch, -1).to(state.dtype)
         age = tensordict.get(self.age_key).reshape(batch)
         onehot = torch.nn.functional.one_hot(age.clamp(max=layout.history_length),
                                              layout.history_length + 1).to(state.dtype)

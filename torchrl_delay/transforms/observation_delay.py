@@ -106,7 +106,9 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
             45 us a step on a 2-core CPU, against about 10 us for a flat entry.
         info: which bookkeeping entries to emit, among `INFO_ENTRIES`, or ``"all"``.
             Defaults to `DEFAULT_INFO` (``warmup``), plus ``late_count`` when a state can
-            be late. Each entry costs time on every step; the feedback entries (``used_delay``,
+            be late. ``warmup`` is always emitted: it flags the steps with no x_t, which
+            [`CausalWriter`][torchrl_delay.replay.CausalWriter] leaves out. Each entry costs
+            time on every step; the feedback entries (``used_delay``,
             ``reward``, ``done``, ``return``, ``drawn``) also a ring.
         check_arrivals: the conservative rule only. ``None`` (default): simulate arrivals and
             check that each due state has arrived only where one can be late (the process
@@ -234,6 +236,8 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
             info = (*DEFAULT_INFO, "late_count") if can_be_late else DEFAULT_INFO
         info = INFO_ENTRIES if info == "all" else (info,) if isinstance(info, str) \
             else tuple(info)
+        if "warmup" not in info:  # the flag of steps with no x_t is not optional
+            info = ("warmup", *info)
         unknown = [name for name in info if name not in INFO_ENTRIES]
         if unknown:
             raise ValueError(f"info entries must be among {INFO_ENTRIES} or 'all'; got {unknown}")
