@@ -27,7 +27,7 @@ from torchrl_delay.agents import (
 from torchrl_delay.learners import AlgoConfig, Learner
 from torchrl_delay.learners.base import transforms_of
 from torchrl_delay.training.config import TrainConfig
-from torchrl_delay.transforms import DelayedObservation
+from torchrl_delay.transforms import DelayedAction, DelayedObservation
 
 __all__ = [
     "AGED_STATE_KEY",
@@ -58,6 +58,8 @@ def make_env(
     base = GymEnv(train.env.id, max_episode_steps=train.env.max_episode_steps, device=device,
                   **kwargs)
     env = TransformedEnv(base, DoubleToFloat())
+    if train.action_delay is not None:  # before the observation delay: it sees sent actions
+        env.append_transform(DelayedAction(train.action_delay.process()))
     transform = delay_transform(train)
     if transform is not None:
         env.append_transform(transform)
@@ -115,7 +117,9 @@ def make_learner(train: TrainConfig, env: EnvBase) -> Learner | None:
 
 
 def seed_env(env: EnvBase, seed: int) -> None:
-    """Seeds the base env and the delay transform (TorchRL does not seed transforms)."""
+    """Seeds the base env and the delay transforms (``env.set_seed`` seeds each from the
+    seed and its place), then the observation delay with ``seed + 1``, as runs always
+    have."""
     env.set_seed(seed)
     for t in transforms_of(env):
         if isinstance(t, DelayedObservation):

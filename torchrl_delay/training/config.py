@@ -241,6 +241,10 @@ class TrainConfig:
         run_dir: the run's folder.
         variants: named sets of values that a benchmark experiment's interpolations pick
             from, by ``variant`` (bookkeeping; no effect on training by itself).
+        action_delay: random action delays too (a delay process's values, e.g.
+            ``action_delay={kind:uniform,low:0,high:2}``), applied nearer the environment
+            than the observation delay, so that x_t holds the sent actions; null: none. The
+            default ``run_dir`` does not name it: give runs that differ in it their own.
     """
 
     algo: Any = MISSING  # one of LEARNERS, chosen by the algo file's schema
@@ -278,6 +282,10 @@ class TrainConfig:
     #: true: the conservative agent simulates and checks every arrival even where no state
     #: can be late (Proposition 3.1 measured)
     check_arrivals: bool = False
+    #: random action delays too, applied before the observation delay (nearer the env): a
+    #: delay process's values, as a configs/delay file holds them, e.g.
+    #: action_delay={kind:uniform,low:0,high:2}; null: none
+    action_delay: Any = None
     logger: str = "csv"  # csv | tensorboard | wandb | none
     wandb_project: str = "torchrl_delay"
     resume: bool = True
@@ -324,6 +332,7 @@ class TrainConfig:
                   "a batch is drawn from the stored transitions")
         self._check_delay_fits_episode()
         self._check_updates_happen()
+        self._check_action_delay()
         self.algo.check_train(self)
         package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
         if package is not None and importlib.util.find_spec(package) is None:
@@ -349,6 +358,22 @@ class TrainConfig:
                   f"Δmax below checkpoint_every ({self.checkpoint_every}): every segment of "
                   "checkpoint_every frames starts new episodes, and the agent learns from "
                   "the steps t >= Δmax of an episode, so this leaves none")
+
+    def _check_action_delay(self) -> None:
+        """``action_delay`` as a checked :class:`DelayConfig` (None: no action delay)."""
+        values = self.action_delay
+        if values is None:
+            return
+        if not isinstance(values, Mapping) or "kind" not in values:
+            fail("action_delay", values, "null, or a delay process's values with its kind, "
+                 "e.g. {kind:uniform,low:0,high:2} (the kinds of configs/delay)")
+        try:
+            config = delay_config({"name": str(values["kind"]), **values})
+        except ConfigError as error:
+            text = str(error).replace("delay.", "action_delay.")
+            raise ConfigError(text if text.startswith("action_delay")
+                              else f"action_delay: {text}") from None
+        self.action_delay = None if config.kind == "none" else config
 
     def _check_updates_happen(self) -> None:
         """A learning agent's run that would finish with no update is refused: updates start
@@ -384,7 +409,8 @@ def resolve_device(name: str) -> torch.device:
 #: keys added to the train config after runs were saved without them, with the value that
 #: reproduces those runs (what the code did before the key existed)
 ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order": "joint",
-              "device": "cpu", "seeds": None, "check_arrivals": False, "fixed_alpha": False}
+              "device": "cpu", "seeds": None, "check_arrivals": False, "fixed_alpha": False,
+              "action_delay": None}
 
 
 def complete(cfg: Mapping) -> dict:
