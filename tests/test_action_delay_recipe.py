@@ -7,12 +7,11 @@ import json
 
 import pytest
 
+from tests.test_records import _cfg
 from torchrl_delay.training import ConfigError, train, validate
 from torchrl_delay.training.builders import make_env
 from torchrl_delay.transforms import DelayedAction, DelayedObservation
 from torchrl_delay.transforms._common import transforms_of
-
-from tests.test_records import _cfg
 
 
 def test_an_action_delay_goes_before_the_observation_delay_and_trains(tmp_path):
