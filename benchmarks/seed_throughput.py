@@ -56,19 +56,13 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.training.config import DEVICES, ConfigError, resolve_device
 from torchrl_delay.training.records import cpu_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
 STATE, ACTION, MAX_DELAY, BATCH = 17, 6, 5, 256  # HalfCheetah-v5, Δmax 5
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def add_device_argument(parser: argparse.ArgumentParser) -> None:

@@ -184,8 +184,8 @@ class DelayedAction(SeededTransform):
             )
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        outside_env_error(self)  # a clone, a replay buffer's transform: no env
         if not self._ready:
-            outside_env_error(self)
             raise RuntimeError("DelayedAction: reset the environment before stepping it")
         queue = self._queue
         action = tensordict.get(self._action_key)

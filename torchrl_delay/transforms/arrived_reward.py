@@ -122,6 +122,9 @@ class ArrivedReward(Transform):
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
               ) -> TensorDictBase:
+        if self.return_key not in next_tensordict.keys(True):
+            raise KeyError(f"return_key: {self.return_key!r} is not in the step's data; put "
+                           "ArrivedReward after DelayedObservation(..., info=[..., 'return'])")
         reward = next_tensordict.get(self.parent.reward_key)
         true_return = tensordict.get(self.true_return_key) + reward
         delivered_before = tensordict.get(self.delivered_key)
@@ -137,4 +140,9 @@ class ArrivedReward(Transform):
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return tensordict
+        raise NotImplementedError(
+            "ArrivedReward cannot be called on a tensordict by itself: it adds the rewards that "
+            "arrive at each step of an env, after DelayedObservation(..., info=[..., "
+            "'return']): TransformedEnv(env, Compose(DelayedObservation(...), "
+            "ArrivedReward())); data a collector wrote from such an env already holds them"
+        )

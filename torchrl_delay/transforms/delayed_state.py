@@ -118,13 +118,18 @@ class DelayedStateVector(Transform):
         return observation_spec
 
     def _vector(self, tensordict: TensorDictBase) -> TensorDictBase:
+        missing = [key for key in (self.state_key, self.history_key, self.age_key)
+                   if key not in tensordict.keys(True)]
+        if missing:
+            raise KeyError(f"DelayedStateVector: {missing[0]!r} is not in the data; it reads "
+                           "what a variable-length rule writes: put it after "
+                           "DelayedObservation(..., 'latest')")
         state = tensordict.get(self.state_key)
         batch = state.shape[: state.ndim - 1]
         raw_history = tensordict.get(self.history_key)
-        if self.layout is None:  # stepped before its specs were read: the data's layout
-            self.layout = StateLayout(state.shape[-1], raw_history.shape[len(batch)],
-                                      raw_history.shape[len(batch) + 1:].numel())
-        layout = self.layout
+        # the specs' layout; stepped before its specs were read, each batch's own
+        layout = self.layout or StateLayout(state.shape[-1], raw_history.shape[len(batch)],
+                                            raw_history.shape[len(batch) + 1:].numel())
         history = raw_history.reshape(*batch, -1).to(state.dtype)
         age = tensordict.get(self.age_key).reshape(batch)
         onehot = torch.nn.functional.one_hot(age.clamp(max=layout.history_length),

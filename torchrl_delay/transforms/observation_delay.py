@@ -366,8 +366,8 @@ class DelayedObservation(AgentViewMixin, SeededTransform):
         return self._reset(tensordict, tensordict_reset)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        outside_env_error(self)  # a clone, a replay buffer's transform: no env
         if not self._ready:
-            outside_env_error(self)
             raise RuntimeError("DelayedObservation: reset the environment before stepping it")
         if tensordict.get("_step", None) is not None:
             raise ValueError(
