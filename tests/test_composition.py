@@ -302,3 +302,51 @@ def test_the_dcac_vector_is_built_when_the_env_is_stepped_before_its_specs_are_r
                          Compose(latest_agent(UniformDelay(0, 2), seed=0), DelayedStateVector()))
     rollout = env.rollout(4, _policy())
     assert rollout["delayed_state"].shape == (4, 1 + 2 + 3)
+
+
+# --- what a new user tried ------------------------------------------------------------------------
+
+def test_the_delays_order_and_privilege_are_seen_inside_a_serial_env():
+    inner = SerialEnv(2, lambda: TransformedEnv(
+        StepIndexEnv(episode_length=50),
+        DelayedObservation(ConstantDelay(2), seed=0, true_prefix="gt_")))
+    wrong = TransformedEnv(inner, DelayedAction(ConstantDelay(1), seed=1))
+    with pytest.raises(ValueError, match="DelayedAction comes after DelayedObservation"):
+        wrong.reset()
+    env = SerialEnv(2, lambda: TransformedEnv(
+        StepIndexEnv(episode_length=50),
+        DelayedObservation(ConstantDelay(2), seed=0, true_prefix="gt_")))
+    env.reset()
+    with pytest.raises(ValueError, match="'gt_observation'"):
+        check_policy_keys(["gt_observation"], env)
+    env.close()
+
+
+def test_a_single_key_given_as_a_string_is_one_key():
+    with pytest.raises(ValueError, match="'true_observation'"):
+        check_policy_keys("true_observation")
+    assert check_policy_keys("augmented_state") == ["augmented_state"]
+
+
+def test_the_writer_refuses_an_empty_batch_and_keys_the_batch_lacks():
+    env = TransformedEnv(StepIndexEnv(episode_length=50), conservative_agent(ConstantDelay(2)))
+    batch = env.rollout(5, _policy())
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    with pytest.raises(ValueError, match=r"keys: \['nope'\] are not in the batch"):
+        CausalWriter(buffer, 2, keys=["augmented_state", "nope"]).extend(batch)
+    with pytest.raises(ValueError, match="a non-empty collector batch"):
+        CausalWriter(buffer, 2).extend(batch[:0])
+
+
+def test_a_normaliser_of_another_key_after_the_delay_is_not_warned_about():
+    import warnings
+
+    from torchrl.envs import ObservationNorm
+
+    env = TransformedEnv(StepIndexEnv(episode_length=50),
+                         Compose(DelayedObservation(ConstantDelay(2), seed=0),
+                                 ObservationNorm(in_keys=["augmented_state"], loc=0.0,
+                                                 scale=1.0)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.reset()

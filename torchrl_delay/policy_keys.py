@@ -24,12 +24,15 @@ def _transforms(transform: Transform) -> Iterable[Transform]:
 
 
 def _declaring(env: EnvBase):
-    """``env``'s transforms (its chain of ``TransformedEnv``) and envs (a ``LinkEnv``) that
-    declare privileged entries."""
+    """``env``'s transforms (its chain of ``TransformedEnv``, and a ``SerialEnv``'s first
+    worker's) and envs (a ``LinkEnv``) that declare privileged entries."""
     while env is not None:
         if hasattr(type(env), "privileged_keys"):
             yield env
         if not isinstance(env, TransformedEnv):
+            workers = env.__dict__.get("_envs")
+            if workers:  # a started SerialEnv: its workers are built alike
+                yield from _declaring(workers[0])
             return
         for transform in _transforms(env.transform):
             if hasattr(type(transform), "privileged_keys"):
@@ -117,7 +120,8 @@ def check_policy_keys(
         >>> check_policy_keys(actor)
         ['augmented_state']
     """
-    keys = list(getattr(policy_or_keys, "in_keys", policy_or_keys))
+    keys = getattr(policy_or_keys, "in_keys", policy_or_keys)
+    keys = [keys] if isinstance(keys, str) else list(keys)  # one key, not its letters
     declared = {_as_tuple(k): "the environment's delay transforms"
                 for k in (privileged_keys(env) if env is not None else [])}
     defaults = _default_privileged()

@@ -104,8 +104,15 @@ class CausalWriter:
         ``cut=True``: the episodes stop after this batch (the last of a segment); each
         environment's last transition is stored as a truncation and everything is released.
         """
-        if batch.ndim == 0:
-            raise ValueError("batch: a collector batch with a time dimension is expected")
+        if batch.ndim == 0 or batch.batch_size.numel() == 0:
+            raise ValueError("batch: a non-empty collector batch with a time dimension (last) "
+                             f"is expected; got batch size {tuple(batch.batch_size)}")
+        if self.keys is not None and self._pending is None:
+            missing = [key for key in self.keys if key not in batch.keys(True)
+                       and key != self.truncated_key]
+            if missing:
+                raise ValueError(f"keys: {missing} are not in the batch; its entries: "
+                                 f"{sorted(k for k in batch.keys() if k != 'next')}")  # noqa: SIM118
         steps = batch.shape[-1]
         flat = batch.reshape(-1, steps)
         if self.keys is not None:

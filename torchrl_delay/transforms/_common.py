@@ -78,7 +78,9 @@ def warn_statistics_after(transform: Transform) -> None:
     if not isinstance(compose, Compose):
         return
     after = list(compose.transforms)[list(compose.transforms).index(transform) + 1:]
-    found = [type(t).__name__ for t in after if type(t).__name__ in STATISTICS_TRANSFORMS]
+    delayed = {str(key) for key in getattr(transform, "in_keys", [])}
+    found = [type(t).__name__ for t in after if type(t).__name__ in STATISTICS_TRANSFORMS
+             and delayed & {str(key) for key in getattr(t, "in_keys", None) or []}]
     if found:
         warnings.warn(
             f"{found[0]} comes after {type(transform).__name__}: it fits its statistics on "
@@ -96,7 +98,8 @@ def delay_seed(seed: int, index: int) -> int:
 
 def transforms_of(env: EnvBase | None) -> list[Transform]:
     """Every transform of ``env``'s chain of ``TransformedEnv`` (Compose flattened), from
-    the base env outwards."""
+    the base env outwards, those of a ``SerialEnv``'s first worker included (its workers
+    are built alike; a ``ParallelEnv``'s live in other processes and are not seen)."""
     found: list[Transform] = []
 
     def visit(transform) -> None:
@@ -110,6 +113,9 @@ def transforms_of(env: EnvBase | None) -> list[Transform]:
     while isinstance(env, TransformedEnv):
         chain.append(env.transform)
         env = env.base_env
+    workers = env.__dict__.get("_envs") if env is not None else None
+    if workers:  # a started SerialEnv
+        found.extend(transforms_of(workers[0]))
     for transform in reversed(chain):
         visit(transform)
     return found
