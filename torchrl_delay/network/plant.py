@@ -92,7 +92,6 @@ class PlantConfig:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}; allowed: > 0")
         if isinstance(self.to, str):  # the command line's --to
             self.to = parse_address(self.to, "--to")
-        check_resolvable(self.to, "--to")
         if self.summary is not None:
             check_writable(Path(self.summary), "summary")
 
@@ -318,7 +317,9 @@ def arguments() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> dict:
     args = arguments().parse_args(argv)
     try:
-        plant = Plant(PlantConfig.from_namespace(args, env_id=args.env))
+        config = PlantConfig.from_namespace(args, env_id=args.env)
+        check_resolvable(config.to, "--to")  # else every datagram would fail in silence
+        plant = Plant(config)
     except (ValueError, OSError) as error:  # a bad argument or a port in use: one line
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
