@@ -256,8 +256,14 @@ def test_every_dcac_benchmark_cell_trains_on_its_authors_codes_temperature_and_s
     experiments = [path.stem for path in sorted((ROOT / "configs" / "experiment").glob("*.yaml"))
                    if "override /algo: dcac" in path.read_text()]
     assert {"bench_dcac_half_cheetah", "bench_falls_dcac"} <= set(experiments)
+    # the one cell on the library's defaults, beside conservative-BPQL's on the same choices
+    same_choices = {"bench_falls_dcac_defaults"}
+    assert same_choices <= set(experiments)
     for name in experiments:
         cfg = _cfg(f"experiment={name}")
         assert cfg["algo"]["name"] == "dcac", name
-        assert (cfg["fixed_alpha"], cfg["alpha_init"], cfg["update_order"], cfg["init"]) == (
-            True, 0.2, "joint", "default"), name
+        choices = (cfg["fixed_alpha"], cfg["alpha_init"], cfg["update_order"], cfg["init"])
+        if name in same_choices:
+            assert choices == (False, 1.0, "sequential", "orthogonal"), name
+        else:
+            assert choices == (True, 0.2, "joint", "default"), name

@@ -277,11 +277,11 @@ def test_ctrl_c_says_where_the_checkpoint_stands_and_the_same_command_resumes(tm
      "raised ValueError at import: Taken.learner: 'dcac' is registered already"),
 ])
 def test_a_broken_plugin_is_one_line_naming_its_file(tmp_path, source, message):
-    plugin = tmp_path / "agent.py"
+    plugin = tmp_path / "broken_agent.py"
     plugin.write_text(source)
     with pytest.raises(ConfigError, match=rf"algo.plugin: {plugin}.*{message}"):
         import_plugin(str(plugin))
-    assert not [name for name in sys.modules if name.endswith("plugin_agent")]
+    assert "torchrl_delay_plugin_broken_agent" not in sys.modules  # nothing half-imported
 
 
 def test_a_broken_plugin_at_the_recipe_is_one_line(tmp_path):
@@ -332,9 +332,14 @@ def test_evaluate_refuses_a_video_path_it_cannot_write_before_running(finished, 
     out = _recipe(str(finished), "--episodes", "1", "--video", "/proc/no_video.mp4",
                   script="evaluate.py")
     _one_line(out, "video: cannot write /proc/no_video.mp4")
-    out = _recipe(str(finished), "--episodes", "1", "--video", str(tmp_path),
+    folder = tmp_path / "a_folder.mp4"
+    folder.mkdir()
+    out = _recipe(str(finished), "--episodes", "1", "--video", str(folder),
                   script="evaluate.py")
-    _one_line(out, f"video: {tmp_path} is a folder")
+    _one_line(out, f"video: {folder} is a folder")
+    out = _recipe(str(finished), "--episodes", "1", "--video", str(tmp_path / "out.gif"),
+                  script="evaluate.py")
+    _one_line(out, "--video: got ")
 
 
 @pytest.mark.parametrize(("args", "message"), [

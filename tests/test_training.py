@@ -203,7 +203,8 @@ def test_unknown_algorithm_or_env_config_fails_naming_the_group():
 
 
 def test_the_recipe_reports_a_bad_value_and_leaves_no_run_folder(tmp_path):
-    for override, key in (("delay.high=-2", "delay.high: got -2"), ("lr=abc", "full_key: lr"),
+    for override, key in (("delay.high=-2", "delay.high: got -2"),
+                          ("lr=abc", "Error merging override lr=abc"),
                           ("threads=0", "threads: got 0")):
         out = subprocess.run(
             [sys.executable, str(ROOT / "recipes" / "train.py"), f"run_dir={tmp_path / 'new'}",
