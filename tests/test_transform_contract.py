@@ -127,17 +127,6 @@ CASES = {
 QUEUED = [name for name, case in CASES.items() if case.keeps_queue]
 RULES = ("conservative", "normal", "latest", "freeze")
 
-def _cases(**xfails: str):
-    """The case names, with a strict xfail on the named ones."""
-    return [pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=xfails[name]))
-            if name in xfails else name for name in CASES]
-
-
-def _queued(reason: str | None = None):
-    marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-    return [pytest.param(name, marks=marks) for name in QUEUED]
-
-
 def _env(name: str, delay: DelayProcess | None = None, batch=(), lengths=100, seed=None,
          noop=None) -> TransformedEnv:
     delay = UniformDelay(0, 3) if delay is None else delay
@@ -284,7 +273,7 @@ def test_trans_parallel_env_check(name):
 
 # --- without an env -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", _cases())
+@pytest.mark.parametrize("name", CASES)
 def test_transform_no_env(name):
     """On a lone tensordict: the delay transforms refuse in one line (call, inverse, specs);
     the vector is computed from its inputs; ArrivedReward computes or refuses."""
@@ -308,7 +297,7 @@ def test_transform_no_env(name):
                                        wrote["next", "arrived_reward"]))
 
 
-@pytest.mark.parametrize("name", _cases())
+@pytest.mark.parametrize("name", CASES)
 def test_transform_compose(name):
     """The same inside a Compose."""
     inputs, wrote = _offline_data(name)
@@ -326,7 +315,7 @@ def test_transform_compose(name):
                           lambda out: out["next", "arrived_reward"])
 
 
-@pytest.mark.parametrize("name", _cases())
+@pytest.mark.parametrize("name", CASES)
 def test_transform_model(name):
     """Before a module that reads its output: refused at the transform, or the module reads
     the entry it wrote."""
@@ -349,7 +338,7 @@ def test_transform_model(name):
 
 
 @pytest.mark.parametrize("rbclass", [ReplayBuffer, TensorDictReplayBuffer])
-@pytest.mark.parametrize("name", _cases())
+@pytest.mark.parametrize("name", CASES)
 def test_transform_rb(name, rbclass):
     """As a replay buffer's transform: the delay transforms refuse at ``extend`` (inverse) and
     at ``sample`` (forward), in one line; the vector is computed on sampling."""
@@ -378,7 +367,7 @@ def test_transform_rb(name, rbclass):
             out["next", "arrived_reward"], wrote["next", "arrived_reward"]))
 
 
-@pytest.mark.parametrize("name", _cases())
+@pytest.mark.parametrize("name", CASES)
 def test_a_stored_trajectory_of_the_undelayed_env_is_refused_clearly(name):
     """Feeding a rollout of the undelayed env through the transform (call, or a replay
     buffer's extend) is a clear error, and the user's trajectory is left as it was."""
@@ -413,7 +402,7 @@ def test_the_offline_vector_depends_on_its_inputs_only():
         out["delayed_state"], DelayedStateVector()(data(5))["delayed_state"]))
 
 
-@pytest.mark.parametrize("name", _queued())
+@pytest.mark.parametrize("name", QUEUED)
 def test_a_running_transforms_clone_refuses_stored_data(name):
     """A clone of a transform that ran in an env has no env: TorchRL says to clone a transform
     to give it to a replay buffer, and the clone must refuse stored data too, not rewrite it."""

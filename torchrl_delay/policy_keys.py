@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
 from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase, TransformedEnv
-from torchrl.envs.transforms import Compose, Transform
 
 __all__ = ["check_policy_keys", "privileged_keys", "true_state_keys"]
 
@@ -15,29 +12,17 @@ def _as_tuple(key: NestedKey) -> tuple[str, ...]:
     return (key,) if isinstance(key, str) else tuple(key)
 
 
-def _transforms(transform: Transform) -> Iterable[Transform]:
-    if isinstance(transform, Compose):
-        for inner in transform.transforms:
-            yield from _transforms(inner)
-    else:
-        yield transform
-
-
-def _declaring(env: EnvBase):
+def _declaring(env: EnvBase) -> list:
     """``env``'s transforms (its chain of ``TransformedEnv``, and a ``SerialEnv``'s first
-    worker's) and envs (a ``LinkEnv``) that declare privileged entries."""
-    while env is not None:
-        if hasattr(type(env), "privileged_keys"):
-            yield env
-        if not isinstance(env, TransformedEnv):
-            workers = env.__dict__.get("_envs")
-            if workers:  # a started SerialEnv: its workers are built alike
-                yield from _declaring(workers[0])
-            return
-        for transform in _transforms(env.transform):
-            if hasattr(type(transform), "privileged_keys"):
-                yield transform
-        env = env.base_env
+    worker's: :func:`~torchrl_delay.transforms._common.transforms_of`) and its base env (a
+    ``LinkEnv``) where they declare privileged entries."""
+    from torchrl_delay.transforms._common import transforms_of
+
+    base = env
+    while isinstance(base, TransformedEnv):
+        base = base.base_env
+    owners = [base, *transforms_of(env)] if base is not None else transforms_of(env)
+    return [owner for owner in owners if hasattr(type(owner), "privileged_keys")]
 
 
 def true_state_keys(env: EnvBase) -> list[NestedKey]:

@@ -39,6 +39,8 @@ def outside_env_error(transform: Transform) -> None:
     """Raises the one-line error of a delay transform used without an environment (on a lone
     tensordict, as a replay buffer's transform, or asked for its specs); nothing if it has one.
     """
+    if transform.__dict__.get("_parent") is not None:  # the step's path: parent cached
+        return
     if transform.parent is None:
         name = type(transform).__name__
         raise RuntimeError(
