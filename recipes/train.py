@@ -31,6 +31,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_delay.checks import first_lines, report_user_errors
+from torchrl_delay.learners.registry import composed_plugin
 from torchrl_delay.training import train, train_seeds, validate
 from torchrl_delay.training.config import ConfigError
 
@@ -67,15 +68,16 @@ def check_groups(cfg: DictConfig) -> None:
 
 
 def run(cfg: DictConfig) -> list[dict]:
+    """Validates the composed config once and trains what it names: one run, or each seed
+    of ``seeds=[...]`` (each seed's config validated once, as its own run)."""
     check_groups(cfg)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
     check_seed_overrides(cfg)
-    validate(resolved)
+    composed_plugin(cfg)  # a plugin's file, relative to the algo file that names it
     if cfg.get("seeds") is None:
-        return [train(resolved, hydra_files(cfg))]
+        return [train(validate(OmegaConf.to_container(cfg, resolve=True)), hydra_files(cfg))]
     # each seed's config is its single-seed run's: seed=k, its own run_dir
     merged = [OmegaConf.merge(cfg, {"seed": seed, "seeds": None}) for seed in cfg.seeds]
-    return train_seeds([OmegaConf.to_container(c, resolve=True) for c in merged],
+    return train_seeds([validate(OmegaConf.to_container(c, resolve=True)) for c in merged],
                        [hydra_files(c) for c in merged])
 
 
@@ -119,7 +121,7 @@ def check_command_line(argv: list[str]) -> None:
         jobs = itertools.product(*choices) if multirun else [overrides]
         with initialize_config_dir(str(CONFIGS), version_base="1.3"):
             for job in jobs:
-                cfg = compose(name, overrides=list(job))
+                cfg = compose(name, overrides=list(job), return_hydra_config=multirun)
                 if multirun:  # a later job's mistake, found before the first one trains
                     check_job(cfg, list(job))
     except (HydraException, OmegaConfBaseException) as error:
@@ -127,10 +129,15 @@ def check_command_line(argv: list[str]) -> None:
 
 
 def check_job(cfg: DictConfig, job: list[str]) -> None:
-    """One job of a sweep: its config checked as its run will check it."""
+    """One job of a sweep (composed with its ``hydra`` node): its config checked as its run
+    will check it."""
+    from omegaconf import open_dict
     from omegaconf.errors import OmegaConfBaseException
 
     try:
+        composed_plugin(cfg)
+        with open_dict(cfg):
+            del cfg["hydra"]
         validate(OmegaConf.to_container(cfg, resolve=True))
     except ConfigError as error:
         raise ConfigError(f"{' '.join(job)}: {error}") from None

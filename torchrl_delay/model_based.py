@@ -35,7 +35,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor
 
-from torchrl_delay.objectives._fast import TanhGaussian
+from torchrl_delay.fast_modules import TanhGaussian
 
 __all__ = ["DynamicsModel", "PredictiveActor", "predict_state"]
 

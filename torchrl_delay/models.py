@@ -21,7 +21,7 @@ from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-from torchrl_delay.objectives._fast import ConcatInputs, TanhGaussian
+from torchrl_delay.fast_modules import ConcatInputs, TanhGaussian
 
 __all__ = ["FastTanhActor", "LocScale", "make_actor", "make_qvalue", "make_value"]
 

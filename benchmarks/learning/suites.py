@@ -128,16 +128,22 @@ def expand(experiment: str, searchpath: list[str] = ()) -> list[list[str]]:
 
 
 def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) -> Job:
-    from torchrl_delay.learners import learner_schema
+    from omegaconf import open_dict
 
-    cfg = _compose([*overrides, *extra])
+    from torchrl_delay.learners import learner_schema
+    from torchrl_delay.learners.registry import composed_plugin
+
+    cfg = _compose([*overrides, *extra], hydra_config=True)
+    composed_plugin(cfg)
+    with open_dict(cfg):
+        del cfg["hydra"]
     try:
         stacked = learner_schema(cfg.algo).seed_stack is not None
     except ConfigError as error:
         raise SuiteError(f"{' '.join(overrides)}: {error}") from None
     return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
-               env_id=cfg.env.id, kind=job_kind(cfg.algo.loss), seed=int(cfg.seed),
+               env_id=cfg.env.id, kind=job_kind(cfg.algo.learner), seed=int(cfg.seed),
                block=block, stacks=stacked)
 
 

@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 from store import REPO, load_results, run_rate
 
-from torchrl_delay.training.config import complete
+from torchrl_delay.training.config import load_record
 from torchrl_delay.training.records import (  # VERSIONED: the packages a run records
     VERSIONED,
     code_changes,
@@ -141,7 +141,7 @@ def learner_choices(config: dict[str, Any]) -> str | None:
     holds the value of its time); None for the random policy, which learns nothing."""
     if config["algo"].get("loss") == "none":
         return None
-    config = complete(config)
+    config = load_record(config)
     return " ".join(f"{key}={config.get(key)}" for key in CHOICES)
 
 

@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: conservative_bpql
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: bpql   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation

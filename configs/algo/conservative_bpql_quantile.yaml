@@ -6,7 +6,7 @@ defaults:
   - _self_
 name: conservative_bpql_q${.max_delay_quantile}
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: bpql   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation
 max_delay_quantile: 0.95

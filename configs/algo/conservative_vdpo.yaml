@@ -5,7 +5,7 @@ defaults:
   - _self_
 name: conservative_vdpo
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: vdpo        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: vdpo   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation
 belief_width: 256     # VDPO's code: embedding 256, 1 head, 3 layers, dropout 0.1

@@ -11,7 +11,7 @@ defaults:
   - _self_
 name: dcac
 view: latest        # none | normal | latest | freeze | conservative | constant
-loss: dcac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: dcac   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: delayed_state
 critic_key: delayed_state
 dcac_target: paper   # paper: its paper's equations | rlrd: the authors' code's recursion

@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: delayed_sac_conservative
 view: conservative        # none | normal | latest | freeze | conservative | constant
-loss: delayed_sac        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: delayed_sac   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state
 critic_key: true_observation

@@ -6,7 +6,7 @@ defaults:
   - _self_
 name: freeze_bpql
 view: freeze        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: bpql   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state_with_age
 critic_key: true_observation
 freeze_length: 3    # about E[Δ] of the paper's uniform {1..5}; >= Δmax never freezes

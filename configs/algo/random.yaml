@@ -4,6 +4,6 @@ defaults:
   - _self_
 name: random
 view: none        # none | normal | latest | freeze | conservative | constant
-loss: none        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: none   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: observation
 critic_key: observation

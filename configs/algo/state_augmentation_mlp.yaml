@@ -10,6 +10,6 @@ defaults:
   - _self_
 name: state_augmentation_mlp
 view: latest        # none | normal | latest | freeze | conservative | constant
-loss: bpql        # the agent's registered name: sac | bpql | delayed_sac | dcac | vdpo | none
+learner: bpql   # the registered learner: sac | bpql | delayed_sac | dcac | vdpo | none
 actor_key: augmented_state_with_age
 critic_key: true_observation

@@ -23,15 +23,18 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.envs import EnvBase
 from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule
 from torchrl.objectives import LossModule, SoftUpdate
 
-from torchrl_delay.checks import fail
-from torchrl_delay.learners import AlgoConfig, Learner, register_learner
-from torchrl_delay.learners.base import features
-from torchrl_delay.models import make_qvalue
-from torchrl_delay.objectives import initialise_
+from torchrl_delay.plugin import (
+    AlgoConfig,
+    BuildContext,
+    Learner,
+    fail,
+    initialise_,
+    make_qvalue,
+    register_learner,
+)
 
 
 class TD3BetaLoss(LossModule):
@@ -137,47 +140,45 @@ class TD3BPQLConfig(AlgoConfig):
         policy_delay: the actor and the targets step every this many updates (TD3's 2).
     """
 
-    learner: ClassVar[str] = "td3_bpql"
+    #: its losses split their terms (critic_terms, actor_terms): both orders
+    update_orders: ClassVar[tuple[str, ...]] = ("sequential", "joint")
+    actor_keys: ClassVar[tuple[str, ...]] = ("augmented_state",)  # x_t
+    critic_keys: ClassVar[tuple[str, ...]] = ("true_observation",)  # the beta critic's s
 
+    learner: str = "td3_bpql"
     exploration_noise: float = 0.1
     policy_noise: float = 0.2
     noise_clip: float = 0.5
     policy_delay: int = 2
 
     def check(self) -> None:
-        if self.actor_key != "augmented_state":
-            fail("algo.actor_key", self.actor_key, "augmented_state (TD3-BPQL's actor reads x_t)")
-        if self.critic_key != "true_observation":
-            fail("algo.critic_key", self.critic_key, "true_observation (the beta critic)")
         for key in ("exploration_noise", "policy_noise", "noise_clip"):
             if getattr(self, key) < 0:
                 fail(f"algo.{key}", getattr(self, key), "a number >= 0")
         if self.policy_delay < 1:
             fail("algo.policy_delay", self.policy_delay, "an integer >= 1")
 
-    def build(self, train, env: EnvBase) -> Learner:
-        spec = env.full_action_spec[env.action_key]
-        low, high = spec.space.low.to(env.device), spec.space.high.to(env.device)
-        hidden = list(train.hidden)
+    def build(self, context: BuildContext) -> Learner:
+        spec, device = context.action_spec, context.device
+        low, high = spec.space.low.to(device), spec.space.high.to(device)
+        hidden = list(context.hidden)
         actor = TensorDictSequential(
-            TensorDictModule(MLP(in_features=features(env, self.actor_key),
+            TensorDictModule(MLP(in_features=context.features(self.actor_key),
                                  out_features=spec.shape[-1], num_cells=hidden,
                                  activation_class=nn.ReLU),
                              in_keys=[self.actor_key], out_keys=["action_raw"]),
             TanhModule(in_keys=["action_raw"], out_keys=["action"], low=low, high=high),
-        ).to(env.device)
+        ).to(device)
         critic = make_qvalue([self.critic_key],
-                             features(env, self.critic_key) + spec.shape[-1], hidden)
+                             context.features(self.critic_key) + spec.shape[-1], hidden)
         scale = float((high - low).max()) / 2  # the noises are in units of the action range
-        loss = TD3BetaLoss(actor, critic.to(env.device), low=low, high=high, gamma=train.gamma,
+        loss = TD3BetaLoss(actor, critic.to(device), low=low, high=high, gamma=context.gamma,
                            policy_noise=self.policy_noise * scale,
                            noise_clip=self.noise_clip * scale, policy_delay=self.policy_delay)
-        updater = DelayedSoftUpdate(loss, tau=train.tau)  # before the targets are read
-        initialise_(loss, train.init)
-        with torch.no_grad():  # initialise_ copies the critics into their targets; the actor:
-            loss.target_actor_network_params.data.update_(loss.actor_network_params.data)
+        updater = DelayedSoftUpdate(loss, tau=context.tau)  # before the targets are read
+        initialise_(loss, context.init)  # copies the actor and the critics into their targets
         policy = TensorDictSequential(
-            actor, AdditiveGaussianModule(spec.to(env.device),
+            actor, AdditiveGaussianModule(spec.to(device),
                                           sigma_init=self.exploration_noise * scale,
                                           sigma_end=self.exploration_noise * scale,
                                           annealing_num_steps=1, action_key="action"))

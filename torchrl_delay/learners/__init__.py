@@ -1,9 +1,11 @@
-"""The agents of the train recipe, one config class each, registered by their ``algo.loss``
-name ([`registry`][torchrl_delay.learners.registry]); an agent defined outside the library
-registers itself the same way."""
+"""The agents of the train recipe, one config class each, registered by their
+``algo.learner`` name ([`registry`][torchrl_delay.learners.registry]); an agent defined outside
+the library registers itself the same way ([`torchrl_delay.plugin`][torchrl_delay.plugin] holds
+what it needs)."""
 
-from torchrl_delay.learners.base import VIEW_KEYS, VIEWS, AlgoConfig, Learner
-from torchrl_delay.learners.dcac import DCACConfig
+from torchrl_delay.learners.base import UPDATE_ORDERS, AlgoConfig, Learner
+from torchrl_delay.learners.context import BuildContext
+from torchrl_delay.learners.dcac import DCAC_STATE_KEY, DCACConfig
 from torchrl_delay.learners.delayed_sac import DelayedSACConfig
 from torchrl_delay.learners.registry import (
     LEARNERS,
@@ -14,6 +16,6 @@ from torchrl_delay.learners.registry import (
 from torchrl_delay.learners.sac import BPQLConfig, NoLearnerConfig, SACConfig
 from torchrl_delay.learners.vdpo import VDPOConfig
 
-__all__ = ["LEARNERS", "VIEWS", "VIEW_KEYS", "AlgoConfig", "BPQLConfig", "DCACConfig",
-           "DelayedSACConfig", "Learner", "NoLearnerConfig", "SACConfig", "VDPOConfig",
-           "import_plugin", "learner_schema", "register_learner"]
+__all__ = ["DCAC_STATE_KEY", "LEARNERS", "UPDATE_ORDERS", "AlgoConfig", "BPQLConfig",
+           "BuildContext", "DCACConfig", "DelayedSACConfig", "Learner", "NoLearnerConfig",
+           "SACConfig", "VDPOConfig", "import_plugin", "learner_schema", "register_learner"]

@@ -2,78 +2,92 @@
 
 Every agent of the train recipe is a dataclass that subclasses
 [`AlgoConfig`][torchrl_delay.learners.base.AlgoConfig] (the schema of its ``configs/algo`` files)
-and is registered under its ``loss`` name
+and is registered under its ``learner`` name
 ([`register_learner`][torchrl_delay.learners.registry.register_learner]). The base class holds what
-all agents share: the view of the delays (``view``, with its ``freeze_length`` and
-``max_delay_quantile``) and the keys the actor and the critic read, checked against what the view
-writes. A subclass adds its own fields and checks, and
+all agents share: the view of the delays (``view``, one of
+[`VIEWS`][torchrl_delay.views.VIEWS], with its ``freeze_length`` and ``max_delay_quantile``) and
+the keys the actor and the critic read, checked against what the view writes and what the agent
+declares it accepts. A subclass adds its own fields and checks, and
 [`AlgoConfig.build`][torchrl_delay.learners.base.AlgoConfig.build] returns its
-[`Learner`][torchrl_delay.learners.base.Learner]: the actor, the policy that acts, the losses, the
-target updater. The recipe, the loop, the seeds code and the evaluation only call these methods;
-none of them dispatches on an agent's name.
+[`Learner`][torchrl_delay.learners.base.Learner] from a
+[`BuildContext`][torchrl_delay.learners.context.BuildContext]. The recipe, the loop, the seeds code
+and the evaluation only call these methods and read these declarations; none of them dispatches on
+an agent's or a view's name.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import ClassVar
 
 import torch
 from omegaconf import MISSING
 from tensordict.nn import TensorDictModuleBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.objectives import LossModule, SoftUpdate
 
-from torchrl_delay.checks import check_choice, check_int, fail
-from torchrl_delay.objectives import initialise_
+from torchrl_delay.checks import ConfigError, check_choice, check_int, fail
+from torchrl_delay.delays import DelayProcess
+from torchrl_delay.learners.context import BuildContext
+from torchrl_delay.objectives.initialisation import initialise_
 from torchrl_delay.objectives.seed_stack import ParameterStack
+from torchrl_delay.views import VIEWS
 
-if TYPE_CHECKING:  # the train config holds the agent's config, never the other way round
-    from torchrl_delay.training.config import TrainConfig
+__all__ = ["UPDATE_ORDERS", "AlgoConfig", "Learner", "initialised", "sac_family_kwargs"]
 
-__all__ = ["DCAC_STATE_KEY", "VIEWS", "VIEW_KEYS", "AlgoConfig", "Learner", "features",
-           "initialised", "sac_family_kwargs", "transforms_of"]
-
-#: how delayed states are used (``AlgoConfig.view``)
-VIEWS = ("none", "normal", "latest", "freeze", "conservative", "constant")
-_VARIABLE = ("observation", "augmented_state", "augmented_state_with_age", "true_observation")
-#: DC/AC's x_t: the latest state, the whole action buffer, the age one-hot
-DCAC_STATE_KEY = "delayed_state"
-#: the keys each view writes, which the actor and the critic may read
-VIEW_KEYS = {
-    "none": ("observation",),
-    "normal": _VARIABLE,
-    "latest": (*_VARIABLE, DCAC_STATE_KEY),
-    "freeze": _VARIABLE,
-    "conservative": ("observation", "augmented_state", "true_observation"),
-    "constant": ("observation", "augmented_state", "true_observation"),
-}
+#: the update orders: one summed step (``joint``), or the critic's step then the actor's
+#: (``sequential``, which needs a loss with ``critic_terms`` and ``actor_terms``)
+UPDATE_ORDERS = ("joint", "sequential")
+#: the loss attributes that name its networks' parameters, in the optimiser's group order
+_NAMED_GROUPS = ("actor_network_params", "qvalue_network_params", "value_network_params")
 
 
 @dataclass
 class Learner:
-    """What learns and what acts.
+    """What learns and what acts: the default learner of any TorchRL ``LossModule``.
+
+    One update is ``loss(batch)``: the sum of every ``loss_*`` entry it returns, one Adam
+    step over the loss's parameters, then ``updater.step()`` (``update_order: joint``); or,
+    where the loss has ``critic_terms(batch)`` and ``actor_terms(batch)``, a step on the
+    first and then a step on the second, on the critic just updated (``sequential``). Every
+    scalar the loss returns is logged.
 
     Attributes:
         actor: the trained actor.
-        policy: what acts in the env; it shares the actor's parameters (and the model's).
-        loss: the agent's main loss. The loop sums its ``loss_*`` terms into one step
-            (``update_order: joint``), or steps on ``loss.critic_terms(batch)`` and then on
-            ``loss.actor_terms(batch)`` (``sequential``).
+        policy: what acts in the env; it shares the actor's parameters (None: the actor).
+        loss: the agent's main loss, any TorchRL ``LossModule``.
         model_loss: a second loss stepped beside the critic (delayed-SAC's dynamics model,
             VDPO's delayed policy), or None.
         updater: the target-network updater (TorchRL's ``SoftUpdate``), stepped after each
-            update.
+            update; None where the loss has no target networks.
     """
 
     actor: TensorDictModuleBase
-    policy: TensorDictModuleBase
+    policy: TensorDictModuleBase | None
     loss: LossModule
     model_loss: LossModule | None = None
     updater: SoftUpdate | None = None
+
+    def __post_init__(self) -> None:
+        if self.policy is None:
+            self.policy = self.actor
+
+    @classmethod
+    def of_loss(cls, loss: LossModule, context: BuildContext, actor: TensorDictModuleBase,
+                policy: TensorDictModuleBase | None = None,
+                model_loss: LossModule | None = None) -> Learner:
+        """The learner of a built loss, with the run's choices applied: its target updater
+        (``SoftUpdate`` at ``context.tau``, where the loss has target networks) and the
+        initialisation ``context.init``
+        ([`initialised`][torchrl_delay.learners.base.initialised])."""
+        updater = initialised(loss, context) if _has_targets(loss) else None
+        if updater is None:
+            initialise_(loss, context.init)
+        return cls(actor, policy, loss, model_loss, updater)
 
     @property
     def _losses(self) -> dict[str, LossModule]:
@@ -83,20 +97,36 @@ class Learner:
             named["model"] = self.model_loss
         return named
 
+    @property
+    def update_orders(self) -> tuple[str, ...]:
+        """The update orders its losses support: ``joint`` always, ``sequential`` where the
+        loss splits its terms."""
+        split = all(callable(getattr(self.loss, name, None))
+                    for name in ("critic_terms", "actor_terms"))
+        return ("joint", "sequential") if split else ("joint",)
+
     def parameter_groups(self) -> list[dict]:
-        """Actor, critics, temperature (where the loss has one) and model: one Adam
-        parameter group each."""
-        critic = getattr(self.loss, "qvalue_network_params", None)
-        if critic is None:  # state-value critics (DC/AC)
-            critic = self.loss.value_network_params
-        groups = [
-            {"params": list(self.loss.actor_network_params.values(True, True))},
-            {"params": list(critic.values(True, True))},
-        ]
+        """One Adam parameter group each for the actor, the critics (Q or V), the temperature
+        (where the loss has them: ``actor_network_params``, ``qvalue_network_params``,
+        ``value_network_params``, ``log_alpha``) and the model, then one for every other
+        trained parameter of the losses: nothing a loss trains is left out."""
+        groups, seen = [], set()
+
+        def add(params) -> None:
+            fresh = [p for p in params if id(p) not in seen]
+            seen.update(id(p) for p in fresh)
+            if fresh:
+                groups.append({"params": fresh})
+
+        for name in _NAMED_GROUPS:
+            params = getattr(self.loss, name, None)
+            if params is not None:
+                add(params.values(True, True))
         if isinstance(getattr(self.loss, "log_alpha", None), torch.Tensor):
-            groups.append({"params": [self.loss.log_alpha]})
+            add([self.loss.log_alpha])
         if self.model_loss is not None:
-            groups.append({"params": list(self.model_loss.parameters())})
+            add(self.model_loss.parameters())
+        add(p for p in self.loss.parameters() if p.requires_grad)
         return groups
 
     @property
@@ -104,6 +134,14 @@ class Learner:
         """Every entry a loss reads (what the replay buffer must keep)."""
         keys = [k for loss in self._losses.values() for k in loss.in_keys]
         return list(dict.fromkeys(keys))
+
+    def stored_keys(self, env: EnvBase) -> list[NestedKey]:
+        """The entries the replay keeps: what the losses read (`in_keys`) that ``env``
+        produces. A key a loss declares but computes itself (TorchRL's ``REDQLoss`` lists the
+        sampled action's log-probability) is not stored; one it truly needs fails the first
+        update, naming it."""
+        produced = {unravel_key(key) for key in env.fake_tensordict().keys(True, True)}
+        return [key for key in self.in_keys if unravel_key(key) in produced]
 
     @property
     def periodic_every(self) -> int:
@@ -117,6 +155,7 @@ class Learner:
         return dict(self.model_loss.kl_terms(batch).items())
 
     def losses(self, batch) -> dict[str, torch.Tensor]:
+        """Every term of one joint step (the losses' ``forward``)."""
         out = dict(self.loss(batch).items())
         if self.model_loss is not None:
             out.update(self.model_loss(batch).items())
@@ -137,26 +176,73 @@ class Learner:
         return {name: loss.state_dict() for name, loss in self._losses.items()}
 
     def load_state_dict(self, state: Mapping) -> None:
+        """Loads every loss's state, strictly; a buffer its loss creates on first use (TorchRL's
+        ``REDQLoss`` and ``CQLLoss`` keep ``target_entropy_buffer`` so) is created first."""
         if "loss" not in state:  # a checkpoint from before the learner held several losses
             state = {"loss": state}
         for name, loss in self._losses.items():
+            _create_lazy_buffers(loss, state[name])
             loss.load_state_dict(state[name])
+
+    def check_round_trip(self, env: EnvBase, learner: str) -> None:
+        """Refuses, at build time, a learner whose checkpoint would not load back: its
+        ``state_dict`` loaded into a copy of itself, before any update and after one forward
+        pass on the env's fake data (which creates what a loss creates on first use). The
+        forward runs on a copy, with the RNG state restored, so the learner is as built."""
+        states = [self.state_dict()]
+        try:
+            with torch.random.fork_rng(devices=[]):
+                used = copy.deepcopy(self)
+                fake = env.fake_tensordict().expand(2).clone()
+                used.losses(fake)
+            states.append(used.state_dict())
+        except Exception:
+            pass
+        for state in states:
+            fresh = copy.deepcopy(self)
+            try:
+                fresh.load_state_dict(state)
+            except (RuntimeError, KeyError) as error:
+                first = str(error).strip().splitlines()
+                raise ConfigError(
+                    f"algo.learner: {learner!r}'s {type(self.loss).__name__} does not load its "
+                    f"own state_dict, so a resume would fail ({first[0] if first else error}); "
+                    "allowed: losses whose state_dict round-trips") from None
+
+
+def _has_targets(loss: LossModule) -> bool:
+    """Whether the loss holds target networks (``target_*_params``, TorchRL's convention)."""
+    return any(name.startswith("target_") and name.endswith("_params")
+               for name, _ in loss.named_children()) or any(
+        name.startswith("target_") and name.endswith("_params") for name in vars(loss))
+
+
+def _create_lazy_buffers(module: torch.nn.Module, state: Mapping[str, torch.Tensor]) -> None:
+    """Registers each top-level buffer of ``state`` that ``module`` holds as None (or lacks),
+    with the saved value's shape: the buffers TorchRL's losses create on first use."""
+    own = module.state_dict(keep_vars=True)
+    for key, value in state.items():
+        if key in own or "." in key or not isinstance(value, torch.Tensor):
+            continue
+        if getattr(module, key, None) is None:
+            if hasattr(module, key):
+                delattr(module, key)
+            module.register_buffer(key, torch.empty_like(value))
 
 
 @dataclass
 class AlgoConfig:
     """What an agent is made of (the schema of ``configs/algo/*.yaml``): the fields every
-    agent has. A subclass per agent adds its own and implements
-    [`build`][torchrl_delay.learners.base.AlgoConfig.build].
+    agent has. A subclass per agent sets ``learner``'s default to its registered name, adds
+    its own fields and implements [`build`][torchrl_delay.learners.base.AlgoConfig.build].
 
     Attributes:
         name: the agent's name (run folders are named after it).
-        view: how delayed states are used: ``"none"`` (no delay at all), ``"normal"``
-            (Definition 1: in generation order, one new state a step), ``"latest"`` (the
-            newest arrived state), ``"freeze"`` (Appendix A.1), ``"conservative"``
-            (s_{t-Δmax} under the random delays) or ``"constant"`` (the constant-delay MDP,
-            Δ = Δmax).
-        loss: the registered name of the agent's class (its ``learner``).
+        view: how delayed states are used, one of [`VIEWS`][torchrl_delay.views.VIEWS]:
+            ``"none"`` (no delay at all), ``"normal"`` (Definition 1), ``"latest"``,
+            ``"freeze"`` (Appendix A.1), ``"conservative"`` (s_{t-Δmax} under the random
+            delays) or ``"constant"`` (the constant-delay MDP, Δ = Δmax).
+        learner: the registered name of the agent's class (what builds its learner).
         actor_key: what the policy reads. ``"augmented_state_with_age"`` is x_t with the
             age t - u appended (the variable-length views).
         critic_key: what the critic reads (with the action).
@@ -164,26 +250,35 @@ class AlgoConfig:
         max_delay_quantile: the conservative view's pseudo-maximum (Appendix A.2): Δ is
             this quantile of the delay process, and a late state reuses the last one.
         plugin: where an agent defined outside the library is registered: a module to
-            import (``package.module``) or a Python file (a path, from the directory the
-            recipe runs in). None for the library's own agents.
+            import (``package.module``) or a Python file (a path relative to the config file
+            that names it). None for the library's own agents.
     """
 
-    #: the ``loss`` name this class is registered under (set by each subclass)
-    learner: ClassVar[str] = ""
-    #: the seed stack that trains several seeds of the agent as one update
+    #: the seed stack that trains the agent's seeds as one update
     #: ([`ParameterStack`][torchrl_delay.objectives.seed_stack.ParameterStack]'s subclass for its
-    #: loss)
+    #: loss); None: one seed per process, through the learner's own losses
     seed_stack: ClassVar[type[ParameterStack] | None] = None
     #: why several seeds cannot share one stacked update, where ``seed_stack`` is None
-    unstacked: ClassVar[str] = "the seed stacks update the SAC family's and DC/AC's losses only"
+    unstacked: ClassVar[str] = "it declares no seed stack (AlgoConfig.seed_stack)"
     #: why the agent cannot act across a live link (None: it can)
     unlinked: ClassVar[str | None] = None
     #: what the latest view delivers with each state beyond it (DC/AC: warm-up and return)
     view_info: ClassVar[tuple[str, ...]] = ()
+    #: the views it accepts (None: every view)
+    views: ClassVar[tuple[str, ...] | None] = None
+    #: the keys its actor and its critic may read (None: any the view writes)
+    actor_keys: ClassVar[tuple[str, ...] | None] = None
+    critic_keys: ClassVar[tuple[str, ...] | None] = None
+    #: the keys its own transforms write (``add_transforms``), which its keys may name too
+    added_keys: ClassVar[tuple[str, ...]] = ()
+    #: the update orders it supports; the first is its default (``update_order: null``)
+    update_orders: ClassVar[tuple[str, ...]] = ("joint",)
+    #: whether it learns (False: the random agent; no update is expected of it)
+    learns: ClassVar[bool] = True
 
     name: str = MISSING
     view: str = MISSING
-    loss: str = MISSING
+    learner: str = MISSING
     actor_key: str = MISSING
     critic_key: str = MISSING
     freeze_length: int | None = None
@@ -191,76 +286,79 @@ class AlgoConfig:
     plugin: str | None = None
 
     def __post_init__(self) -> None:
-        if self.loss != type(self).learner:
-            fail("algo.loss", self.loss, f"{type(self).learner!r} in a {type(self).__name__} "
+        registered = registered_name(type(self))
+        if self.learner != registered:
+            fail("algo.learner", self.learner, f"{registered!r} in a {type(self).__name__} "
                  "(pick another algo file: algo=<name>)")
-        check_choice("algo.view", self.view, VIEWS)
-        keys = VIEW_KEYS[self.view]
-        for key in ("actor_key", "critic_key"):
-            if getattr(self, key) not in keys:
+        check_choice("algo.view", self.view, tuple(VIEWS))
+        if self.views is not None and self.view not in self.views:
+            fail("algo.view", self.view, f"{', '.join(self.views)} (what {registered} reads)")
+        view = VIEWS[self.view]
+        for key, accepted in (("actor_key", self.actor_keys), ("critic_key", self.critic_keys)):
+            written = (*view.keys, *self.added_keys)
+            allowed = [k for k in written if accepted is None or k in accepted]
+            if getattr(self, key) not in allowed:
                 fail(f"algo.{key}", getattr(self, key),
-                     f"{', '.join(keys)} (what view {self.view!r} writes)")
+                     f"{', '.join(allowed)} (what view {self.view!r} writes and "
+                     f"{registered} reads)")
         if self.actor_key == "true_observation":
             fail("algo.actor_key", "true_observation",
                  "a key the agent observes (not the true state)")
-        if DCAC_STATE_KEY in (self.actor_key, self.critic_key) and self.learner != "dcac":
-            fail(f"algo.{'actor' if self.actor_key == DCAC_STATE_KEY else 'critic'}_key",
-                 DCAC_STATE_KEY, "a key other than delayed_state unless algo.loss is dcac")
-        if self.view == "freeze":
-            check_int("algo.freeze_length", self.freeze_length, 0)
-        elif self.freeze_length is not None:
-            fail("algo.freeze_length", self.freeze_length, "null unless algo.view is freeze")
+        for option in ("freeze_length", "max_delay_quantile"):
+            users = [v.name for v in VIEWS.values() if option in v.options]
+            if option in view.required:
+                check_int(f"algo.{option}", getattr(self, option), 0)
+            elif getattr(self, option) is not None and option not in view.options:
+                fail(f"algo.{option}", getattr(self, option),
+                     f"null unless algo.view is {' or '.join(users)}")
         quantile = self.max_delay_quantile
-        if quantile is not None:
-            if self.view != "conservative":
-                fail("algo.max_delay_quantile", quantile, "null unless algo.view is conservative")
-            if not 0 < quantile < 1:
-                fail("algo.max_delay_quantile", quantile, "a number in (0, 1), or null")
+        if quantile is not None and not 0 < quantile < 1:
+            fail("algo.max_delay_quantile", quantile, "a number in (0, 1), or null")
         self.check()
 
-    def check(self) -> None:
-        """The agent's own checks (its fields, and the views and keys it allows)."""
+    @property
+    def delayed(self) -> bool:
+        """Whether its view delays anything (every view but ``none``)."""
+        return VIEWS[self.view].delayed
 
-    def check_train(self, train: TrainConfig) -> None:
-        """Checks against the rest of the train config (the delay process, for one)."""
+    def check(self) -> None:
+        """The agent's own checks (its fields)."""
+
+    def check_delay(self, delay: DelayProcess | None) -> None:
+        """Checks against the run's delay process (None: no delay)."""
 
     def add_transforms(self, env: TransformedEnv, max_delay: int) -> None:
         """Appends what the agent reads beyond the view's entries (after the view)."""
 
-    def replay_buffer(self, train: TrainConfig, device: torch.device) -> TensorDictReplayBuffer:
+    def replay_buffer(self, context: BuildContext) -> TensorDictReplayBuffer:
         """The buffer its updates sample from: uniform transitions."""
-        return TensorDictReplayBuffer(storage=LazyTensorStorage(train.buffer_size, device=device),
-                                      batch_size=train.batch_size)
+        return TensorDictReplayBuffer(
+            storage=LazyTensorStorage(context.buffer_size, device=context.device),
+            batch_size=context.batch_size)
 
-    def build(self, train: TrainConfig, env: EnvBase) -> Learner | None:
+    def build(self, context: BuildContext) -> Learner | None:
         """The actor, the acting policy and the losses, on the env's device (None: no
         learner; the run acts at random)."""
         raise NotImplementedError(f"{type(self).__name__}.build")
 
 
-def features(env: EnvBase, key: str) -> int:
-    """The size of the env's observation entry ``key``."""
-    return env.observation_spec[key].shape[-1]
+def registered_name(schema: type[AlgoConfig]) -> str:
+    """The name a config class is registered under: its ``learner`` field's default."""
+    field = schema.__dataclass_fields__.get("learner")
+    name = None if field is None else field.default
+    return "" if name is MISSING or not isinstance(name, str) else name
 
 
-def sac_family_kwargs(train: TrainConfig, env: EnvBase) -> dict[str, Any]:
+def sac_family_kwargs(context: BuildContext) -> dict:
     """The SAC family's shared loss arguments: the temperature's start and form."""
-    return {"alpha_init": train.alpha_init, "action_spec": env.full_action_spec[env.action_key],
-            "temperature_loss": train.temperature_loss, "fixed_alpha": train.fixed_alpha}
+    return {"alpha_init": context.alpha_init, "action_spec": context.action_spec,
+            "temperature_loss": context.temperature_loss, "fixed_alpha": context.fixed_alpha}
 
 
-def initialised(loss: LossModule, train: TrainConfig) -> SoftUpdate:
+def initialised(loss: LossModule, context: BuildContext) -> SoftUpdate:
     """The loss's target-network updater, associated before anything reads the target
-    parameters (TorchRL warns otherwise), then the initialisation ``train.init`` (which
+    parameters (TorchRL warns otherwise), then the initialisation ``context.init`` (which
     copies the online parameters into the targets)."""
-    updater = SoftUpdate(loss, tau=train.tau)
-    initialise_(loss, train.init)
+    updater = SoftUpdate(loss, tau=context.tau)
+    initialise_(loss, context.init)
     return updater
-
-
-def transforms_of(env: EnvBase) -> list:
-    """The transforms of a TransformedEnv, as a list (one transform is not a Compose)."""
-    transform = getattr(env, "transform", None)
-    if transform is None:
-        return []
-    return list(transform) if isinstance(transform, Compose) else [transform]

@@ -5,20 +5,19 @@ from the reference by KL ([`torchrl_delay.objectives.vdpo`][torchrl_delay.object
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar
 
-from torchrl.envs import CatFrames, EnvBase, TransformedEnv
+from torchrl.envs import CatFrames, TransformedEnv
 
 from torchrl_delay.belief import BeliefTransformer, DelayedBeliefPolicy
 from torchrl_delay.checks import check_int, fail
-from torchrl_delay.learners.base import AlgoConfig, Learner, features, transforms_of
+from torchrl_delay.learners.base import AlgoConfig, Learner
+from torchrl_delay.learners.context import BuildContext
 from torchrl_delay.learners.registry import register_learner
-from torchrl_delay.learners.sac import tanh_gaussian_actor, twin_critic_loss
+from torchrl_delay.learners.sac import SAC_UPDATE_ORDERS, tanh_gaussian_actor, twin_critic_loss
 from torchrl_delay.objectives.vdpo import VDPOBeliefLoss
 from torchrl_delay.transforms import DelayedObservation
-
-if TYPE_CHECKING:
-    from torchrl_delay.training.config import TrainConfig
+from torchrl_delay.transforms._common import transforms_of
 
 __all__ = ["TRUE_WINDOW_KEY", "VDPOConfig"]
 
@@ -39,9 +38,13 @@ class VDPOConfig(AlgoConfig):
             1000); 1: the KL term in every update instead.
     """
 
-    learner: ClassVar[str] = "vdpo"
     unstacked: ClassVar[str] = "its delayed policy is not stacked"
+    update_orders: ClassVar[tuple[str, ...]] = SAC_UPDATE_ORDERS
+    views: ClassVar[tuple[str, ...]] = ("constant", "conservative")
+    actor_keys: ClassVar[tuple[str, ...]] = ("augmented_state",)  # x_t
+    critic_keys: ClassVar[tuple[str, ...]] = ("true_observation",)  # the reference SAC
 
+    learner: str = "vdpo"
     belief_width: int = 256
     belief_heads: int = 1
     belief_layers: int = 3
@@ -49,10 +52,6 @@ class VDPOConfig(AlgoConfig):
     kl_every: int = 1000
 
     def check(self) -> None:
-        if (self.view not in ("constant", "conservative") or self.actor_key != "augmented_state"
-                or self.critic_key != "true_observation"):
-            fail("algo.loss", "vdpo", "with view constant or conservative, actor_key "
-                 "augmented_state (x_t) and critic_key true_observation (the reference SAC)")
         for key in ("belief_width", "belief_heads", "belief_layers", "kl_every"):
             check_int(f"algo.{key}", getattr(self, key), 1)
         if self.belief_width % self.belief_heads:
@@ -67,14 +66,14 @@ class VDPOConfig(AlgoConfig):
         env.append_transform(CatFrames(delayed.max_delay, dim=-1, in_keys=["true_observation"],
                                        out_keys=[TRUE_WINDOW_KEY]))
 
-    def build(self, train: TrainConfig, env: EnvBase) -> Learner:
+    def build(self, context: BuildContext) -> Learner:
         """The reference SAC on the true state, the delayed policy and its belief loss."""
-        action_spec = env.full_action_spec[env.action_key]
-        reference = tanh_gaussian_actor(train, env, self.critic_key)
-        loss, updater = twin_critic_loss(train, env, reference, self.critic_key)
-        (delayed,) = [t for t in transforms_of(env) if isinstance(t, DelayedObservation)]
-        device = env.device
-        belief = BeliefTransformer(features(env, self.critic_key), action_spec.shape[-1],
+        action_spec = context.action_spec
+        reference = tanh_gaussian_actor(context, self.critic_key)
+        loss, updater = twin_critic_loss(context, reference, self.critic_key)
+        (delayed,) = [t for t in transforms_of(context.env) if isinstance(t, DelayedObservation)]
+        device = context.device
+        belief = BeliefTransformer(context.features(self.critic_key), action_spec.shape[-1],
                                    delayed.max_delay, width=self.belief_width,
                                    heads=self.belief_heads, layers=self.belief_layers,
                                    dropout=self.belief_dropout).to(device)

@@ -10,12 +10,12 @@ from torchrl_delay.network.link_env import LinkEnv
 from torchrl_delay.network.sockets import Address
 from torchrl_delay.training.builders import append_policy_inputs
 from torchrl_delay.training.config import TrainConfig
+from torchrl_delay.views import VIEWS
 
 __all__ = ["LINK_VIEWS", "link_env_for", "link_rule"]
 
 #: the views a live link can give (``algo.view``), with the rule each runs
-LINK_VIEWS = {"conservative": "conservative", "constant": "conservative", "normal": "normal",
-              "latest": "latest"}
+LINK_VIEWS = {name: view.link_rule for name, view in VIEWS.items() if view.link_rule}
 
 
 def link_rule(train: TrainConfig) -> tuple[str, int]:
@@ -25,12 +25,10 @@ def link_rule(train: TrainConfig) -> tuple[str, int]:
         raise ValueError(f"algo.view: {algo.view!r} cannot act across a link; allowed: "
                          f"{sorted(LINK_VIEWS)}")
     if algo.unlinked is not None:
-        raise ValueError(f"algo.loss: {algo.loss!r} cannot act across a link: "
+        raise ValueError(f"algo.learner: {algo.learner!r} cannot act across a link: "
                          f"{algo.unlinked}; allowed: the other agents")
-    max_delay = train.delay.max_delay
-    if algo.view == "conservative" and algo.max_delay_quantile is not None:
-        max_delay = train.delay.process().quantile(algo.max_delay_quantile)
-    return LINK_VIEWS[algo.view], max_delay
+    view = VIEWS[algo.view]
+    return view.link_rule, view.delta(train.delay.process(), algo)
 
 
 def link_env_for(train: TrainConfig, link: Address, **kwargs: Any) -> TransformedEnv:

@@ -53,8 +53,8 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
-from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
-from torchrl_delay.objectives.sac_family import check_temperature_loss
+from torchrl_delay.fast_modules import StackedMLP, TanhGaussian
+from torchrl_delay.objectives.sac_family import check_temperature_loss, temperature_terms
 from torchrl_delay.transforms.delayed_state import StateLayout
 
 __all__ = ["TARGETS", "DCACLoss", "SliceSteps", "bootstrap_state", "dcac_targets",
@@ -352,10 +352,9 @@ class DCACLoss(LossModule):
             if self.fixed_alpha:
                 out["loss_alpha"] = torch.zeros((), device=log_prob.device)
             else:
-                shortfall = (log_prob[..., 0] + self.target_entropy).detach()
-                scale = self.log_alpha if self.temperature_loss == "log_alpha" \
-                    else self.log_alpha.exp()
-                out["loss_alpha"] = -(scale * shortfall).mean()
+                out["loss_alpha"] = temperature_terms(
+                    self.log_alpha, log_prob[..., 0] + self.target_entropy,
+                    self.temperature_loss).mean()
         return TensorDict(out, batch_size=[])
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

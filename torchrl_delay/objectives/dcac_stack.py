@@ -31,6 +31,7 @@ import torch
 from tensordict.utils import NestedKey
 
 from torchrl_delay.objectives.dcac import DCACLoss, bootstrap_state, dcac_targets, slice_steps
+from torchrl_delay.objectives.sac_family import temperature_terms
 from torchrl_delay.objectives.seed_stack import ParameterStack
 
 __all__ = ["DCACSeedStack"]
@@ -181,10 +182,9 @@ class DCACSeedStack(ParameterStack):
             if self.fixed_alpha:
                 out["loss_alpha"] = torch.zeros_like(alpha)
             else:
-                shortfall = (log_prob[..., 0] + self.target_entropy).detach()
-                scale = self.log_alpha if self.temperature_loss == "log_alpha" \
-                    else self.log_alpha.exp()
-                out["loss_alpha"] = -(scale.unsqueeze(-1) * shortfall).mean(-1)
+                out["loss_alpha"] = temperature_terms(
+                    self.log_alpha.unsqueeze(-1), log_prob[..., 0] + self.target_entropy,
+                    self.temperature_loss).mean(-1)
         return out
 
     def update(self, batch: Mapping[NestedKey, torch.Tensor],

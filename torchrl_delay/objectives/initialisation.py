@@ -45,9 +45,22 @@ def orthogonal_linear_(module: nn.Module) -> nn.Module:
     return module
 
 
+def _functional_networks(loss: LossModule) -> list[str]:
+    """The networks of ``loss`` whose parameters it holds as ``<name>_params`` (TorchRL's
+    ``convert_to_functional``), but the actor: the Q critics, the V critics, then any other,
+    by name."""
+    names = [key[:-len("_params")] for key in dir(loss) if key.endswith("_network_params")
+             and not key.startswith("target_") and key != "actor_network_params"]
+    names = [name for name in names if isinstance(getattr(loss, name, None), nn.Module)]
+    first = [name for name in ("qvalue_network", "value_network") if name in names]
+    return first + sorted(set(names) - set(first))
+
+
 @torch.no_grad()
 def initialise_(loss: LossModule, scheme: str) -> LossModule:
-    """Initialises the actor and the (stacked) critics of a SAC or BPQL loss in place.
+    """Initialises the actor and the (stacked) critics of a loss in place: ``actor_network``
+    and every ``<name>_network`` whose parameters it holds (TorchRL's convention), their
+    targets copied.
 
     ``"default"`` leaves PyTorch's initialisation (and TorchRL's resampling of the stacked
     critics) as it is. ``"orthogonal"`` is described in the module docstring; the target
@@ -73,14 +86,19 @@ def initialise_(loss: LossModule, scheme: str) -> LossModule:
     if scheme == "default":
         return loss
     # the actor's parameters are the actor module's own (shared with the acting policy)
-    orthogonal_linear_(loss.actor_network)
-    # Q(s, a) critics (SAC, BPQL) or V(x) critics (DC/AC)
-    name = "qvalue_network" if hasattr(loss, "qvalue_network_params") else "value_network"
-    params = getattr(loss, f"{name}_params")
-    for key in _linear_keys(getattr(loss, name)):
-        _orthogonal_stack_(params.get((*key, "weight")).data)
-        bias = params.get((*key, "bias"), None)
-        if bias is not None:
-            bias.data.zero_()
-    getattr(loss, f"target_{name}_params").data.update_(params.data)
+    if hasattr(loss, "actor_network"):
+        orthogonal_linear_(loss.actor_network)
+        target_actor = getattr(loss, "target_actor_network_params", None)
+        if target_actor is not None:  # TD3's, DDPG's
+            target_actor.data.update_(loss.actor_network_params.data)
+    for name in _functional_networks(loss):
+        params = getattr(loss, f"{name}_params")
+        for key in _linear_keys(getattr(loss, name)):
+            _orthogonal_stack_(params.get((*key, "weight")).data)
+            bias = params.get((*key, "bias"), None)
+            if bias is not None:
+                bias.data.zero_()
+        target = getattr(loss, f"target_{name}_params", None)
+        if target is not None:
+            target.data.update_(params.data)
     return loss

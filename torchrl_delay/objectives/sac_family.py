@@ -28,9 +28,21 @@ from torchrl.objectives import SACLoss
 
 from torchrl_delay._torchrl import priority_weights, reduce_loss, sac_temperature
 
-__all__ = ["TEMPERATURE_LOSSES", "SACFamilyLoss", "SACFamilyMixin", "check_temperature_loss"]
+__all__ = ["TEMPERATURE_LOSSES", "SACFamilyLoss", "SACFamilyMixin", "check_temperature_loss",
+           "temperature_terms"]
 
 TEMPERATURE_LOSSES = ("log_alpha", "alpha")
+
+
+def temperature_terms(log_alpha: torch.Tensor, shortfall: torch.Tensor, form: str
+                      ) -> torch.Tensor:
+    """The temperature loss, element by element, before its mean: -log α · (log π + H̄)
+    (``form="log_alpha"``) or -α · (log π + H̄) (``"alpha"``), with ``shortfall`` = log π + H̄
+    (its gradient stopped here). ``log_alpha`` broadcasts against ``shortfall`` (one α, or one
+    per seed with a trailing dimension). Every loss and seed stack of the library takes its
+    L_α from here."""
+    scale = log_alpha if form == "log_alpha" else log_alpha.exp()
+    return -(scale * shortfall.detach())
 
 
 def check_temperature_loss(form: str) -> str:
@@ -47,9 +59,10 @@ class SACFamilyMixin:
     temperature_loss: str = "log_alpha"
 
     def _alpha_loss(self, log_prob: torch.Tensor) -> torch.Tensor:
-        if self.temperature_loss == "log_alpha" or self.target_entropy is None:
+        if self.target_entropy is None:
             return super()._alpha_loss(log_prob)
-        return -self.log_alpha.exp() * (log_prob + self.target_entropy)
+        return temperature_terms(self.log_alpha, log_prob + self.target_entropy,
+                                 self.temperature_loss)
 
     def critic_terms(self, tensordict: TensorDictBase) -> TensorDict:
         """``loss_qvalue`` alone (and the priority, as ``forward`` writes it)."""

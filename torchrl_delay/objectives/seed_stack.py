@@ -45,8 +45,9 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule, SACLoss
 from torchrl.objectives.value import TD0Estimator
 
-from torchrl_delay.objectives._fast import StackedMLP, TanhGaussian
+from torchrl_delay.fast_modules import StackedMLP, TanhGaussian
 from torchrl_delay.objectives.optim import fused_adam
+from torchrl_delay.objectives.sac_family import temperature_terms
 
 __all__ = ["ParameterStack", "SeedStack", "seed_stack_refusal"]
 
@@ -71,8 +72,7 @@ def seed_stack_refusal(loss: SACLoss) -> str | None:
         (loss.reduction == "mean", f"reduction is {loss.reduction!r}, not 'mean'"),
         (loss.num_qvalue_nets == 2, "it does not have twin critics"),
         (loss.min_log_alpha is None and loss.max_log_alpha is None, "α is clamped"),
-        (loss.target_entropy is not None and not getattr(loss, "fixed_alpha", False),
-         "the temperature is fixed"),
+        (loss.target_entropy is not None, "it has no target entropy"),
     ]
     for ok, why in checks:
         if not ok:
@@ -173,7 +173,7 @@ class ParameterStack:
     @staticmethod
     def _choices(loss: LossModule) -> tuple:
         """The loss's choices that the stacked seeds must share."""
-        return (loss.temperature_loss,)
+        return (loss.temperature_loss, bool(getattr(loss, "fixed_alpha", False)))
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -340,9 +340,9 @@ class SeedStack(ParameterStack):
                                     action).squeeze(-1).min(1).values  # (K, B)
         alpha = self.log_alpha.detach().exp()
         loss_actor = (alpha.unsqueeze(-1) * log_prob - new_q).mean(-1)
-        gap = log_prob.detach() + self.target_entropy
-        scale = self.log_alpha if self.temperature_loss == "log_alpha" else self.log_alpha.exp()
-        loss_alpha = (-scale.unsqueeze(-1) * gap).mean(-1)
+        loss_alpha = temperature_terms(self.log_alpha.unsqueeze(-1),
+                                       log_prob + self.target_entropy,
+                                       self.temperature_loss).mean(-1)
         return {"loss_actor": loss_actor, "loss_alpha": loss_alpha, "alpha": alpha,
                 "entropy": -log_prob.detach().mean(-1)}
 

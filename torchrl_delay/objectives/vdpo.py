@@ -28,7 +28,7 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import LossModule
 
 from torchrl_delay.belief import BeliefTransformer, gaussian_kl
-from torchrl_delay.objectives._fast import TanhGaussian
+from torchrl_delay.fast_modules import TanhGaussian
 
 __all__ = ["VDPOBeliefLoss"]
 

@@ -18,16 +18,12 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from torchrl_delay.agents import (
-    conservative_agent,
-    constant_delay_agent,
-    latest_agent,
-    normal_agent,
-)
+from torchrl_delay.checks import fail
 from torchrl_delay.learners import AlgoConfig, Learner
-from torchrl_delay.learners.base import transforms_of
 from torchrl_delay.training.config import TrainConfig
 from torchrl_delay.transforms import DelayedAction, DelayedObservation
+from torchrl_delay.transforms._common import transforms_of
+from torchrl_delay.views import AGED_STATE_KEY, VIEWS
 
 __all__ = [
     "AGED_STATE_KEY",
@@ -40,9 +36,6 @@ __all__ = [
     "seed_env",
     "transforms_of",
 ]
-
-#: x_t with its age t - u appended, for policies on a variable-length view.
-AGED_STATE_KEY = "augmented_state_with_age"
 
 
 def make_env(
@@ -81,39 +74,36 @@ def append_policy_inputs(env: TransformedEnv, algo: AlgoConfig) -> TransformedEn
 
 
 def delay_transform(train: TrainConfig) -> DelayedObservation | None:
-    """The agent's view of the delays: the transform its ``algo.view`` names.
+    """The agent's view of the delays: the transform its ``algo.view`` names
+    ([`VIEWS`][torchrl_delay.views.VIEWS]).
 
     ``train.check_arrivals``: the conservative view simulates every arrival and checks each
     due state's
     ([`DelayedObservation`][torchrl_delay.transforms.observation_delay.DelayedObservation]'s
     ``check_arrivals=True``; it does anyway where a state can be late)."""
-    algo = train.algo
-    if algo.view == "none":
-        return None
-    if algo.view == "constant":
-        return constant_delay_agent(train.delay.max_delay)
-    process = train.delay.process()
-    if algo.view == "normal":
-        return normal_agent(process)
-    if algo.view == "latest":
-        return latest_agent(process, **({"info": algo.view_info} if algo.view_info else {}))
-    if algo.view == "freeze":
-        return DelayedObservation(process, "freeze", max_delay=algo.freeze_length)
-    if algo.max_delay_quantile is not None:  # Appendix A.2's pseudo-maximum
-        return conservative_agent(process, max_delay=process.quantile(algo.max_delay_quantile),
-                                  late="reuse")
-    return conservative_agent(process, check_arrivals=True if train.check_arrivals else None)
+    return VIEWS[train.algo.view].build(train.delay.process(), train.algo, train.check_arrivals)
 
 
-def make_replay_buffer(train: TrainConfig, device: torch.device) -> TensorDictReplayBuffer:
+def make_replay_buffer(train: TrainConfig, env: EnvBase) -> TensorDictReplayBuffer:
     """The buffer the agent's updates sample from (its config's
-    [`replay_buffer`][torchrl_delay.learners.base.AlgoConfig.replay_buffer])."""
-    return train.algo.replay_buffer(train, device)
+    [`replay_buffer`][torchrl_delay.learners.base.AlgoConfig.replay_buffer]), on ``env``'s
+    device."""
+    return train.algo.replay_buffer(train.build_context(env))
 
 
 def make_learner(train: TrainConfig, env: EnvBase) -> Learner | None:
-    """The agent's actor, acting policy and losses, on the env's device (None: no learner)."""
-    return train.algo.build(train, env)
+    """The agent's actor, acting policy and losses, on the env's device (None: no learner),
+    checked: it supports the run's update order and its checkpoint loads back."""
+    learner = train.algo.build(train.build_context(env))
+    if learner is None:
+        return None
+    name = train.algo.learner
+    if train.update_order not in learner.update_orders:
+        fail("update_order", train.update_order, f"{', '.join(learner.update_orders)} for "
+             f"algo.learner {name!r}: its {type(learner.loss).__name__} has no critic_terms and "
+             "actor_terms for a critic-first step")
+    learner.check_round_trip(env, name)
+    return learner
 
 
 def seed_env(env: EnvBase, seed: int) -> None:

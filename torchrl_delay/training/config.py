@@ -16,6 +16,7 @@ runs all of it on a plain dict, such as a config saved with a run. Every refusal
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.util
 from collections.abc import Mapping
@@ -35,16 +36,14 @@ from torchrl_delay.delays import (
     TruncatedPoissonDelay,
     UniformDelay,
 )
-from torchrl_delay.learners import LEARNERS, VIEW_KEYS, VIEWS, AlgoConfig, learner_schema
-from torchrl_delay.learners.base import DCAC_STATE_KEY
+from torchrl_delay.learners import LEARNERS, AlgoConfig, BuildContext, learner_schema
 from torchrl_delay.objectives.initialisation import INIT_SCHEMES
 from torchrl_delay.objectives.sac_family import TEMPERATURE_LOSSES
 
-__all__ = ["ADDED_KEYS", "DCAC_STATE_KEY", "DELAY_CONFIGS", "LEARNERS", "VIEWS", "VIEW_KEYS",
-           "AlgoConfig", "ConfigError",
+__all__ = ["ADDED_KEYS", "DELAY_CONFIGS", "LEARNERS", "AlgoConfig", "ConfigError",
            "ConstantDelayConfig", "DelayConfig", "EnvConfig", "LogNormalDelayConfig",
            "NoDelayConfig", "TrainConfig", "TruncatedPoissonDelayConfig", "UniformDelayConfig",
-           "complete", "delay_config", "delay_process", "max_delay_of", "resolve_device",
+           "delay_config", "delay_process", "load_record", "max_delay_of", "resolve_device",
            "train_config", "validate"]
 
 
@@ -210,7 +209,6 @@ DELAY_CONFIGS: dict[str, type[DelayConfig]] = {
 # --- the train recipe --------------------------------------------------------------------
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
-UPDATE_ORDERS = ("joint", "sequential")
 DEVICES = ("cpu", "cuda", "auto")
 
 
@@ -271,8 +269,9 @@ class TrainConfig:
     #: alpha: BPQL code's -α (log π + H̄) | log_alpha: TorchRL's -log α (log π + H̄)
     temperature_loss: str = "alpha"
     init: str = "orthogonal"  # orthogonal: BPQL code's, zero biases | default: PyTorch's
-    #: sequential: critic step, then actor and α | joint: one summed step
-    update_order: str = "sequential"
+    #: sequential: critic step, then actor and α | joint: one summed step | null: the
+    #: agent's own default (the first of its update_orders: sequential for the library's)
+    update_order: str | None = None
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     eval_every: int = 5000
     eval_episodes: int = 5
@@ -298,7 +297,7 @@ class TrainConfig:
     variants: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.algo.view != "none" and self.delay.kind == "none":
+        if self.algo.delayed and self.delay.kind == "none":
             fail("delay.kind", "none", f"a delay process: algo {self.algo.name!r} is a "
                   "delayed agent")
         for key in ("total_frames", "frames_per_batch", "batch_size", "buffer_size",
@@ -318,8 +317,12 @@ class TrainConfig:
             if getattr(self, key) <= 0:
                 fail(key, getattr(self, key), "a number > 0")
         for key, allowed in (("temperature_loss", TEMPERATURE_LOSSES), ("init", INIT_SCHEMES),
-                             ("update_order", UPDATE_ORDERS), ("logger", LOGGERS)):
+                             ("logger", LOGGERS)):
             check_choice(key, getattr(self, key), allowed)
+        orders = type(self.algo).update_orders
+        if self.update_order is None:
+            self.update_order = orders[0]
+        check_choice("update_order", self.update_order, orders)
         resolve_device(self.device)
         seeds = self.seeds
         if seeds is not None and (not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds)):
@@ -333,7 +336,7 @@ class TrainConfig:
         self._check_delay_fits_episode()
         self._check_updates_happen()
         self._check_action_delay()
-        self.algo.check_train(self)
+        self.algo.check_delay(self.delay.process())
         package = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(self.logger)
         if package is not None and importlib.util.find_spec(package) is None:
             raise ConfigError(
@@ -346,7 +349,7 @@ class TrainConfig:
         """A delayed agent learns only from steps t >= Δmax of an episode (x_t needs
         s_{t-Δmax}): a Δmax of the episode's length or more leaves none, and its queues
         (Δmax states of x_t, whose size grows with Δmax) would be sized for nothing."""
-        if self.algo.view == "none" or self.delay.kind == "none":
+        if not self.algo.delayed or self.delay.kind == "none":
             return
         delta = self.delay.max_delay
         if delta >= self.env.max_episode_steps:
@@ -379,7 +382,7 @@ class TrainConfig:
         """A learning agent's run that would finish with no update is refused: updates start
         once ``update_after`` frames are collected and ``batch_size`` transitions stored,
         and a run stores at most ``total_frames`` (and ``buffer_size``) of them."""
-        if self.algo.loss == "none":  # the random agent never updates
+        if not self.algo.learns:  # the random agent never updates
             return
         if self.utd_ratio == 0:
             fail("utd_ratio", 0, f"an integer >= 1 for a learning agent (algo "
@@ -391,6 +394,34 @@ class TrainConfig:
             fail("batch_size", self.batch_size, f"at most total_frames ({self.total_frames}):"
                  " a run stores at most one transition per frame, and updates start once "
                  "batch_size are stored")
+
+
+    @property
+    def max_delay(self) -> int:
+        """Δmax the agent works with: the delay's maximum under a delayed view, 0 without one
+        (the causal replay's delay, the run's record)."""
+        return self.delay.max_delay if self.algo.delayed else 0
+
+    def build_context(self, env) -> BuildContext:
+        """What the agent's ``build`` reads: ``env`` (its specs and device), Δmax and the
+        learner choices of this config."""
+        return BuildContext(
+            env=env, max_delay=self.max_delay, hidden=tuple(self.hidden), gamma=self.gamma,
+            tau=self.tau, lr=self.lr, init=self.init, alpha_init=self.alpha_init,
+            fixed_alpha=self.fixed_alpha, temperature_loss=self.temperature_loss,
+            update_order=self.update_order, batch_size=self.batch_size,
+            buffer_size=self.buffer_size)
+
+    def record(self) -> dict:
+        """The plain config this one was validated from (with ``update_order`` resolved):
+        what a run writes as ``config.json`` and compares on resume."""
+        if "_record" not in self.__dict__:  # made by hand, not from values
+            return OmegaConf.to_container(OmegaConf.structured(self), resolve=True)
+        return copy.deepcopy(self.__dict__["_record"])
+
+    def replaced(self, **values: Any) -> TrainConfig:
+        """A copy with ``values`` changed (``seed=``, ``run_dir=``), validated."""
+        return train_config({**self.record(), **values})
 
 
 def resolve_device(name: str) -> torch.device:
@@ -413,9 +444,16 @@ ADDED_KEYS = {"init": "default", "temperature_loss": "log_alpha", "update_order"
               "action_delay": None}
 
 
-def complete(cfg: Mapping) -> dict:
-    """``cfg`` with `ADDED_KEYS` filled in where a saved config lacks them."""
-    return {**ADDED_KEYS, **cfg}
+def load_record(cfg: Mapping) -> dict:
+    """A saved (or composed) config in today's keys: the one loader of old records. Fills in
+    `ADDED_KEYS` where a saved config lacks them and names the agent's class
+    ``algo.learner`` where a record calls it ``algo.loss``."""
+    cfg = {**ADDED_KEYS, **cfg}
+    algo = cfg.get("algo")
+    if isinstance(algo, Mapping) and "loss" in algo:
+        algo = {key: value for key, value in algo.items() if key != "loss"}
+        cfg["algo"] = {"learner": cfg["algo"]["loss"], **algo}
+    return cfg
 
 
 def _typed(schema: type, values: Mapping, where: str) -> Any:
@@ -468,8 +506,10 @@ def algo_values(algo: Mapping, schema: type[AlgoConfig]) -> dict:
 
 def train_config(cfg: Mapping) -> TrainConfig:
     """A train config's values as a checked
-    [`TrainConfig`][torchrl_delay.training.config.TrainConfig]: its algo's ``loss`` picks the
-    agent's schema (`LEARNERS`), its delay's ``kind`` the delay's."""
+    [`TrainConfig`][torchrl_delay.training.config.TrainConfig]: its algo's ``learner`` picks the
+    agent's schema (`LEARNERS`), its delay's ``kind`` the delay's. The values it was made from
+    are its [`record`][torchrl_delay.training.config.TrainConfig.record]."""
+    cfg = load_record(cfg)
     delay, algo = cfg.get("delay"), cfg.get("algo")
     kind = delay.get("kind") if isinstance(delay, Mapping) else None
     if kind not in DELAY_CONFIGS:
@@ -482,15 +522,19 @@ def train_config(cfg: Mapping) -> TrainConfig:
     schema.algo = OmegaConf.structured(learner)
     values = {**cfg, "algo": algo_values(algo, learner)}
     try:
-        return OmegaConf.to_object(OmegaConf.merge(schema, values))
+        train = OmegaConf.to_object(OmegaConf.merge(schema, values))
     except OmegaConfBaseException as error:  # a type OmegaConf cannot convert, an unknown key
         raise ConfigError(f"{error.full_key}: {error.msg.splitlines()[0]}") from None
+    train.__dict__["_record"] = {**copy.deepcopy(dict(cfg)), "update_order": train.update_order}
+    return train
 
 
-def validate(cfg: Mapping) -> TrainConfig:
+def validate(cfg: Mapping | TrainConfig) -> TrainConfig:
     """Checks a composed (or saved) train config; returns it typed, as a
     [`TrainConfig`][torchrl_delay.training.config.TrainConfig] (the one object the loop and the
-    builders read)."""
+    builders read). A ``TrainConfig`` is returned as it is: it was checked when it was made."""
+    if isinstance(cfg, TrainConfig):
+        return cfg
     return train_config(cfg)
 
 

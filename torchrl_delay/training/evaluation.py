@@ -15,7 +15,7 @@ from typing import Any
 from torchrl_delay._torchrl import render
 from torchrl_delay.checks import WriteError
 from torchrl_delay.training.builders import make_env, make_learner
-from torchrl_delay.training.config import complete, validate
+from torchrl_delay.training.config import load_record, validate
 from torchrl_delay.training.loop import evaluate
 from torchrl_delay.training.records import RecordError, config_differences, read_json, read_torch
 
@@ -44,7 +44,7 @@ def load_policy(run_dir: Path, render: bool = False):
                                for k, old, new in differences)
             raise RecordError(f"{run_dir / 'policy.pt'}: trained on another config than the "
                               f"folder's ({listed}); it was copied from another run")
-    cfg = complete(saved["config"])  # evaluated on the CPU, wherever it trained
+    cfg = load_record(saved["config"])  # evaluated on the CPU, wherever it trained
     cfg["device"] = "cpu"
     train = validate(cfg)
     env = make_env(train, train.seed, render_mode="rgb_array" if render else None)

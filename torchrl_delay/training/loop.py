@@ -1,12 +1,12 @@
 """The train loop: open a run (or resume it, or skip it), run its segments, checkpoint it,
 finish it.
 
-The runs of an agent with a seed stack (whose config names one and whose loss it can
-batch, [`stack_refusal`][torchrl_delay.training.segments.stack_refusal]) take the stack's update
-with ``seeds=[...]``, and with one seed where the stack is as fast there
-(``ParameterStack.single_seed``: the SAC family's, not DC/AC's); every other run updates
-through its own losses. The segments are [`segments`][torchrl_delay.training.segments]'s, the run's
-objects [`run`][torchrl_delay.training.run]'s.
+A run's update is the one its agent declares
+([`update_for`][torchrl_delay.training.updates.update_for]): its seed stack, or its learner's own
+losses. The segments are [`segments`][torchrl_delay.training.segments]'s, the run's objects
+[`run`][torchrl_delay.training.run]'s. The config is validated once, where it enters (`train`
+takes a plain dict too); everything below reads the
+[`TrainConfig`][torchrl_delay.training.config.TrainConfig].
 
 Training runs in *segments* of ``checkpoint_every`` frames. Each segment starts from
 seeds derived from (seed, segment index), with fresh episodes; it ends by releasing the
@@ -36,7 +36,6 @@ from typing import Any
 import torch
 
 from torchrl_delay.checks import Interrupted
-from torchrl_delay.training.builders import transforms_of
 from torchrl_delay.training.checkpoint import atomic_save, atomic_write_json, atomic_write_text
 from torchrl_delay.training.config import ConfigError, TrainConfig, validate
 from torchrl_delay.training.records import (
@@ -45,24 +44,22 @@ from torchrl_delay.training.records import (
     read_json,
     read_torch,
 )
-from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate
+from torchrl_delay.training.run import Run, derived_seed, evaluate
 from torchrl_delay.training.run_folder import check_run_folder, drop_csv_rows_after
 from torchrl_delay.training.run_lock import hold_run_lock
 from torchrl_delay.training.segments import (
     after_batch,
     end_of_batch,
     run_segment,
-    run_stacked_segment,
     segment_frames,
-    stack_refusal,
     start_collector,
 )
+from torchrl_delay.transforms._common import transforms_of
 
-__all__ = ["LOGGED_METRICS", "PROGRESS_NAME", "Opening", "Run", "after_batch",
-           "close_logger", "derived_seed", "end_of_batch", "evaluate", "finish_run",
-           "inspect_run", "interruptible", "make_logger", "open_run", "progress_bar",
-           "run_segment", "run_stacked_segment", "save_checkpoint", "segment_frames",
-           "start_collector", "start_run", "train"]
+__all__ = ["PROGRESS_NAME", "Opening", "Run", "after_batch", "close_logger", "derived_seed",
+           "end_of_batch", "evaluate", "finish_run", "inspect_run", "interruptible",
+           "make_logger", "open_run", "progress_bar", "run_segment", "save_checkpoint",
+           "segment_frames", "start_collector", "start_run", "train"]
 
 #: written beside each checkpoint: {"frames": ..., "total_frames": ...}
 PROGRESS_NAME = "progress.json"
@@ -89,8 +86,11 @@ def close_logger(logger) -> None:
         handle.close()
 
 
-def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """Trains (or resumes, or skips a finished run); returns the run's summary.
+def train(cfg: TrainConfig | Mapping, extra_files: Mapping[str, str] | None = None
+          ) -> dict[str, Any]:
+    """Trains (or resumes, or skips a finished run); returns the run's summary. ``cfg``: the
+    run's [`TrainConfig`][torchrl_delay.training.config.TrainConfig], or the plain values of one
+    (validated here, once).
 
     Holds the run folder's lock throughout (`torchrl_delay.training.run_lock`): a
     second process given the same ``run_dir`` is refused instead of interleaving with it.
@@ -99,15 +99,16 @@ def train(cfg: Mapping, extra_files: Mapping[str, str] | None = None) -> dict[st
     much of a resumable run is left without loading its checkpoint. Ctrl-C ends it with
     `Interrupted`, naming the frames the checkpoint holds.
     """
-    run_dir = Path(validate(cfg).run_dir)  # a rejected config writes nothing, not even the lock
+    config = validate(cfg)  # a rejected config writes nothing, not even the lock
+    run_dir = Path(config.run_dir)
     check_run_folder(run_dir)
     with hold_run_lock(run_dir):
-        return _train_holding_lock(cfg, run_dir, extra_files)
+        return _train_holding_lock(config, run_dir, extra_files)
 
 
-def _train_holding_lock(cfg: Mapping, run_dir: Path,
+def _train_holding_lock(config: TrainConfig, run_dir: Path,
                         extra_files: Mapping[str, str] | None) -> dict[str, Any]:
-    opened = open_run(cfg, extra_files)
+    opened = open_run(config, extra_files)
     if not isinstance(opened, Run):
         return opened
     run = opened
@@ -115,16 +116,10 @@ def _train_holding_lock(cfg: Mapping, run_dir: Path,
     try:  # the envs and the logger are closed however the run ends
         logger = make_logger(run.train, run_dir)
         progress = progress_bar(run.train, run.frames)
-        # the seed stack's update, where the agent has one that is as fast at one seed
-        stacked = stack_refusal(run) is None and run.algo.seed_stack.single_seed
-        if stacked:
-            run.take_own_rng()  # as one seed of seeds=[...] does: the same draws
+        run.take_own_rng()  # as one seed of seeds=[...] does: the same draws
         with interruptible([run]):
             while run.frames < run.train.total_frames:
-                if stacked:
-                    run_stacked_segment([run], {id(run): logger}, progress)
-                else:
-                    run_segment(run, logger, progress)
+                run_segment([run], {id(run): logger}, progress)
                 save_checkpoint(run)
         return finish_run(run)
     finally:
@@ -156,19 +151,19 @@ class Opening:
     """What a run folder holds for a request, read and checked but nothing written: a new
     run (``state`` None) or a checkpoint to resume (``state``), with the note to print."""
 
-    cfg: Mapping
+    train: TrainConfig
     run_dir: Path
     state: dict[str, Any] | None = None
     note: str | None = None
 
 
-def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
+def inspect_run(train: TrainConfig) -> Opening | dict[str, Any]:
     """The [`Opening`][torchrl_delay.training.loop.Opening] of ``cfg``'s run folder, or the summary
     of a finished run (there is nothing to do). Reads only: a request that would train something
     else than the run the folder holds is refused here
     ([`check_same_run`][torchrl_delay.training.records.check_same_run], naming each differing key),
     so that a caller can check every run before writing any."""
-    train = validate(cfg)
+    cfg = train.record()
     run_dir = Path(train.run_dir)
     check_run_folder(run_dir)
     summary_path, checkpoint_path = run_dir / "summary.json", run_dir / "checkpoint.pt"
@@ -181,7 +176,7 @@ def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
             print(f"{run_dir}: finished already ({summary['frames']} frames); nothing to do")
             return summary
     if not checkpoint_path.exists():
-        return Opening(cfg, run_dir)
+        return Opening(train, run_dir)
     if not train.resume:
         raise ConfigError(
             f"resume: false, but {checkpoint_path} exists; pass resume=true to go on from it "
@@ -192,7 +187,7 @@ def inspect_run(cfg: Mapping) -> Opening | dict[str, Any]:
     recorded = state.get("config") or read_json(run_dir / "config.json")
     note = check_same_run(recorded, cfg, run_dir=run_dir, frames=state["frames"],
                           finished=False)
-    return Opening(cfg, run_dir, state, note)
+    return Opening(train, run_dir, state, note)
 
 
 def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) -> Run:
@@ -200,12 +195,12 @@ def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) ->
     checkpoint if it has one) and writes its record: ``config.json``, ``run_files.json`` and
     ``extra_files`` (name -> text, e.g. the recipe's Hydra config). The caller holds the run
     folder's lock."""
-    cfg, run_dir, state = opening.cfg, opening.run_dir, opening.state
+    train, run_dir, state = opening.train, opening.run_dir, opening.state
+    cfg = train.record()
     if opening.note:
         print(opening.note)
-    train = validate(cfg)
     torch.set_num_threads(train.threads)
-    run = Run(cfg)
+    run = Run(train)
     if state is not None:
         run.load_state_dict(state)
     code = code_record(cfg)
@@ -229,13 +224,13 @@ def start_run(opening: Opening, extra_files: Mapping[str, str] | None = None) ->
     return run
 
 
-def open_run(cfg: Mapping, extra_files: Mapping[str, str] | None = None
+def open_run(train: TrainConfig, extra_files: Mapping[str, str] | None = None
              ) -> Run | dict[str, Any]:
     """The run of ``cfg``, resumed from its checkpoint if it has one; or the summary of a
     finished run (there is nothing to do): [`inspect_run`][torchrl_delay.training.loop.inspect_run],
     then [`start_run`][torchrl_delay.training.loop.start_run]. The caller holds the run folder's
     lock."""
-    opened = inspect_run(cfg)
+    opened = inspect_run(train)
     return start_run(opened, extra_files) if isinstance(opened, Opening) else opened
 
 
@@ -259,7 +254,7 @@ def finish_run(run: Run, **extra: Any) -> dict[str, Any]:
                   f"{run.train.update_after}): the policy is its initialisation",
                   file=sys.stderr)
         run.files.claim(["policy.pt"])
-        atomic_save({"policy": run.policy.state_dict(), "config": dict(run.cfg)},
+        atomic_save({"policy": run.policy.state_dict(), "config": run.train.record()},
                     run.run_dir / "policy.pt")
     run.files.claim(["summary.json"])
     atomic_write_json(summary, run.run_dir / "summary.json")
@@ -288,7 +283,7 @@ def _summary(run: Run) -> dict[str, Any]:
     train = run.train
     last = run.evaluations[-1] if run.evaluations else None
     # the code this process imported: its last stretch's record, taken when the run opened
-    code = run.code_history[-1] if run.code_history else code_record(run.cfg)
+    code = run.code_history[-1] if run.code_history else code_record(run.train.record())
     delay_counts = {
         name: int(getattr(t, name)) for t in transforms_of(run.env)
         for name in ("late_states", "skipped_states", "frozen_steps") if hasattr(t, name)
@@ -299,8 +294,8 @@ def _summary(run: Run) -> dict[str, Any]:
         delay_counts["arrivals_simulated"] = all(simulated)
     return {
         "finished": True,
-        "algo": train.algo.name, "env": train.env.id, "delay": dict(run.cfg["delay"]),
-        "max_delay": 0 if run.algo.view == "none" else train.delay.max_delay,
+        "algo": train.algo.name, "env": train.env.id, "delay": train.record()["delay"],
+        "max_delay": train.max_delay,
         "seed": run.seed,
         "frames": run.frames, "updates": run.updates, "episodes": run.episodes,
         "final_eval_return": None if last is None else last["mean"],

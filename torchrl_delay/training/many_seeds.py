@@ -47,7 +47,8 @@ from torchrl_delay.training.loop import (
 )
 from torchrl_delay.training.run_folder import check_run_folder
 from torchrl_delay.training.run_lock import hold_run_lock
-from torchrl_delay.training.segments import run_stacked_segment, stack_refusal
+from torchrl_delay.training.segments import run_segment
+from torchrl_delay.training.updates import stack_refusal
 
 __all__ = ["SEED_KEYS", "configs_for_seeds", "train_seeds"]
 
@@ -61,29 +62,32 @@ def configs_for_seeds(cfg: Mapping, seeds: Sequence[int], run_dir_of) -> list[di
             for seed in seeds]
 
 
-def train_seeds(cfgs: Sequence[Mapping],
+def train_seeds(cfgs: Sequence[TrainConfig | Mapping],
                 extra_files: Sequence[Mapping[str, str] | None] | None = None
                 ) -> list[dict[str, Any]]:
-    """Trains the runs of ``cfgs`` (one experiment, one config per seed) in one process;
-    returns their summaries, in order. Refuses configs that differ beyond the seed, and
-    agents whose losses cannot be stacked, before anything is built. ``extra_files``: per
-    config, the files [`open_run`][torchrl_delay.training.loop.open_run] adds to its folder."""
+    """Trains the runs of ``cfgs`` (one experiment, one config per seed: a
+    [`TrainConfig`][torchrl_delay.training.config.TrainConfig] each, or its plain values,
+    validated here once) in one process; returns their summaries, in order. Refuses configs
+    that differ beyond the seed, and agents whose losses cannot be stacked, before anything is
+    built. ``extra_files``: per config, the files
+    [`open_run`][torchrl_delay.training.loop.open_run] adds to its folder."""
     trains = _check(cfgs)
     for train in trains:
         check_run_folder(Path(train.run_dir))
     with ExitStack() as locks:
         for train in trains:
             locks.enter_context(hold_run_lock(Path(train.run_dir)))
-        return _train_holding_locks(cfgs, extra_files or [None] * len(cfgs))
+        return _train_holding_locks(trains, extra_files or [None] * len(cfgs))
 
 
-def _check(cfgs: Sequence[Mapping]) -> list[TrainConfig]:
+def _check(cfgs: Sequence[TrainConfig | Mapping]) -> list[TrainConfig]:
     """The configs validated, once they are found to be the seeds of one experiment."""
     if not cfgs:
         raise ConfigError("seeds: at least one seed expected, got none")
     trains = [validate(cfg) for cfg in cfgs]
-    first, algo = cfgs[0], trains[0].algo
-    for cfg in cfgs[1:]:
+    records = [train.record() for train in trains]
+    first, algo = records[0], trains[0].algo
+    for cfg in records[1:]:
         differing = sorted(key for key in set(first) | set(cfg)
                            if key not in SEED_KEYS and first.get(key) != cfg.get(key))
         if differing:
@@ -98,13 +102,13 @@ def _check(cfgs: Sequence[Mapping]) -> list[TrainConfig]:
                           "${seed} (train.yaml's does)")
     if algo.seed_stack is None:
         raise ConfigError(
-            f"seeds: algo {algo.name!r} (loss {algo.loss!r}) runs one seed per "
+            f"seeds: algo {algo.name!r} (learner {algo.learner!r}) runs one seed per "
             f"process: {algo.unstacked}; run its seeds separately "
             "(recipes/train.py -m seed=0,1,2)")
     return trains
 
 
-def _train_holding_locks(cfgs: Sequence[Mapping],
+def _train_holding_locks(cfgs: Sequence[TrainConfig],
                          extra_files: Sequence[Mapping[str, str] | None]) -> list[dict[str, Any]]:
     runs: list[Run] = []
     loggers: dict[int, Any] = {}
@@ -136,12 +140,12 @@ def _train_holding_locks(cfgs: Sequence[Mapping],
                     break
                 lowest = min(run.frames for run in behind)
                 group = [run for run in behind if run.frames == lowest]
-                run_stacked_segment(group, loggers)
+                run_segment(group, loggers)
                 for run in group:
                     save_checkpoint(run)
                 if progress is not None:
                     progress.update(min(run.frames for run in runs) - progress.n)
-        seeds = [c["seed"] for c in cfgs]
+        seeds = [c.seed for c in cfgs]
         finished = {id(run): finish_run(run, process_seeds=seeds) for run in runs}
         return [finished.get(id(item), item) for item in opened]
     finally:

@@ -70,7 +70,16 @@ def config_differences(recorded: Mapping[str, Any], requested: Mapping[str, Any]
     differs; keys the record lacks (an older run's) are not compared."""
     old, new = _flat(recorded), _flat(requested)
     return [(key, old[key], new.get(key)) for key in sorted(old)
-            if key.split(".")[0] not in NEUTRAL_KEYS and key in new and old[key] != new[key]]
+            if key.split(".")[0] not in NEUTRAL_KEYS and key in new
+            and _comparable(key, old[key]) != _comparable(key, new[key])]
+
+
+def _comparable(key: str, value: Any) -> Any:
+    """A value as it is compared: a plugin's ``.py`` path as the file it names (a record
+    holds it absolute, an older one relative to the directory it ran in)."""
+    if key == "algo.plugin" and isinstance(value, str) and value.endswith(".py"):
+        return str(Path(value).resolve())
+    return value
 
 
 def check_same_run(recorded: Mapping[str, Any], requested: Mapping[str, Any], *,

@@ -31,12 +31,12 @@ from torchrl_delay.training.builders import (
     transforms_of,
 )
 from torchrl_delay.training.checkpoint import buffer_state, restore_buffer
-from torchrl_delay.training.config import resolve_device, validate
+from torchrl_delay.training.config import TrainConfig, resolve_device
 from torchrl_delay.training.records import code_changes
 from torchrl_delay.training.run_folder import RunFiles
 from torchrl_delay.transforms import SeededTransform
 
-__all__ = ["LOGGED_METRICS", "Run", "derived_seed", "evaluate", "evaluate_episodes"]
+__all__ = ["Run", "derived_seed", "evaluate", "evaluate_episodes"]
 
 
 def derived_seed(seed: int, *tags: Any) -> int:
@@ -72,22 +72,16 @@ def evaluate_episodes(
     return episodes_run
 
 
-#: the update's metrics a run logs, where its learner reports them
-LOGGED_METRICS = ("loss_actor", "loss_qvalue", "loss_value", "alpha", "entropy", "loss_model",
-                  "model_error", "steps_used", "first_step_off_policy", "loss_reconstruction",
-                  "loss_kl", "reconstruction_error")
-
-
 class Run:
     """One training run's objects and counters; `state_dict` is its checkpoint.
 
-    ``cfg`` is the run's record (the plain config it saves); ``train``, its validated
-    [`TrainConfig`][torchrl_delay.training.config.TrainConfig], is what everything reads.
+    ``train``, the run's validated [`TrainConfig`][torchrl_delay.training.config.TrainConfig], is
+    what everything reads; its [`record`][torchrl_delay.training.config.TrainConfig.record] is what
+    the run saves.
     """
 
-    def __init__(self, cfg: Mapping) -> None:
-        self.cfg = cfg
-        self.train = train = validate(cfg)
+    def __init__(self, train: TrainConfig) -> None:
+        self.train = train
         self.algo = train.algo
         self.run_dir = Path(train.run_dir)
         #: the names of the files this run wrote into its folder
@@ -107,10 +101,9 @@ class Run:
             self.policy = self.learner.policy  # shares the actor's parameters
             self.optimizer = fused_adam(self.learner.parameter_groups(), lr=train.lr)
             self.updater = self.learner.updater
-            keys = self.learner.in_keys
-        self.buffer = make_replay_buffer(train, self.device)
-        replay_delay = 0 if self.algo.view == "none" else train.delay.max_delay
-        self.writer = CausalWriter(self.buffer, replay_delay, keys=keys)
+            keys = self.learner.stored_keys(self.env)
+        self.buffer = make_replay_buffer(train, self.env)
+        self.writer = CausalWriter(self.buffer, train.max_delay, keys=keys)
         self.frames = self.updates = self.episodes = 0
         self.checkpoint_frames = 0  # the frames its last checkpoint holds
         self.evaluations: list[dict[str, Any]] = []
@@ -164,7 +157,7 @@ class Run:
         return {
             "frames": self.frames, "updates": self.updates, "episodes": self.episodes,
             "evaluations": self.evaluations, "wall_clock": self.wall_clock,
-            "config": dict(self.cfg),  # what this checkpoint trains (a resume compares to it)
+            "config": self.train.record(),  # what it trains (a resume compares to it)
             "code_history": self.code_history,
             "loss": None if self.learner is None else self.learner.state_dict(),
             "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
@@ -204,50 +197,3 @@ class Run:
         for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
                                     strict=False):
             transform.load_state_dict(saved)
-
-    def update(self, count: int) -> dict[str, float]:
-        totals: dict[str, torch.Tensor] = {}
-        sequential = self.train.update_order == "sequential"
-        every = self.learner.periodic_every
-        for done in range(1, count + 1):
-            batch = self.buffer.sample()
-            if sequential:
-                losses = self._sequential_step(batch)
-            else:
-                losses = self.learner.losses(batch)
-                self._step(losses)
-            self.updater.step()
-            if every and (self.updates + done) % every == 0:  # VDPO's KL burst
-                for _ in range(every):
-                    burst = self.learner.periodic_losses(self.buffer.sample())
-                    self._step(burst)
-                losses = {**losses, **burst}
-            for key in LOGGED_METRICS:
-                if key in losses:
-                    totals[key] = totals.get(key, 0.0) + losses[key].detach()
-        self.updates += count
-        return {key: float(value) / count for key, value in totals.items()}
-
-    def _step(self, losses: Mapping[str, torch.Tensor]) -> None:
-        """One optimiser step on the sum of the ``loss_*`` terms.
-
-        Adam skips the parameters the terms do not reach (their gradients stay None), so a
-        step on some terms moves only the parameters they depend on.
-        """
-        terms = [value for key, value in losses.items() if key.startswith("loss_")]
-        if not terms:  # nothing to step this update (e.g. a delayed actor's off turn)
-            return
-        total = sum(terms)
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self.optimizer.step()
-
-    def _sequential_step(self, batch) -> dict[str, torch.Tensor]:
-        """BPQL's code's order (``update_order: sequential``): the critic (and the model)
-        take their step first; then the actor and temperature terms, computed on the critic
-        just updated, take theirs. The same terms and noise draws as one joint step."""
-        critic = self.learner.critic_losses(batch)
-        self._step(critic)
-        actor = self.learner.actor_losses(batch)
-        self._step(actor)
-        return {**critic, **actor}

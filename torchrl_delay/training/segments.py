@@ -1,20 +1,20 @@
 """Segments: what advances runs from one checkpoint to the next.
 
 Each segment starts its collector from seeds derived from (seed, segment index), stores
-every collected batch causally, updates, evaluates when due and logs. The runs of an agent
-with a seed stack (``AlgoConfig.seed_stack``: the SAC family's
-[`SeedStack`][torchrl_delay.objectives.seed_stack.SeedStack], DC/AC's
-[`DCACSeedStack`][torchrl_delay.objectives.dcac_stack.DCACSeedStack]) take their updates from it,
-one run or several in lockstep
-([`run_stacked_segment`][torchrl_delay.training.segments.run_stacked_segment]): one batched forward,
-backward, Adam step and soft update for all. Every other learner updates through its own losses
-([`run_segment`][torchrl_delay.training.segments.run_segment], `update`).
+every collected batch causally, updates, evaluates when due and logs.
+[`run_segment`][torchrl_delay.training.segments.run_segment] advances one run, or several seeds of
+one experiment in lockstep; their update is the one
+[`update_for`][torchrl_delay.training.updates.update_for] picks from the agent's declarations (its
+seed stack: one batched forward, backward, Adam step and soft update for all; or the learner's own
+losses, one run). Each run's draws come from its own RNG stream
+([`Run.own_rng`][torchrl_delay.training.run.Run.own_rng]), so a run takes the same path alone or
+beside others.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
@@ -22,25 +22,15 @@ from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
 from torchrl.record.loggers import CSVLogger
 
-from torchrl_delay._torchrl import draws_like_random_sampler, random_indices, storage_leaves
-from torchrl_delay.objectives.seed_stack import ParameterStack
 from torchrl_delay.training.builders import seed_env
 from torchrl_delay.training.checkpoint import atomic_write_json
 from torchrl_delay.training.config import ConfigError
-from torchrl_delay.training.run import LOGGED_METRICS, Run, derived_seed, evaluate_episodes
+from torchrl_delay.training.run import Run, derived_seed, evaluate_episodes
 from torchrl_delay.training.run_folder import csv_log_name
+from torchrl_delay.training.updates import stack_refusal, update_for
 
-__all__ = ["after_batch", "end_of_batch", "run_segment", "run_stacked_segment",
-           "segment_frames", "stack_refusal", "stacked_updates", "start_collector"]
-
-
-def stack_refusal(run: Run) -> str | None:
-    """Why the run's updates cannot come from the seed stack (None: they can)."""
-    if run.learner is None:
-        return "it has no learner"
-    if run.algo.seed_stack is None:
-        return run.algo.unstacked
-    return run.algo.seed_stack.refusal(run.loss)
+__all__ = ["after_batch", "end_of_batch", "run_segment", "segment_frames", "stack_refusal",
+           "start_collector"]
 
 
 def show_progress(progress, run: Run, frames: int) -> None:
@@ -49,23 +39,6 @@ def show_progress(progress, run: Run, frames: int) -> None:
     if run.evaluations:
         progress.set_postfix(eval_return=f"{run.evaluations[-1]['mean']:.1f}",
                              refresh=False)  # printed at the next update
-
-
-def run_segment(run: Run, logger, progress) -> None:
-    """Collects and learns until the next checkpoint; episodes restart from derived seeds."""
-    collector = start_collector(run)
-    start = run.segment_start = time.perf_counter()
-    try:
-        for batch in collector:
-            metrics = run.update(run.train.utd_ratio * batch.numel()) \
-                if after_batch(run, batch) else {}
-            end_of_batch(run, logger, metrics)
-            if progress is not None:
-                show_progress(progress, run, batch.numel())
-    finally:
-        collector.shutdown(close_env=False)
-        run.wall_clock += time.perf_counter() - start
-    run.writer.flush()  # a no-op after the cut batch; kept for a segment that broke off
 
 
 def segment_frames(run: Run) -> int:
@@ -124,17 +97,19 @@ def _evaluate(run: Run) -> dict[str, float]:
     return {"eval/return": mean, "eval/return_std": std}
 
 
-def run_stacked_segment(runs: list[Run], loggers: Mapping[int, Any], progress=None) -> None:
-    """One segment of every run in ``runs`` (all at the same frame count), in lockstep, with
-    one stacked update for all (``progress``: a bar advanced batch by batch, for one run)."""
+def run_segment(runs: Sequence[Run], loggers: Mapping[int, Any], progress=None) -> None:
+    """One segment of every run in ``runs`` (one experiment's seeds, all at the same frame
+    count), in lockstep, with one update for all (``loggers``: by ``id(run)``; ``progress``: a
+    bar advanced batch by batch, for the first run)."""
     train = runs[0].train
+    for run in runs:
+        if run.rng_state is None:
+            run.take_own_rng()
     collectors = []
     for run in runs:
         with run.own_rng():
             collectors.append(start_collector(run))
-    stack = runs[0].algo.seed_stack([run.loss for run in runs], lr=train.lr, tau=train.tau,
-                                    sequential=train.update_order == "sequential")
-    stack.load([run.loss for run in runs], [run.optimizer for run in runs])
+    update = update_for(runs) if runs[0].learner is not None else None
     start = time.perf_counter()
     for run in runs:
         run.segment_start = start
@@ -150,65 +125,23 @@ def run_stacked_segment(runs: list[Run], loggers: Mapping[int, Any], progress=No
                 count = train.utd_ratio * batch.numel()
             metrics: list[dict[str, float]] = [{} for _ in runs]
             if all(ready):
-                metrics = stacked_updates(stack, runs, count)
+                metrics = update.step(count)
             elif any(ready):
                 _refuse_split(runs, ready)
             for run, run_metrics in zip(runs, metrics, strict=True):
                 with run.own_rng():
-                    end_of_batch(run, loggers[id(run)], run_metrics)
+                    end_of_batch(run, loggers.get(id(run)), run_metrics)
             if progress is not None:
                 show_progress(progress, runs[0], train.frames_per_batch)
     finally:
-        stack.store([run.loss for run in runs], [run.optimizer for run in runs])
+        if update is not None:
+            update.close()
         elapsed = time.perf_counter() - start
         for run, collector in zip(runs, collectors, strict=True):
             collector.shutdown(close_env=False)
             run.wall_clock += elapsed
     for run in runs:
-        run.writer.flush()
-
-
-def stacked_updates(stack: ParameterStack, runs: list[Run], count: int
-                    ) -> list[dict[str, float]]:
-    """``count`` stacked updates; each seed samples its batch and draws its noise from its
-    own stream, in its single-seed order (the batch, then
-    [`draw_noise`][torchrl_delay.objectives.seed_stack.ParameterStack.draw_noise]'s draws).
-
-    From a flat uniform replay (the SAC family's) the indices are ``buffer.sample()``'s own
-    draw (`random_indices`), and the batch is gathered from the
-    storage's tensors key by key: 0.08 ms a seed against 0.25 ms for ``sample()`` at 256
-    transitions (measured here), the difference being TorchRL's per-call wrappers. Any other
-    sampler (DC/AC's slices) is called as it is."""
-    device = runs[0].device
-    action_size = runs[0].env.full_action_spec[runs[0].env.action_key].shape[-1]
-    keys = stack.in_keys
-    direct = all(draws_like_random_sampler(run.buffer) for run in runs)
-    leaves = [storage_leaves(run.buffer, keys) for run in runs] if direct else None
-    totals = {name: torch.zeros(len(runs), device=device) for name in stack.metrics}
-    for _ in range(count):
-        columns: list[list[torch.Tensor]] = [[] for _ in keys]
-        noises = []
-        for k, run in enumerate(runs):
-            with run.own_rng():
-                if direct:
-                    index = random_indices(run.buffer, run.train.batch_size)
-                else:
-                    sample = run.buffer.sample()
-                noises.append(stack.draw_noise(run.train.batch_size, action_size, device))
-            rows = ([leaf[index] for leaf in leaves[k]] if direct
-                    else [sample.get(key) for key in keys])
-            for column, row in zip(columns, rows, strict=True):
-                column.append(row)
-        batch = {key: torch.stack(column) for key, column in zip(keys, columns, strict=True)}
-        terms = stack.update(batch, torch.stack(noises, 1))
-        for name in stack.metrics:
-            totals[name] += terms[name]
-    stack.sync_actors([run.loss for run in runs])
-    for run in runs:
-        run.updates += count
-    logged = [name for name in LOGGED_METRICS if name in stack.metrics]  # a single seed's
-    means = {name: (totals[name] / count).tolist() for name in logged}
-    return [{name: means[name][k] for name in logged} for k in range(len(runs))]
+        run.writer.flush()  # a no-op after the cut batch; kept for a segment that broke off
 
 
 def _refuse_split(runs: list[Run], ready: list[bool]) -> None:
