@@ -12,6 +12,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from torchrl_delay.training import validate
 from torchrl_delay.training.loop import Run, start_collector
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +28,7 @@ def filled_run(overrides: list[str], folder: Path, frames: int) -> Run:
         cfg = OmegaConf.to_container(compose("train", overrides=[
             "experiment=paper", "env=half_cheetah", "delay.low=1", "update_order=joint",
             "logger=none", "progress=false", f"run_dir={folder}", *overrides]), resolve=True)
-    run = Run(cfg)
+    run = Run(validate(cfg))
     batches = iter(start_collector(run))
     while run.writer.collected < frames:
         run.writer.extend(next(batches))

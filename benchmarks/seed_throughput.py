@@ -145,33 +145,32 @@ def _wait_for(go: Path) -> None:
 
 def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup: int,
                       ready: Path, go: Path, first_seed: int = 0, device: str = "cpu") -> dict:
-    from torchrl_delay.objectives.seed_stack import SeedStack
+    from torchrl_delay.training import validate
     from torchrl_delay.training.loop import Run
-    from torchrl_delay.training.segments import run_stacked_segment, stacked_updates
+    from torchrl_delay.training.segments import run_segment
+    from torchrl_delay.training.updates import StackUpdate
 
     torch.set_num_threads(threads)
-    runs = [Run(config(k, hidden, threads, steps, warmup, device))
+    runs = [Run(validate(config(k, hidden, threads, steps, warmup, device)))
             for k in range(first_seed, first_seed + seeds)]
     for run in runs:
         run.take_own_rng()
     loggers = {id(run): None for run in runs}
-    run_stacked_segment(runs, loggers)  # warm-up: random actions until the buffer fills
+    run_segment(runs, loggers)  # warm-up: random actions until the buffer fills
     for run in runs:
         run.train.checkpoint_every = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    run_stacked_segment(runs, loggers)
+    run_segment(runs, loggers)
     synchronize(device)
     end = time.time()
-    stack = SeedStack([run.loss for run in runs], lr=runs[0].train.lr, tau=runs[0].train.tau,
-                      sequential=True)
-    stack.load([run.loss for run in runs], [run.optimizer for run in runs])
+    update = StackUpdate(runs)
     updates = max(20, steps // 2)
-    stacked_updates(stack, runs, 3)
+    update.step(3)
     synchronize(device)
     update_start = time.perf_counter()
-    stacked_updates(stack, runs, updates)
+    update.step(updates)
     synchronize(device)
     update_time = time.perf_counter() - update_start
     return {"start": start, "end": end, "updates_per_s": updates / update_time}
@@ -179,19 +178,18 @@ def worker_vectorized(seeds: int, hidden: int, threads: int, steps: int, warmup:
 
 def worker_single(seed: int, hidden: int, steps: int, warmup: int, ready: Path,
                   go: Path, device: str = "cpu") -> dict:
+    from torchrl_delay.training import validate
     from torchrl_delay.training.loop import Run
-    from torchrl_delay.training.segments import run_stacked_segment
+    from torchrl_delay.training.segments import run_segment
 
     torch.set_num_threads(1)
-    cfg = config(seed, hidden, 1, steps, warmup, device)
-    run = Run(cfg)
-    run.take_own_rng()  # one seed as ``train`` runs it: the seed stack's update at K = 1
-    run_stacked_segment([run], {id(run): None})
+    run = Run(validate(config(seed, hidden, 1, steps, warmup, device)))
+    run_segment([run], {})  # one seed as ``train`` runs it: the seed stack's update at K = 1
     run.train.checkpoint_every = steps
     ready.touch()
     _wait_for(go)
     start = time.time()
-    run_stacked_segment([run], {id(run): None})
+    run_segment([run], {})
     synchronize(device)
     return {"start": start, "end": time.time()}
 

@@ -13,8 +13,8 @@ repeat so that drift on a noisy machine hits them alike (medians reported):
 - ``recipe_sequential``: the same with ``update_order=sequential`` (critic step first,
   the train default).
 - ``recipe_per_loss``: the same loop updating through the loss module (``BPQLLoss``, i.e.
-  TorchRL's SACLoss forward, one Adam, SoftUpdate): the path of the learners the seed
-  stack does not batch.
+  TorchRL's SACLoss forward, one Adam, SoftUpdate; the default learner's ``LossUpdate``): the
+  path of the learners without a seed stack, timed here on BPQL's loss.
 - ``plain``: ``plain_bpql.run_plain``, the same algorithm written by hand with tensors.
 - ``plain_fused_adam``: the same with ``Adam(fused=True)``, which the recipe uses: what
   the plain loop would reach with that one change.
@@ -61,9 +61,9 @@ from seed_throughput import (
     synchronize,
 )
 
-from torchrl_delay.objectives.seed_stack import SeedStack
+from torchrl_delay.training import validate
 from torchrl_delay.training.loop import Run, run_segment
-from torchrl_delay.training.segments import run_stacked_segment, stacked_updates
+from torchrl_delay.training.updates import LossUpdate, StackUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).parent / "results"
@@ -102,16 +102,17 @@ def per_loss_rate(steps: int, warmup: int, threads: int, update_order: str = "jo
     that update alone)."""
     cfg = recipe_config(steps, warmup, threads, update_order, device)
     torch.set_num_threads(threads)
-    run = Run(cfg)
-    run_segment(run, None, None)  # warm-up: random actions, no update
+    run = Run(validate(cfg))
+    run.algo.__dict__["seed_stack"] = None  # this run's update: its loss (LossUpdate)
+    run_segment([run], {})  # warm-up: random actions, no update
     run.train.checkpoint_every = steps  # the timed segment: exactly `steps` frames
     synchronize(device)
     start = time.perf_counter()
-    run_segment(run, None, None)
+    run_segment([run], {})
     synchronize(device)
     loop_rate = steps / (time.perf_counter() - start)
     start = time.perf_counter()
-    run.update(steps)
+    LossUpdate(run).step(steps)
     synchronize(device)
     update_rate = steps / (time.perf_counter() - start)
     return loop_rate, update_rate
@@ -124,21 +125,17 @@ def recipe_rate(steps: int, warmup: int, threads: int, update_order: str = "join
     (``hidden``: another width than the paper's 256)."""
     cfg = recipe_config(steps, warmup, threads, update_order, device, hidden)
     torch.set_num_threads(threads)
-    run = Run(cfg)
-    run.take_own_rng()
-    run_stacked_segment([run], {id(run): None})  # warm-up
+    run = Run(validate(cfg))
+    run_segment([run], {})  # warm-up
     run.train.checkpoint_every = steps
     synchronize(device)
     start = time.perf_counter()
-    run_stacked_segment([run], {id(run): None})
+    run_segment([run], {})
     synchronize(device)
     loop_rate = steps / (time.perf_counter() - start)
-    stack = SeedStack([run.loss], lr=run.train.lr, tau=run.train.tau,
-                      sequential=update_order == "sequential")
-    stack.load([run.loss], [run.optimizer])
+    update = StackUpdate([run])
     start = time.perf_counter()
-    with run.own_rng():
-        stacked_updates(stack, [run], steps)
+    update.step(steps)
     synchronize(device)
     return loop_rate, steps / (time.perf_counter() - start)
 
@@ -152,8 +149,9 @@ def trainer_rate(steps: int, warmup: int, threads: int, device: str = "cpu") -> 
 
     cfg = recipe_config(steps, warmup, threads, device=device)
     torch.set_num_threads(threads)
-    run = Run(cfg)
-    run_segment(run, None, None)  # the same warm-up as the recipe's
+    run = Run(validate(cfg))
+    run.algo.__dict__["seed_stack"] = None  # the Trainer steps the loss module
+    run_segment([run], {})  # the same warm-up as the recipe's
     collector = Collector(
         run.env, run.policy, frames_per_batch=cfg["frames_per_batch"], total_frames=steps,
         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False,

@@ -24,6 +24,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from torchrl.envs.utils import RandomPolicy
 
+from torchrl_delay.training import validate
 from torchrl_delay.training.loop import Run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +38,7 @@ def _run(order: str) -> Run:
                  "logger=none", "buffer_size=10000"]
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
         cfg = OmegaConf.to_container(compose("train", overrides=overrides), resolve=True)
-    run = Run(cfg)
+    run = Run(validate(cfg))
     with torch.no_grad():
         run.writer.extend(run.env.rollout(1500, RandomPolicy(run.env.full_action_spec),
                                           break_when_any_done=False))

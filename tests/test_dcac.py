@@ -449,7 +449,7 @@ def test_slices_stay_in_one_episode_and_hold_only_observed_steps(delay):
     stream = _Stream([[7, 3, 12, 1, 9, 20, 5]], warmup=delay)
     train = validate(_cfg("algo=dcac", "delay=constant", f"delay.value={delay}",
                           "buffer_size=1000", "batch_size=64"))
-    buffer = make_replay_buffer(train, torch.device("cpu"))
+    buffer = make_replay_buffer(train, make_env(train, 0))
     writer = CausalWriter(buffer, delay)
     checked = 0
     for _ in range(57 // 3):
@@ -476,7 +476,7 @@ def test_slice_starts_are_uniform_over_stored_steps():
     stream = _Stream([[4, 40]], warmup=0)
     train = validate(_cfg("algo=dcac", "delay=constant", "delay.value=2", "buffer_size=4000",
                           "batch_size=4000"))
-    buffer = make_replay_buffer(train, torch.device("cpu"))
+    buffer = make_replay_buffer(train, make_env(train, 0))
     CausalWriter(buffer, 0).extend(stream.batch(44))
     starts = buffer.sample()["frame"][:, 0]
     short_episode = (starts < 4).float().mean().item()
@@ -503,8 +503,8 @@ def test_dcac_trains_and_fills_its_run_folder(tmp_path):
 
 @pytest.mark.parametrize(("overrides", "key"), [
     (["algo=dcac"], "delay"),  # the default delays include 0
-    (["algo=dcac", "delay.low=1", "algo.view=normal"], "algo.actor_key"),
-    (["algo=dcac", "delay.low=1", "algo.critic_key=augmented_state"], "algo.loss"),
+    (["algo=dcac", "delay.low=1", "algo.view=normal"], "algo.view"),
+    (["algo=dcac", "delay.low=1", "algo.critic_key=augmented_state"], "algo.critic_key"),
     (["algo=dcac", "delay.low=1", "algo.dcac_target=both"], "algo.dcac_target"),
     (["algo=conservative_bpql", "algo.actor_key=delayed_state"], "algo.actor_key"),
 ])
@@ -531,7 +531,7 @@ def test_the_soft_update_moves_the_target_critics(tmp_path):
 
     cfg = _cfg("algo=dcac", "env=pendulum", "delay.low=1", "delay.high=3",
                f"run_dir={tmp_path}", *TINY)
-    run = Run(cfg)
+    run = Run(validate(cfg))
     batches = iter(start_collector(run))
     while len(run.buffer) < 60:
         run.writer.extend(next(batches))
@@ -551,7 +551,7 @@ def _segments(cfg: dict):
     """A Run trained over all its segments, as ``train`` does, for its buffer."""
     from torchrl_delay.training.loop import Run, run_segment
 
-    run = Run(cfg)
+    run = Run(validate(cfg))
     while run.frames < cfg["total_frames"]:
         run_segment(run, None, None)
     return run

@@ -223,12 +223,12 @@ def test_losses_that_cannot_be_stacked_are_refused_with_the_reason():
 
 @pytest.mark.parametrize("order", ["joint", "sequential"])
 def test_a_run_trains_through_the_stack_as_through_its_loss(order, tmp_path, monkeypatch):
-    """A single-seed DC/AC run updates through DCACLoss and Run.update (the stack is slower
+    """A single-seed DC/AC run updates through DCACLoss (``LossUpdate``: the stack is slower
     at one seed). Made to take the stack's update at K = 1, the same config trains the same
     transitions and updates, to parameters equal to float32 rounding (the same draws, in the
     same order, through another implementation)."""
     from tests.test_dcac import TINY, _cfg
-    from torchrl_delay.training import loop, train
+    from torchrl_delay.training import train, updates
     from torchrl_delay.training.checkpoint import load
 
     cfg = _cfg("algo=dcac", "env=inverted_pendulum", "delay.low=1", "delay.high=3",
@@ -238,7 +238,7 @@ def test_a_run_trains_through_the_stack_as_through_its_loss(order, tmp_path, mon
         raise AssertionError("a single-seed DC/AC run took the stack's update")
 
     with monkeypatch.context() as patch:
-        patch.setattr(loop, "run_stacked_segment", refused)
+        patch.setattr(updates, "StackUpdate", refused)
         separate = train({**cfg, "run_dir": str(tmp_path / "loss")})
     monkeypatch.setattr(DCACSeedStack, "single_seed", True)
     stacked = train({**cfg, "run_dir": str(tmp_path / "stacked")})

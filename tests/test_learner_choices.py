@@ -162,7 +162,8 @@ def test_a_bad_choice_fails_at_start_naming_the_key_and_the_allowed_values(key, 
 
 
 def _filled_run(tmp_path: Path, order: str, algo: str = "bpql") -> tuple[Run, TensorDict]:
-    run = Run(_cfg(f"algo={algo}", f"update_order={order}", f"run_dir={tmp_path / order}"))
+    run = Run(validate(_cfg(f"algo={algo}", f"update_order={order}",
+                            f"run_dir={tmp_path / order}")))
     run.writer.extend(run.env.rollout(60, RandomPolicy(run.env.full_action_spec),
                                       break_when_any_done=False))
     run.writer.flush()

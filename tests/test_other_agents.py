@@ -105,7 +105,7 @@ def test_views_build_the_rules_they_name():
         (["algo=conservative_bpql_quantile", "algo.max_delay_quantile=1.5"],
          "algo.max_delay_quantile"),
         (["algo=normal_bpql", "algo.max_delay_quantile=0.9"], "algo.max_delay_quantile"),
-        (["algo=delayed_sac_normal", "algo.view=latest"], "algo.loss"),
+        (["algo=delayed_sac_normal", "algo.view=latest"], "algo.view"),
         (["algo=bpql", "algo.freeze_length=2"], "algo.freeze_length"),
     ],
 )

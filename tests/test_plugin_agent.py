@@ -120,7 +120,7 @@ def test_the_critic_target_is_td3s_and_the_actor_steps_every_second_update():
 @pytest.mark.parametrize(("override", "key"), [
     ("algo.plugin=examples/td3_bpql/nosuch.py", "algo.plugin"),
     ("algo.plugin=nosuch_module", "algo.plugin"),
-    ("algo.loss=nosuch", "algo.loss"),
+    ("algo.learner=nosuch", "algo.learner"),
     ("algo.policy_delay=0", "algo.policy_delay"),
     ("algo.critic_key=observation", "algo.critic_key"),
     ("+algo.kl_every=5", "algo.kl_every"),

@@ -273,7 +273,7 @@ def test_ctrl_c_says_where_the_checkpoint_stands_and_the_same_command_resumes(tm
     ("from dataclasses import dataclass\nfrom typing import ClassVar\n"
      "from torchrl_delay.learners import AlgoConfig, register_learner\n\n\n"
      "@register_learner\n@dataclass\nclass Taken(AlgoConfig):\n"
-     "    learner: ClassVar[str] = 'dcac'\n",
+     "    learner: str = 'dcac'\n",
      "raised ValueError at import: Taken.learner: 'dcac' is registered already"),
 ])
 def test_a_broken_plugin_is_one_line_naming_its_file(tmp_path, source, message):

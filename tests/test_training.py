@@ -71,7 +71,7 @@ def test_every_agent_trains_and_fills_its_run_folder(algo, tmp_path):
 
 
 def test_bpql_trains_on_the_true_state_and_acts_on_the_augmented_one(tmp_path):
-    run = Run(_cfg("algo=conservative_bpql", f"run_dir={tmp_path}", *TINY))
+    run = Run(validate(_cfg("algo=conservative_bpql", f"run_dir={tmp_path}", *TINY)))
     assert run.loss.actor_network.in_keys == ["augmented_state"]
     assert run.loss.qvalue_network.in_keys == ["true_observation", "action"]
     assert run.writer.delay == 5
@@ -105,7 +105,7 @@ def test_a_killed_run_resumes_to_the_same_parameters_as_an_uninterrupted_one(age
     saved = load(killed / "checkpoint.pt")
     assert saved["frames"] in (200, 400)
     # the resumed run starts with the buffer it had at the checkpoint
-    run = Run(_cfg(f"run_dir={killed}", *args))
+    run = Run(validate(_cfg(f"run_dir={killed}", *args)))
     run.load_state_dict(saved)
     assert len(run.buffer) == saved["buffer"]["size"] > 0
     stored = run.buffer.storage[: len(run.buffer)]
@@ -441,7 +441,7 @@ def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_p
     real_close = Run.close
     monkeypatch.setattr(Run, "close", lambda run: (closed.append(run.seed), real_close(run))[1])
     if fail:  # an error after the first segment, with the logger's files open
-        segment = (many_seeds if seeds else loop).run_stacked_segment
+        segment = (many_seeds if seeds else loop).run_segment
         calls = []
 
         def failing(*args, **kwargs):
@@ -450,7 +450,7 @@ def test_a_run_closes_its_envs_and_its_logger_however_it_ends(seeds, fail, tmp_p
                 raise RuntimeError("boom")
             return segment(*args, **kwargs)
 
-        monkeypatch.setattr(many_seeds if seeds else loop, "run_stacked_segment", failing)
+        monkeypatch.setattr(many_seeds if seeds else loop, "run_segment", failing)
     overrides = ["algo=sac", f"run_dir={tmp_path}/seed${{seed}}", *TINY]
     if seeds:
         cfgs = [_cfg(*overrides, f"seed={s}") for s in seeds]
@@ -478,7 +478,7 @@ def test_every_loss_has_its_target_updater_before_its_targets_are_read(algo, tmp
     validate(cfg)
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message="No target network updater")
-        run = Run(cfg)
+        run = Run(validate(cfg))
     assert run.updater is not None and run.updater.loss_module is run.loss
     run.close()
 

@@ -266,7 +266,7 @@ def test_kl_steps_come_in_bursts_on_vdpos_schedule(tmp_path, monkeypatch):
     from torchrl_delay.training.loop import Run, start_collector
 
     cfg = _cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY, "algo.kl_every=4")
-    run = Run(cfg)
+    run = Run(validate(cfg))
     batches = iter(start_collector(run))
     while len(run.buffer) < 20:
         run.writer.extend(next(batches))
@@ -293,7 +293,7 @@ def test_the_loops_steps_move_only_the_parameters_their_terms_reach(tmp_path, mo
     move them: the encoder drift of a KL burst.)"""
     from torchrl_delay.training.loop import Run, start_collector
 
-    run = Run(_cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY, "algo.kl_every=2"))
+    run = Run(validate(_cfg("algo=vdpo", f"run_dir={tmp_path}", *TINY, "algo.kl_every=2")))
     batches = iter(start_collector(run))
     while len(run.buffer) < 20:
         run.writer.extend(next(batches))
@@ -325,7 +325,7 @@ def test_the_loops_steps_move_only_the_parameters_their_terms_reach(tmp_path, mo
 @pytest.mark.parametrize(("overrides", "key"), [
     (["algo=vdpo", "algo.kl_every=0"], "algo.kl_every"),
     (["algo=vdpo", "algo.belief_width=10", "algo.belief_heads=3"], "algo.belief_width"),
-    (["algo=vdpo", "algo.view=latest"], "algo.loss"),
+    (["algo=vdpo", "algo.view=latest"], "algo.view"),
     (["algo=vdpo", "algo.belief_dropout=1.5"], "algo.belief_dropout"),
     (["algo=vdpo", "algo.belief_layers=0"], "algo.belief_layers"),
 ])

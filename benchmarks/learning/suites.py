@@ -296,7 +296,8 @@ def measured_rates(results_root: Path) -> dict[tuple[str, str, int], float]:
     rates: dict[tuple[str, str, int], list[float]] = {}
     for record in load_results(results_root):
         summary = record["summary"]
-        key = (summary["env"], job_kind(record["config"]["algo"]["loss"]),
+        key = (summary["env"], job_kind(record["config"]["algo"].get("learner",
+                                                        record["config"]["algo"].get("loss"))),
                len(summary.get("process_seeds") or [0]))
         rate = run_rate(summary)
         if rate is not None:

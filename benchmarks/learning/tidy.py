@@ -160,7 +160,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
     run = {
         "suite": suite, "file": file, "experiment": record.get("experiment"),
         "agent": _agent(config), "algo": config["algo"]["name"],
-        "loss": config["algo"].get("loss", "sac"), "env": config["env"]["id"],
+        "loss": config["algo"].get("learner", "sac"), "env": config["env"]["id"],
         "delay": config["delay"]["name"], "max_delay": summary.get("max_delay"),
         "seed": int(summary["seed"]), "total_frames": int(config["total_frames"]),
         "frames": int(summary["frames"]),

@@ -197,3 +197,15 @@ class Run:
         for transform, saved in zip(self._delay_transforms(), state.get("delay_transforms", []),
                                     strict=False):
             transform.load_state_dict(saved)
+
+    def update(self, count: int) -> dict[str, float]:
+        """``count`` updates of this run alone, through its agent's one update
+        ([`update_for`][torchrl_delay.training.updates.update_for]), as a segment takes them
+        after a batch; returns the metrics' means."""
+        from torchrl_delay.training.updates import update_for
+
+        update = update_for([self])
+        try:
+            return update.step(count)[0]
+        finally:
+            update.close()

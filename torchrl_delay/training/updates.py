@@ -17,6 +17,7 @@ returns the run's metrics: every scalar its losses return, averaged over the upd
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import nullcontext
 
 import torch
 
@@ -78,7 +79,8 @@ class LossUpdate:
         learner, every = run.learner, run.learner.periodic_every
         sequential = run.train.update_order == "sequential"
         totals: dict[str, torch.Tensor] = {}
-        with run.own_rng():
+        # the run's own stream where it keeps one (in a segment), else the global one
+        with run.own_rng() if run.rng_state is not None else nullcontext():
             for done in range(1, count + 1):
                 batch = run.buffer.sample()
                 if sequential:
