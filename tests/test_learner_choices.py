@@ -17,6 +17,7 @@ from torchrl_delay.objectives import BPQLLoss, SACFamilyLoss, initialise_
 from torchrl_delay.training import ConfigError, validate
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.loop import Run
+from torchrl_delay.training.updates import LossUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -184,7 +185,7 @@ def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_criti
     TorchRL's own terms: the critic's first (it draws a'), then the actor's and the
     temperature's (they draw ã) on the critic after its Adam step."""
     run, batch = _filled_run(tmp_path, "sequential", algo)
-    loss, lr = run.loss, run.cfg["lr"]
+    loss, lr = run.loss, run.train.lr
     critic = list(loss.qvalue_network_params.values(True, True))
     actor = [*loss.actor_network_params.values(True, True), loss.log_alpha]
     before = [p.detach().clone() for p in critic]
@@ -219,7 +220,7 @@ def test_sequential_order_steps_the_critic_first_then_the_actor_on_the_new_criti
 
     run.optimizer.step = recording_step
     torch.manual_seed(11)
-    run.update(1)
+    LossUpdate(run).step(1)  # the loss path (delayed-SAC's own; the SAC family's oracle)
     assert len(received) == 2
     assert not {id(p) for p in actor} & set(received[0])  # the first step: critic (model)
     assert not {id(p) for p in critic} & set(received[1])  # the second: actor and α
@@ -235,16 +236,14 @@ CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
 def test_the_learner_choice_files_hold_table4s_and_bpql_codes_choices():
     """configs/learner: table4 is the paper's Table 4 (TorchRL's conventions), bpql_code the
     train defaults; an experiment picks one instead of writing the four keys again."""
-    from torchrl_delay.training.config import TrainConfig
 
     table4 = _cfg("+learner=table4")
     assert {k: table4[k] for k in CHOICES} == {"init": "default", "alpha_init": 0.2,
                                                 "temperature_loss": "log_alpha",
                                                 "update_order": "joint"}
     code = _cfg("+learner=bpql_code")
-    assert {k: code[k] for k in CHOICES} == {k: getattr(TrainConfig, k, None) or
-                                             TrainConfig.__dataclass_fields__[k].default
-                                             for k in CHOICES}
+    defaults = validate(_cfg())  # the train defaults, with BPQL's own update order
+    assert {k: code[k] for k in CHOICES} == {k: getattr(defaults, k) for k in CHOICES}
     for path in sorted((ROOT / "configs" / "experiment").glob("*.yaml")):
         written = {line.split(":")[0] for line in path.read_text().splitlines()
                    if "${variants." not in line}  # the ablation's variants are its subject
@@ -263,7 +262,8 @@ def test_every_dcac_benchmark_cell_trains_on_its_authors_codes_temperature_and_s
     for name in experiments:
         cfg = _cfg(f"experiment={name}")
         assert cfg["algo"]["name"] == "dcac", name
-        choices = (cfg["fixed_alpha"], cfg["alpha_init"], cfg["update_order"], cfg["init"])
+        choices = (cfg["fixed_alpha"], cfg["alpha_init"], validate(cfg).update_order,
+                   cfg["init"])
         if name in same_choices:
             assert choices == (False, 1.0, "sequential", "orthogonal"), name
         else:

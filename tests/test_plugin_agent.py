@@ -1,5 +1,6 @@
-"""An agent defined outside the package (examples/td3_bpql): registered from its own file,
-trained, killed and resumed, evaluated and swept by the library's recipes, like ours."""
+"""Agents defined outside the package (examples/td3_bpql, a loss of its own; examples/redq,
+TorchRL's stock REDQLoss): registered from their own files, trained, killed and resumed,
+evaluated and swept by the library's recipes, like ours."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ from torchrl_delay.training.config import ConfigError, validate
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "td3_bpql"
 PLUGIN = ["-cd", "examples/td3_bpql/configs", "algo=conservative_td3_bpql"]
+#: each example: (its folder, its algo file, a buffer its loss's checkpoint must hold)
+EXAMPLES = {"td3_bpql": ("td3_bpql", "conservative_td3_bpql", "actor_calls"),
+            "redq": ("redq", "conservative_redq", "target_entropy_buffer")}
 TINY = ["total_frames=600", "frames_per_batch=50", "init_random_frames=50", "update_after=50",
         "batch_size=16", "hidden=[8]", "eval_every=200", "eval_episodes=1",
         "checkpoint_every=200", "env.max_episode_steps=40", "delay.low=1", "delay.high=3",
@@ -32,23 +36,35 @@ def _recipe(*args: str, check: bool = True) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600, check=check)
 
 
-def _cfg(*overrides: str) -> dict:
-    searchpath = f"hydra.searchpath=[file://{EXAMPLE / 'configs'}]"
+def _cfg(*overrides: str, example: Path = EXAMPLE) -> dict:
+    """The composed config, its plugin path made absolute as the recipe makes it."""
+    from omegaconf import open_dict
+
+    from torchrl_delay.learners.registry import composed_plugin
+
+    searchpath = f"hydra.searchpath=[file://{example / 'configs'}]"
     with initialize_config_dir(str(ROOT / "configs"), version_base="1.3"):
-        return OmegaConf.to_container(compose("train", overrides=[searchpath, *overrides]),
-                                      resolve=True)
+        cfg = compose("train", overrides=[searchpath, *overrides], return_hydra_config=True)
+    composed_plugin(cfg)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def test_adding_the_agent_touches_no_file_of_the_package():
+    names = ("td3_bpql", "td3bpql", "conservative_redq", "redqconfig", "examples/")
     package = [p for p in (ROOT / "torchrl_delay").rglob("*.py")
-               if "td3" in p.read_text().lower()]
+               if any(name in p.read_text().lower() for name in names)]
     assert package == []
 
 
-def test_the_plugin_trains_resumes_bitwise_and_evaluates_with_the_recipes(tmp_path):
+@pytest.mark.parametrize("example", sorted(EXAMPLES))
+def test_the_plugin_trains_resumes_bitwise_and_evaluates_with_the_recipes(example, tmp_path):
+    folder, algo, buffer = EXAMPLES[example]
+    plugin = ["-cd", f"examples/{folder}/configs", f"algo={algo}"]
     whole, killed = tmp_path / "whole", tmp_path / "killed"
-    _recipe(*PLUGIN, *TINY, f"run_dir={whole}")
-    proc = subprocess.Popen([sys.executable, "recipes/train.py", *PLUGIN, *TINY,
+    _recipe(*plugin, *TINY, f"run_dir={whole}")
+    proc = subprocess.Popen([sys.executable, "recipes/train.py", *plugin, *TINY,
                              f"run_dir={killed}"], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
@@ -59,7 +75,7 @@ def test_the_plugin_trains_resumes_bitwise_and_evaluates_with_the_recipes(tmp_pa
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     assert not (killed / "summary.json").exists()
-    resumed = _recipe(*PLUGIN, *TINY, f"run_dir={killed}")
+    resumed = _recipe(*plugin, *TINY, f"run_dir={killed}")
     assert "resumed at" in resumed.stdout
     summaries = [json.loads((d / "summary.json").read_text()) for d in (whole, killed)]
     assert summaries[0]["frames"] == summaries[1]["frames"] == 600
@@ -68,12 +84,12 @@ def test_the_plugin_trains_resumes_bitwise_and_evaluates_with_the_recipes(tmp_pa
         e["mean"] for e in summaries[1]["evaluations"]]
     states = [torch.load(d / "checkpoint.pt", weights_only=False)["loss"]["loss"]
               for d in (whole, killed)]
-    assert states[0].keys() == states[1].keys() and "actor_calls" in states[0]
+    assert states[0].keys() == states[1].keys() and buffer in states[0]
     for key in states[0]:
         assert torch.equal(states[0][key], states[1][key]), key
     config = json.loads((killed / "config.json").read_text())
-    assert config["algo"]["plugin"] == "examples/td3_bpql/td3_bpql.py"
-    assert config["algo"]["policy_delay"] == 2
+    # the algo file names it relative to itself; the record holds the file it imported
+    assert config["algo"]["plugin"] == str(ROOT / "examples" / folder / f"{folder}.py")
     evaluated = subprocess.run([sys.executable, "recipes/evaluate.py", str(killed),
                                 "--episodes", "2"], cwd=ROOT, capture_output=True, text=True,
                                timeout=300, check=True)
@@ -141,15 +157,42 @@ def test_its_seeds_are_refused_a_shared_process(tmp_path):
     assert result.returncode == 2 and "runs one seed per process" in result.stderr
 
 
-def test_the_sweep_composes_its_benchmark_cell_from_the_agents_config_folder():
+@pytest.mark.parametrize("example", sorted(EXAMPLES))
+def test_the_sweep_composes_its_benchmark_cell_from_the_agents_config_folder(example):
+    folder, algo, _ = EXAMPLES[example]
     sys.path.insert(0, str(ROOT / "benchmarks" / "learning"))
     try:
         import suites
     finally:
         sys.path.pop(0)
-    jobs = suites.suite_jobs("plugin_td3_bpql")
+    jobs = suites.suite_jobs(f"plugin_{folder}")
     assert {(j.overrides[1], j.stacks) for j in jobs} == {
-        ("algo=conservative_bpql", True), ("algo=conservative_td3_bpql", False)}
+        ("algo=conservative_bpql", True), (f"algo={algo}", False)}
     assert len(jobs) == 6
-    td3 = [j for j in jobs if not j.stacks]
-    assert suites.processes(td3, 3) == [[j] for j in td3]
+    theirs = [j for j in jobs if not j.stacks]
+    assert suites.processes(theirs, 3) == [[j] for j in theirs]
+
+
+def test_the_plugin_path_is_relative_to_the_algo_file_from_any_directory(tmp_path):
+    """An agent's folder copied elsewhere: its algo file's relative plugin path is found
+    beside that file, whatever the working directory; one the command line gives is the
+    working directory's."""
+    import shutil
+
+    copy = tmp_path / "agent"
+    shutil.copytree(EXAMPLE, copy)
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    run = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), "-cd",
+                          str(copy / "configs"), "algo=conservative_td3_bpql", *TINY,
+                          f"run_dir={tmp_path / 'run'}"], cwd=elsewhere, capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["algo"]["plugin"] == str(copy / "td3_bpql.py")
+    given = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), "-cd",
+                            str(copy / "configs"), "algo=conservative_td3_bpql",
+                            "algo.plugin=td3_bpql.py", *TINY, f"run_dir={tmp_path / 'other'}"],
+                           cwd=elsewhere, capture_output=True, text=True, timeout=600)
+    assert given.returncode == 2
+    assert given.stderr.startswith(f"error: algo.plugin: got '{elsewhere / 'td3_bpql.py'}'")

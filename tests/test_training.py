@@ -340,7 +340,8 @@ def test_the_readme_main_job_is_conservative_bpql_on_inverted_pendulum_with_delt
     assert (paper["batch_size"], paper["gamma"], paper["tau"]) == (256, 0.99, 0.005)
     # issue 15: BPQL's code's learner choices, not Table 4's (α = 0.2) nor TorchRL's
     assert (paper["alpha_init"], paper["temperature_loss"], paper["init"],
-            paper["update_order"]) == (1.0, "alpha", "orthogonal", "sequential")
+            validate(paper).update_order) == (1.0, "alpha", "orthogonal", "sequential")
+    assert paper["update_order"] is None  # the agent's own default: BPQL's, sequential
 
 
 def test_conservative_bpql_under_random_delays_trains_exactly_as_bpql_under_constant_delay(
@@ -394,17 +395,19 @@ def test_progress_written_to_a_log_file_is_a_few_lines_not_one_a_batch(tmp_path)
 
 
 def test_the_algo_configs_comments_list_the_allowed_views_and_losses():
-    from torchrl_delay.learners import LEARNERS, VIEWS
+    from torchrl_delay.learners import LEARNERS
+    from torchrl_delay.learners.base import registered_name
+    from torchrl_delay.views import VIEWS
 
     ours = {name for name, schema in LEARNERS.items()
             if schema.__module__.startswith("torchrl_delay.")}
     for path in sorted((ROOT / "configs" / "algo").glob("*.yaml")):
         lines = {line.split(":")[0]: line for line in path.read_text().splitlines()}
         assert lines["view"].endswith("# " + " | ".join(VIEWS)), path.name
-        listed = lines["loss"].split("# the agent's registered name: ")[1].split(" | ")
+        listed = lines["learner"].split("# the registered learner: ")[1].split(" | ")
         assert set(listed) == ours, path.name
-        schema = LEARNERS[lines["loss"].split(":")[1].split("#")[0].strip()]
-        assert f"- {schema.learner}_schema    # {schema.__name__}" in path.read_text()
+        schema = LEARNERS[lines["learner"].split(":")[1].split("#")[0].strip()]
+        assert f"- {registered_name(schema)}_schema    # {schema.__name__}" in path.read_text()
 
 
 def test_a_delay_process_argument_it_refuses_fails_at_start_naming_the_delay(tmp_path):
