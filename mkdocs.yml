@@ -44,6 +44,7 @@ nav:
   - Your own loop: own-loop.md
   - Training and configs: training.md
   - Agents: agents.md
+  - Your own agent: plugins.md
   - Benchmarks and findings: benchmarks.md
   - The report (BENCHMARKS.md): BENCHMARKS.md
   - Across a real network: network.md

@@ -111,12 +111,14 @@ def test_stacked_terms_and_gradients_equal_k_separate_losses(kind, temperature_l
         assert not torch.allclose(stacked_grads[0][1], _flat_grads(losses[0])[0], atol=1e-4)
 
 
+@pytest.mark.parametrize("fixed_alpha", [False, True], ids=["tuned_alpha", "fixed_alpha"])
 @pytest.mark.parametrize("sequential", [False, True])
 @pytest.mark.parametrize("seeds", [1, K], ids=["one_seed", "k_seeds"])
-def test_stacked_updates_train_like_k_separate_optimisers(sequential, seeds):
-    """Three updates, Adam and the soft update included, against per-seed Adams."""
-    losses = [_loss("bpql", seed) for seed in range(seeds)]
-    copies = [_loss("bpql", seed) for seed in range(seeds)]
+def test_stacked_updates_train_like_k_separate_optimisers(sequential, seeds, fixed_alpha):
+    """Three updates, Adam and the soft update included, against per-seed Adams; with
+    ``fixed_alpha`` too (its runs take the stack as every SAC-family run does), α stays."""
+    losses = [_loss("bpql", seed, fixed_alpha=fixed_alpha) for seed in range(seeds)]
+    copies = [_loss("bpql", seed, fixed_alpha=fixed_alpha) for seed in range(seeds)]
     optimizers = [torch.optim.Adam([
         {"params": list(c.actor_network_params.values(True, True))},
         {"params": list(c.qvalue_network_params.values(True, True))},
@@ -140,7 +142,7 @@ def test_stacked_updates_train_like_k_separate_optimisers(sequential, seeds):
                                           copy.qvalue_network_params.values(True, True),
                                           strict=True):
                     target.lerp_(source, 1 - (1 - 0.1))
-    fresh = [_loss("bpql", 50 + seed) for seed in range(seeds)]
+    fresh = [_loss("bpql", 50 + seed, fixed_alpha=fixed_alpha) for seed in range(seeds)]
     fresh_optimizers = [torch.optim.Adam([
         {"params": list(c.actor_network_params.values(True, True))},
         {"params": list(c.qvalue_network_params.values(True, True))},
@@ -154,6 +156,9 @@ def test_stacked_updates_train_like_k_separate_optimisers(sequential, seeds):
             for x, y in zip(a.values(True, True), b.values(True, True), strict=True):
                 torch.testing.assert_close(x, y, atol=TOLERANCE, rtol=1e-5)
         torch.testing.assert_close(mine.log_alpha, theirs.log_alpha, atol=TOLERANCE, rtol=1e-5)
+        if fixed_alpha:  # α₀ = 0.5 + seed, as each copy was made
+            assert float(theirs.log_alpha.exp()) == pytest.approx(
+                0.5 + fresh.index(mine), rel=1e-6)
         their_state = their_opt.state_dict()["state"]
         mine_state = mine_opt.state_dict()["state"]
         assert mine_state.keys() == their_state.keys() and len(mine_state) > 0

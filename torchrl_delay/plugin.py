@@ -18,15 +18,15 @@ Examples:
     >>> from torchrl_delay.testing import StepIndexEnv
     >>> env = TransformedEnv(StepIndexEnv(), conservative_agent(UniformDelay(1, 3)))
     >>> context = BuildContext(env, max_delay=3, hidden=(16,))
-    >>> actor = deterministic_actor(context, "augmented_state")
-    >>> critic = make_qvalue(["true_observation"], context.features("true_observation") + 1,
+    >>> actor = deterministic_actor(context, "augmented_state")  # x_t, as the critic
+    >>> critic = make_qvalue(["augmented_state"], context.features("augmented_state") + 1,
     ...                      hidden=(16,))
     >>> loss = TD3Loss(actor, critic, action_spec=context.action_spec)
     >>> loss.make_value_estimator(gamma=context.gamma)
     >>> learner = Learner.of_loss(loss, context, actor)
     >>> learner.update_orders  # TD3Loss has no split terms: one joint step
     ('joint',)
-    >>> learner.check_round_trip(env, "td3")  # its checkpoint loads back
+    >>> learner.check_round_trip(env, "td3")  # it runs on the env's entries, and resumes
 """
 
 from __future__ import annotations

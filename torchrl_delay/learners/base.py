@@ -184,30 +184,45 @@ class Learner:
             _create_lazy_buffers(loss, state[name])
             loss.load_state_dict(state[name])
 
-    def check_round_trip(self, env: EnvBase, learner: str) -> None:
-        """Refuses, at build time, a learner whose checkpoint would not load back: its
-        ``state_dict`` loaded into a copy of itself, before any update and after one forward
-        pass on the env's fake data (which creates what a loss creates on first use). The
-        forward runs on a copy, with the RNG state restored, so the learner is as built."""
+    def check_round_trip(self, env: EnvBase, learner: str, forward: bool = True) -> None:
+        """Refuses, at build time, a learner whose losses fail on a batch of the env's
+        entries or whose checkpoint would not load back: its ``state_dict`` loaded into a copy
+        of itself, before any update and after one forward pass on the env's fake data (which
+        creates what a loss creates on first use). The forward runs on a copy, with the RNG
+        state restored, so the learner is as built. ``forward=False``: no forward pass (a
+        loss that reads batches of another shape than transitions, DC/AC's slices)."""
         states = [self.state_dict()]
-        try:
+        if forward:
             with torch.random.fork_rng(devices=[]):
                 used = copy.deepcopy(self)
                 fake = env.fake_tensordict().expand(2).clone()
-                used.losses(fake)
+                try:
+                    used.losses(fake)
+                except Exception as error:  # the loss's own error, named in one line
+                    raise ConfigError(
+                        f"algo.learner: {learner!r}'s {type(self.loss).__name__} fails on a "
+                        f"batch of the env's entries ({type(error).__name__}: "
+                        f"{_first_line(error)}); allowed: losses that read what the env and "
+                        "the view write") from None
             states.append(used.state_dict())
-        except Exception:
-            pass
         for state in states:
             fresh = copy.deepcopy(self)
             try:
                 fresh.load_state_dict(state)
             except (RuntimeError, KeyError) as error:
-                first = str(error).strip().splitlines()
                 raise ConfigError(
                     f"algo.learner: {learner!r}'s {type(self.loss).__name__} does not load its "
-                    f"own state_dict, so a resume would fail ({first[0] if first else error}); "
+                    f"own state_dict, so a resume would fail ({_first_line(error)}); "
                     "allowed: losses whose state_dict round-trips") from None
+
+
+def _first_line(error: BaseException) -> str:
+    """The first line of an error's text, without TensorDict's wrapping."""
+    cause = error
+    while cause.__cause__ is not None and not str(cause).strip():
+        cause = cause.__cause__
+    lines = [line.strip() for line in str(cause).strip().splitlines() if line.strip()]
+    return lines[0] if lines else type(error).__name__
 
 
 def _has_targets(loss: LossModule) -> bool:

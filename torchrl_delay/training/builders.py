@@ -102,7 +102,9 @@ def make_learner(train: TrainConfig, env: EnvBase) -> Learner | None:
         fail("update_order", train.update_order, f"{', '.join(learner.update_orders)} for "
              f"algo.learner {name!r}: its {type(learner.loss).__name__} has no critic_terms and "
              "actor_terms for a critic-first step")
-    learner.check_round_trip(env, name)
+    # a loss on transitions is tried on a batch of the env's entries; one on slices is not
+    transitions = type(train.algo).replay_buffer is AlgoConfig.replay_buffer
+    learner.check_round_trip(env, name, forward=transitions)
     return learner
 
 
