@@ -8,9 +8,23 @@
 * **performance profiles**: the fraction of runs (over tasks) whose normalized score
   exceeds τ, with bootstrap CIs.
 
-The report's one rule: X is better than Y when the 95 % CI of P(X > Y) lies above 0.5, worse
-when it lies below, and the two are not told apart when it holds 0.5; with fewer than
-:data:`MIN_RUNS` runs on either side there is no verdict.
+The report's one decision rule, with a stated error rate:
+
+* per comparison, an **exact two-sided permutation test** of the two sets of runs' scores
+  (:func:`exact_p_value`): the statistic is the Mann-Whitney U (ties counting one half, so
+  U / (n m) is the P(X > Y) above), and the p-value is the fraction of all C(n + m, n) ways
+  of splitting the pooled runs into n and m whose U lies at least as far from n m / 2 as the
+  observed one. Under the null that the two agents' runs are exchangeable, P(p <= α) <= α;
+* over a **family** of comparisons, **Holm's step-down correction** (:func:`holm`), so that
+  under that null for every comparison of the family, the chance of any verdict in the
+  family is at most :data:`ALPHA` (the family-wise error rate);
+* X is **better** than Y where the Holm-adjusted p-value is at most :data:`ALPHA` and
+  P(X > Y) > 0.5, **worse** where it is at most :data:`ALPHA` and P(X > Y) < 0.5, and **not
+  decided at n vs m runs** otherwise (:func:`decide`). Few runs bound the p-value from
+  below (:func:`smallest_p_value`: 2 / C(n + m, n)), so at 3 vs 3 runs (0.1) nothing can be
+  decided.
+
+IQM, its CI, and P(X > Y) with its CI are the effect sizes reported beside the verdict.
 
 rliable's bootstrap draws from NumPy's global generator; each function here seeds it first
 (:data:`SEED`), so the report is the same number for number on every run.
@@ -19,6 +33,8 @@ rliable's bootstrap draws from NumPy's global generator; each function here seed
 from __future__ import annotations
 
 import copy
+import functools
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
@@ -31,14 +47,19 @@ CURVE_REPS = 500
 CONFIDENCE = 0.95
 SEED = 0
 
-__all__ = ["BETTER", "MIN_RUNS", "NOT_TOLD_APART", "TOO_FEW_RUNS", "WORSE", "curve",
-           "improvement", "interval", "probability_of_improvement", "profile", "verdict"]
+#: the family-wise error rate each family of comparisons is held to
+ALPHA = 0.05
 
-BETTER, WORSE, NOT_TOLD_APART = "better", "worse", "not told apart"
-TOO_FEW_RUNS = "too few runs"
-#: runs each side needs before a comparison gets a verdict: with fewer, every bootstrap
-#: resample holds one or two values, and the interval says nothing
-MIN_RUNS = 3
+__all__ = ["ALPHA", "BETTER", "WORSE", "curve", "decide", "exact_p_value", "holm",
+           "improvement", "interval", "not_decided", "probability_of_improvement", "profile",
+           "smallest_p_value"]
+
+BETTER, WORSE = "better", "worse"
+
+
+def not_decided(runs: Sequence[int]) -> str:
+    """The wording of a comparison the rule does not decide, with its run counts."""
+    return f"not decided at {runs[0]} vs {runs[1]} runs"
 
 
 def _matrix(scores: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -94,22 +115,81 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(above + ties / 2))
 
 
-def verdict(ci: Sequence[float], runs: Sequence[int] = (MIN_RUNS, MIN_RUNS)) -> str:
-    """The report's rule on the 95 % CI of P(X > Y), given ``runs`` on each side."""
-    if min(runs) < MIN_RUNS:
-        return TOO_FEW_RUNS
-    return BETTER if ci[0] > 0.5 else WORSE if ci[1] < 0.5 else NOT_TOLD_APART
+@functools.lru_cache(maxsize=256)
+def _null_counts(doubled_ranks: tuple[int, ...], n: int) -> np.ndarray:
+    """How many of the splits of the pooled runs into n and the rest give each sum of twice
+    the midranks to the n (a 0/1 knapsack count over the pooled runs)."""
+    total = sum(doubled_ranks)
+    counts = np.zeros((n + 1, total + 1))
+    counts[0, 0] = 1.0
+    for rank in doubled_ranks:
+        counts[1:, rank:] = counts[1:, rank:] + counts[:-1, :total + 1 - rank]
+    return counts[n]
+
+
+def exact_p_value(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
+    """The exact two-sided permutation p-value of the Mann-Whitney U of ``x`` against ``y``
+    (one task's scores): over all C(n + m, n) splits of the pooled scores into n and m, the
+    fraction whose U lies at least as far from n m / 2 as the observed U. Ties take their
+    midrank (a tie counts one half in U), and the count runs over the pooled scores with
+    their ties, so the test is exact with ties too; without ties it is
+    ``scipy.stats.mannwhitneyu(method="exact")``'s."""
+    x, y = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(y, float))
+    n, m = x.size, y.size
+    if n == 0 or m == 0:
+        raise ValueError("exact_p_value: each side needs a run")
+    pooled = np.concatenate([x, y])
+    # twice each midrank: 2 (scores below) + (scores equal, itself included) + 1
+    doubled = 2 * (pooled[:, None] > pooled).sum(1) + (pooled[:, None] == pooled).sum(1) + 1
+    counts = _null_counts(tuple(sorted(doubled.tolist())), n)
+    # twice U = twice the rank sum of x - n (n + 1); twice its null mean is n m
+    gap = np.abs(np.arange(counts.size) - n * (n + 1) - n * m)
+    observed = abs(int(doubled[:n].sum()) - n * (n + 1) - n * m)
+    return float(min(1.0, counts[gap >= observed].sum() / math.comb(n + m, n)))
+
+
+def smallest_p_value(n: int, m: int) -> float:
+    """The smallest p-value :func:`exact_p_value` can give at n vs m runs: every run of one
+    side above every run of the other, 2 of the C(n + m, n) splits."""
+    return min(1.0, 2 / math.comb(n + m, n))
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given: the k-th smallest p-value
+    times (m - k + 1), made non-decreasing in that order and capped at 1. Rejecting where
+    the adjusted p-value is at most α holds the family-wise error rate at α."""
+    p = np.asarray(p_values, float)
+    order = np.argsort(p, kind="stable")
+    steps = np.maximum.accumulate((p.size - np.arange(p.size)) * p[order])
+    adjusted = np.empty(p.size)
+    adjusted[order] = np.minimum(1.0, steps)
+    return adjusted.tolist()
+
+
+def decide(family: Sequence[dict], alpha: float = ALPHA) -> list[dict]:
+    """Decides a family of comparisons (:func:`improvement`'s results) by Holm's correction
+    of their exact p-values: each gets ``p_holm``, ``family_size`` and its ``verdict``."""
+    for found, adjusted in zip(family, holm([f["p_value"] for f in family]), strict=True):
+        decided = adjusted <= alpha and found["p"] != 0.5
+        found["p_holm"], found["family_size"] = adjusted, len(family)
+        found["verdict"] = (BETTER if found["p"] > 0.5 else WORSE) if decided else \
+            not_decided(found["n"])
+    return list(family)
 
 
 @_cached
 def improvement(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> dict | None:
-    """P(X > Y) with its 95 % CI and the verdict; None where either side has no run."""
+    """P(X > Y) with its 95 % CI, the runs on each side and the exact test's p-value (one
+    task's scores); None where either side has no run. The verdict is its family's
+    (:func:`decide`)."""
     x, y = _matrix(x), _matrix(y)
     if x.shape[0] == 0 or y.shape[0] == 0:
         return None
+    if x.shape[1] != 1 or y.shape[1] != 1:
+        raise ValueError("improvement: one task's scores a side")
     points, cis = _intervals({"pair": (x, y)}, probability_of_improvement)
     ci, runs = [float(v) for v in np.ravel(cis["pair"])], [int(x.shape[0]), int(y.shape[0])]
-    return {"p": float(points["pair"]), "ci": ci, "n": runs, "verdict": verdict(ci, runs)}
+    return {"p": float(points["pair"]), "ci": ci, "n": runs, "p_value": exact_p_value(x, y)}
 
 
 def curve(values: np.ndarray) -> dict:
