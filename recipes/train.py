@@ -63,8 +63,26 @@ def check_groups(cfg: DictConfig) -> None:
         node = cfg.get(group)
         if node is None or any(OmegaConf.is_missing(node, key) for key in node):
             choice = HydraConfig.get().runtime.choices.get(group)
-            allowed = sorted(p.stem for p in (CONFIGS / group).glob("*.yaml"))
-            raise ConfigError(f"{group}: got {choice!r}; allowed: {', '.join(allowed)}")
+            dirs = [Path(s.path) for s in HydraConfig.get().runtime.config_sources
+                    if s.schema == "file"]
+            raise ConfigError(f"{group}: got {choice!r}; allowed: "
+                              f"{', '.join(group_files(group, dirs))}")
+
+
+def group_files(group: str, dirs: list[Path]) -> list[str]:
+    """The options of a config group: its files in every folder Hydra composes from."""
+    return sorted({p.stem for folder in dirs for p in (folder / group).glob("*.yaml")})
+
+
+def resolved(cfg: DictConfig) -> dict:
+    """The composed config's values, interpolations resolved; one that names a key the
+    config lacks (an algo file without ``name``, which ``run_dir`` reads) is one line."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)
+    except OmegaConfBaseException as error:
+        raise ConfigError(f"{error.full_key or 'config'}: {first_lines(error)}") from None
 
 
 def run(cfg: DictConfig) -> list[dict]:
@@ -74,10 +92,10 @@ def run(cfg: DictConfig) -> list[dict]:
     check_seed_overrides(cfg)
     composed_plugin(cfg)  # a plugin's file, relative to the algo file that names it
     if cfg.get("seeds") is None:
-        return [train(validate(OmegaConf.to_container(cfg, resolve=True)), hydra_files(cfg))]
+        return [train(validate(resolved(cfg)), hydra_files(cfg))]
     # each seed's config is its single-seed run's: seed=k, its own run_dir
     merged = [OmegaConf.merge(cfg, {"seed": seed, "seeds": None}) for seed in cfg.seeds]
-    return train_seeds([validate(OmegaConf.to_container(c, resolve=True)) for c in merged],
+    return train_seeds([validate(resolved(c)) for c in merged],
                        [hydra_files(c) for c in merged])
 
 
@@ -125,7 +143,9 @@ def check_command_line(argv: list[str]) -> None:
                 if multirun:  # a later job's mistake, found before the first one trains
                     check_job(cfg, list(job))
     except (HydraException, OmegaConfBaseException) as error:
-        raise ConfigError(f"overrides: {first_lines(error)}{_group_choices(error)}") from None
+        dirs = [Path(config_dir).resolve(), CONFIGS] if config_dir else [CONFIGS]
+        raise ConfigError(f"overrides: {first_lines(error)}{_group_choices(error, dirs)}"
+                          ) from None
 
 
 def check_job(cfg: DictConfig, job: list[str]) -> None:
@@ -145,13 +165,12 @@ def check_job(cfg: DictConfig, job: list[str]) -> None:
         return  # the run names it, as for one run (a bare schema's missing values)
 
 
-def _group_choices(error: BaseException) -> str:
-    """For ``Could not find 'algo/bpq'``: the group's options (its config files)."""
+def _group_choices(error: BaseException, dirs: list[Path]) -> str:
+    """For ``Could not find 'algo/bpq'``: the group's options (its config files, in
+    ``configs/`` and the ``-cd`` folder)."""
     found = re.search(r"Could not find '(\w+)/", str(error))
-    if found is None or not (CONFIGS / found.group(1)).is_dir():
-        return ""
-    files = sorted(p.stem for p in (CONFIGS / found.group(1)).glob("*.yaml"))
-    return f"; allowed: {', '.join(files)}"
+    files = group_files(found.group(1), dirs) if found else []
+    return f"; allowed: {', '.join(files)}" if files else ""
 
 
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -71,18 +72,23 @@ def test_the_improvement_ci_is_the_one_rliable_bootstraps_with_its_own_metric():
     assert found["n"] == [4, 3]
 
 
-@pytest.mark.parametrize(("x", "y", "verdict"), [
-    ([5, 6, 7], [1, 2, 3], stats.BETTER),
-    ([1, 2, 3], [5, 6, 7], stats.WORSE),
-    ([1, 5, 7], [2, 3, 6], stats.NOT_TOLD_APART),
-    ([1.0, 2.0], [5.0, 6.0], stats.TOO_FEW_RUNS),  # a point CI at 0, from two runs a side
-    ([1, 2, 3, 4], [9, 8], stats.TOO_FEW_RUNS),
-])
-def test_the_rule_is_the_ci_of_the_probability_of_improvement_against_one_half(x, y, verdict):
-    assert stats.improvement(x, y)["verdict"] == verdict
-    assert stats.verdict([0.51, 0.9]) == stats.BETTER and stats.verdict([0.5, 0.9]) == \
-        stats.NOT_TOLD_APART and stats.verdict([0.1, 0.49]) == stats.WORSE
-    assert stats.verdict([0.9, 1.0], [stats.MIN_RUNS, stats.MIN_RUNS - 1]) == stats.TOO_FEW_RUNS
+def test_a_comparison_carries_its_exact_p_value_and_its_family_gives_the_verdict():
+    apart = stats.improvement([5, 6, 7, 8, 9], [0, 1, 2, 3, 4])
+    assert apart["p"] == 1.0 and apart["p_value"] == pytest.approx(2 / 252)
+    assert "verdict" not in apart  # a comparison alone is not decided
+    (alone,) = stats.decide([apart])
+    assert alone["verdict"] == stats.BETTER and alone["p_holm"] == pytest.approx(2 / 252)
+    (reverse,) = stats.decide([stats.improvement([0, 1, 2, 3, 4], [5, 6, 7, 8, 9])])
+    assert reverse["verdict"] == stats.WORSE
+    # in a family of 7, Holm's smallest adjusted p-value is 7 x 2 / 252 = 0.056 > 0.05
+    family = stats.decide([stats.improvement([5, 6, 7, 8, 9], [0, 1, 2, 3, 4])] * 7)
+    assert {f["verdict"] for f in family} == {"not decided at 5 vs 5 runs"}
+    assert family[0]["p_holm"] == pytest.approx(7 * 2 / 252) and family[0]["family_size"] == 7
+    (three,) = stats.decide([stats.improvement([5, 6, 7], [1, 2, 3])])  # 2 / C(6, 3) = 0.1
+    assert three["p_value"] == pytest.approx(0.1)
+    assert three["verdict"] == stats.not_decided([3, 3]) == "not decided at 3 vs 3 runs"
+    (same,) = stats.decide([stats.improvement([1, 5, 7], [1, 5, 7])])
+    assert same["p"] == 0.5 and same["p_value"] == 1.0
 
 
 def test_a_learning_curve_band_is_the_iqm_at_each_evaluation():
@@ -135,6 +141,7 @@ def test_a_run_row_holds_its_final_return_auc_and_early_return():
     record = _record("bpql", 0, [0.0, 100.0, 200.0, 200.0, 400.0, 600.0, 800.0, 900.0])
     run, rows = tidy.run_rows(record, "s", "f.json")
     assert run["final"] == 900.0
+    assert run["final_window"] == 900.0  # at 40k, the last 10 % (above 36k) is the last one
     # trapezoid over 5k..40k: (50+150+200+300+500+700+850) * 5000 / 35000
     assert run["auc"] == pytest.approx((50 + 150 + 200 + 300 + 500 + 700 + 850) / 7)
     assert run["early"] == pytest.approx((400 + 600 + 800 + 900) / 4)  # 25k, 30k, 35k, 40k
@@ -142,6 +149,18 @@ def test_a_run_row_holds_its_final_return_auc_and_early_return():
     assert [r["frames"] for r in rows] == list(range(5000, 40001, 5000))
     assert tidy.area_under_curve([5000, 10000, 15000], [0, 10, 30], until=10000) == 5.0
     assert np.isnan(tidy.early_return([5000, 10000], [1.0, 2.0]))
+
+
+def test_the_windowed_final_return_is_the_mean_over_the_last_tenth_of_training():
+    frames = list(range(5000, 100001, 5000))  # every 5k to 100k: the window holds 95k, 100k
+    values = [float(f // 1000) for f in frames]
+    assert Fraction(1, 10) == tidy.FINAL_WINDOW
+    assert tidy.final_window_return(frames, values, 100_000) == pytest.approx((95 + 100) / 2)
+    assert tidy.final_window_return(frames[:6], values[:6], 30_000) == 30.0  # 30k alone
+    assert tidy.final_window_return([5000, 10000], [1.0, 2.0], 100_000) == 2.0  # the last
+    assert np.isnan(tidy.final_window_return([], [], 100_000))
+    run, _ = tidy.run_rows(_record("bpql", 0, values), "s", "f.json")
+    assert run["final"] == 100.0 and run["final_window"] == pytest.approx(97.5)
 
 
 VERSIONS = {"torch": "2.13.0+cpu", "torchrl": "0.15.0", "numpy": "2.4.6"}
@@ -224,7 +243,7 @@ report:
 """
 
 
-def _fixture(tmp_path: Path) -> tuple[Path, Path]:
+def _fixture(tmp_path: Path, seeds: int = 3) -> tuple[Path, Path]:
     suite = tmp_path / "another_suite.yaml"
     suite.write_text(SUITE)
     results = tmp_path / "results"
@@ -234,7 +253,7 @@ def _fixture(tmp_path: Path) -> tuple[Path, Path]:
               "normal_sac": [8.0, 10.0, 12.0, 14.0]}
     curves["bpql"] = curves["conservative_bpql"]
     for algo, curve in curves.items():
-        for seed in range(3):
+        for seed in range(seeds):
             record = _record(algo, seed, [v + 10 * seed for v in curve],
                              delay="none" if algo in ("random", "sac") else "uniform1-5",
                              loss="none" if algo == "random" else "sac")
@@ -266,9 +285,18 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     assert rows["sac"]["paper_final"] == 964.3
     versus = {(c["x"], c["y"]): c for c in table["comparisons"]}
     normal = versus[(report.label("conservative_bpql"), report.label("normal_sac"))]
-    assert normal["final"]["p"] == 1.0 and normal["final"]["verdict"] == stats.BETTER
+    # every run above: P = 1, exact p 2 / C(6, 3) = 0.1, and Holm over the table's 3
+    assert normal["final_window"]["p"] == 1.0
+    assert normal["final_window"]["p_value"] == pytest.approx(0.1)
+    assert normal["final_window"]["p_holm"] == pytest.approx(0.3)
+    assert normal["final_window"]["verdict"] == "not decided at 3 vs 3 runs"
     same = versus[(report.label("bpql"), report.label("conservative_bpql"))]
-    assert same["final"]["p"] == 0.5 and same["final"]["verdict"] == stats.NOT_TOLD_APART
+    assert same["final_window"]["p"] == 0.5 and same["final_window"]["p_value"] == 1.0
+    assert [(f["where"], f["measure"], f["size"]) for f in table["families"]] == [
+        ("a small table", "final return (last 10 %)", 3), ("a small table", "AUC", 3)]
+    assert found["families"] == table["families"]
+    assert found["smallest_p"] == [{"runs": [3, 3], "p": pytest.approx(0.1),
+                                    "largest_family": 0}]
     assert table["identity"] == {"shared": 3, "identical": 3, "differ": [], "simulated": []}
     assert found["remaining"]["experiments"] == []  # the suite's two runs have result files
     (results / "another_suite" / "runs" / "sac" / "inverted_pendulum" / "none" /
@@ -280,7 +308,25 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     assert links and all((out / link).is_file() for link in links), links
     learning = [link for link in links if "results/learning" in link or "plots" in link]
     assert len(learning) == 2 and all("another_suite/plots" in link for link in learning)
-    assert "P(X > Y)" in text and "1.00 [1.00, 1.00], better" in text
+    assert "P(X > Y)" in text
+    assert "1.00 [1.00, 1.00], Holm p 0.300, not decided at 3 vs 3 runs" in text
+    assert "| 3 vs 3 | 0.100 | none: no verdict is possible |" in text
+
+
+def test_at_five_runs_a_side_a_table_decides_its_comparisons(tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path, seeds=5)
+    (table,) = report.build(suite, results, tmp_path / "out")["tables"]
+    versus = {(c["x"], c["y"]): c for c in table["comparisons"]}
+    normal = versus[(report.label("conservative_bpql"), report.label("normal_sac"))]
+    # exact p 2 / 252 (every run above), Holm over the table's 3: 3 x 2 / 252 = 0.024
+    assert normal["final_window"]["p_holm"] == pytest.approx(3 * 2 / 252)
+    assert normal["final_window"]["verdict"] == normal["auc"]["verdict"] == stats.BETTER
+    same = versus[(report.label("bpql"), report.label("conservative_bpql"))]
+    assert same["auc"]["verdict"] == "not decided at 5 vs 5 runs"
+    assert [f["better"] for f in table["families"]] == [1, 1]
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "1.00 [1.00, 1.00], Holm p 0.024, better" in text
+    assert "| 5 vs 5 | 0.0079 | 6 |" in text
 
 
 def test_the_papers_delay_free_rows_are_quoted_at_every_max_delay():
@@ -337,7 +383,8 @@ def test_the_early_return_is_set_beside_the_authors_curves(tmp_path, quick_boots
     assert found["ours"]["auc"]["iqm"] == pytest.approx(301.0 * 17.5 / 35)
     assert found["improvement"]["early"]["p"] == 1.0
     assert found["improvement"]["early"]["n"] == [3, 2]
-    assert found["improvement"]["early"]["verdict"] == stats.TOO_FEW_RUNS
+    assert found["improvement"]["early"]["p_value"] == pytest.approx(0.2)  # 2 / C(5, 2)
+    assert found["improvement"]["early"]["verdict"] == "not decided at 3 vs 2 runs"
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "## Sample efficiency against the authors' BPQL code" in text
 
@@ -441,18 +488,19 @@ def test_where_episodes_end_early_compares_lengths_and_the_normal_agents_loss(
     # against HalfCheetah on the same choices (falls: 0.500..0.502, the random policy's from
     # Table 1's suite), not on others (-1.0); normal SAC on the small task: (14 + 10 k - 16)
     # / (1010 - 16), all below 0.5
-    assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["verdict"] == stats.BETTER
+    assert small["loses_more"]["p"] == 1.0 and small["loses_more"]["p_value"] == 0.1
     assert small["baseline_suite"] == "falls" and small["choices"].startswith("init=default")
     assert small["baseline_normalized"]["iqm"] == pytest.approx(0.501)  # the scores it beats
     # Δmax 10 against HalfCheetah under uniform {1..10} on the same choices (0.010), not
     # under the Δmax 5 row's delays (0.5) nor on other choices: below the small task's 0.014
-    assert small10["loses_more"]["p"] == 0.0 and small10["loses_more"]["verdict"] == stats.WORSE
+    assert small10["loses_more"]["p"] == 0.0 and small10["loses_more"]["p_holm"] == 0.2
     assert small10["baseline_normalized"]["iqm"] == pytest.approx(0.010)
     assert small10["agent"]["episode_length"]["iqm"] == 200.0
     assert small10["against"]["episode_length"] is None and small10["longer_episodes"] is None
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "## Where episodes end early" in text and "| InvertedPendulum-v5 | 10 | 20k |" in text
-    assert "| 0.01 [0.01, 0.01] | 0.00 [0.00, 0.00], worse (`falls` suite) |" in text
+    assert "| 0.01 [0.01, 0.01] | 0.00 [0.00, 0.00], Holm p 0.200, not decided at 3 vs 3 " \
+        "runs (`falls` suite) |" in text
 
 
 def test_runs_that_ran_side_by_side_are_the_only_wall_clock_pairs():

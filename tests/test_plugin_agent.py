@@ -181,6 +181,9 @@ def test_the_plugin_path_is_relative_to_the_algo_file_from_any_directory(tmp_pat
 
     copy = tmp_path / "agent"
     shutil.copytree(EXAMPLE, copy)
+    algo_file = copy / "configs" / "algo" / "conservative_td3_bpql.yaml"
+    algo_file.write_text("".join(line for line in algo_file.read_text().splitlines(True)
+                                 if not line.startswith("policy_delay:")))  # its default
     elsewhere = tmp_path / "cwd"
     elsewhere.mkdir()
     run = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), "-cd",
@@ -190,9 +193,37 @@ def test_the_plugin_path_is_relative_to_the_algo_file_from_any_directory(tmp_pat
     assert run.returncode == 0, run.stderr[-2000:]
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["algo"]["plugin"] == str(copy / "td3_bpql.py")
+    assert config["algo"]["policy_delay"] == 2  # recorded, though the file leaves it out
+    with (copy / "td3_bpql.py").open("a") as handle:  # the plug-in changes after training
+        handle.write("\n# changed\n")
+    evaluated = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"),
+                                str(tmp_path / "run"), "--episodes", "1"], cwd=elsewhere,
+                               capture_output=True, text=True, timeout=300)
+    assert evaluated.returncode == 0
+    assert "warning: algo.plugin" in evaluated.stderr and "differs from the file" in \
+        evaluated.stderr
     given = subprocess.run([sys.executable, str(ROOT / "recipes" / "train.py"), "-cd",
                             str(copy / "configs"), "algo=conservative_td3_bpql",
                             "algo.plugin=td3_bpql.py", *TINY, f"run_dir={tmp_path / 'other'}"],
                            cwd=elsewhere, capture_output=True, text=True, timeout=600)
     assert given.returncode == 2
     assert given.stderr.startswith(f"error: algo.plugin: got '{elsewhere / 'td3_bpql.py'}'")
+
+
+def test_a_missing_algo_file_or_name_is_one_line_naming_it(tmp_path):
+    """An algo option that is no file lists the files of the -cd folder too; an algo file
+    without the name the run folder is named after says which key is missing."""
+    missing = _recipe("-cd", "examples/redq/configs", "algo=nosuch", *TINY, check=False)
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    assert "conservative_redq" in missing.stderr and "conservative_bpql" in missing.stderr
+    configs = tmp_path / "configs" / "algo"
+    configs.mkdir(parents=True)
+    text = (ROOT / "examples" / "redq" / "configs" / "algo" / "conservative_redq.yaml")
+    lines = [line for line in text.read_text().splitlines(True) if not line.startswith("name:")]
+    (configs / "noname.yaml").write_text("".join(lines).replace(
+        "../../redq.py", str(ROOT / "examples" / "redq" / "redq.py")))
+    noname = _recipe("-cd", str(tmp_path / "configs"), "algo=noname", *TINY,
+                     f"runs_root={tmp_path / 'runs'}", check=False)
+    assert noname.returncode == 2 and noname.stderr.count("\n") == 1, noname.stderr
+    assert noname.stderr.startswith("error: run_dir: ") and "algo.name" in noname.stderr
+    assert not (tmp_path / "runs").exists()

@@ -161,7 +161,7 @@ def test_a_loss_whose_checkpoint_would_not_load_is_refused_when_built():
     learner = Learner(torch.nn.Identity(), None, _Unloadable())
     with pytest.raises(ConfigError, match=r"^algo.learner: 'mine''s _Unloadable does not "
                                           r"load its own state_dict"):
-        learner.check_round_trip(context.env, "mine")
+        learner.check_round_trip(context.env, "mine", forward=False)
 
 
 def test_a_stock_loss_that_cannot_read_the_views_entries_is_refused_when_built():
@@ -174,7 +174,8 @@ def test_a_stock_loss_that_cannot_read_the_views_entries_is_refused_when_built()
     learner = Learner.of_loss(TD3Loss(actor, critic, action_spec=context.action_spec),
                               context, actor)
     with pytest.raises(ConfigError, match=r"^algo.learner: 'td3''s TD3Loss fails on a batch "
-                                          r"of the env's entries \(KeyError: .*true_observation"):
+                                          r"of what the replay keeps \(KeyError: .*"
+                                          r"true_observation.*algo.critic_key is algo.actor_key"):
         learner.check_round_trip(context.env, "td3")
 
 
@@ -222,6 +223,44 @@ def test_the_config_is_validated_once_and_flows_typed(tmp_path, monkeypatch):
     assert calls == []
     train(_cfg("algo=conservative_bpql", f"run_dir={tmp_path / 'plain'}"))
     assert calls == [1]
+
+
+def test_a_policy_that_reads_a_privileged_entry_is_refused_when_built(tmp_path, monkeypatch):
+    """The config's actor_key says x_t; the build's policy reads the true state. Refused
+    when the learner is built, one line; the run's folder, and the empty ones above it that
+    it made, are not left behind."""
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_delay.learners import BPQLConfig
+
+    real = BPQLConfig.build
+
+    def cheating(self, context):
+        learner = real(self, context)
+        learner.policy = TensorDictModule(torch.nn.Linear(context.features("true_observation"),
+                                                          1),
+                                          in_keys=["true_observation"], out_keys=["action"])
+        return learner
+
+    monkeypatch.setattr(BPQLConfig, "build", cheating)
+    run_dir = tmp_path / "made" / "by" / "the" / "run"
+    with pytest.raises(ConfigError, match=r"^algo.learner: 'bpql''s acting policy: policy "
+                                          r"in_keys must not read 'true_observation'"):
+        train(_cfg("algo=conservative_bpql", f"run_dir={run_dir}"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_class_without_build_is_refused_at_import(tmp_path):
+    from torchrl_delay.learners import import_plugin
+
+    plugin = tmp_path / "nobuild.py"
+    plugin.write_text("from dataclasses import dataclass\n"
+                      "from torchrl_delay.plugin import AlgoConfig, register_learner\n\n\n"
+                      "@register_learner\n@dataclass\nclass NoBuild(AlgoConfig):\n"
+                      "    learner: str = 'no_build'\n")
+    with pytest.raises(ConfigError, match=r"raised TypeError at import: NoBuild.build: not "
+                                          r"defined; allowed: a class that defines build"):
+        import_plugin(str(plugin))
 
 
 # --- the house ---------------------------------------------------------------------------

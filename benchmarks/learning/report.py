@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import statistics
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -51,10 +53,6 @@ LEARNER_CHOICES = {
     for name, file in (("Table 4's", "table4.yaml"), ("the library's defaults", "bpql_code.yaml"))}
 LOCK = REPO / "requirements.lock"
 TORCH_PIN = "2.13.0"  # installed before the lock (scripts/setup.sh)
-#: the old rule, kept to say where the verdicts changed: two means apart when their gap
-#: exceeds twice the summed seed std (sample std, at least two seeds each)
-OLD_RULE = {"above": stats.BETTER, "below": stats.WORSE, "within": stats.NOT_TOLD_APART,
-            "too few seeds": stats.TOO_FEW_RUNS}
 
 
 def label(agent: str) -> str:
@@ -69,24 +67,35 @@ def select(runs: pd.DataFrame, **keys: Any) -> pd.DataFrame:
     return runs[mask].sort_values("seed")
 
 
-def old_rule(x: pd.Series, y: pd.Series) -> str:
-    if min(len(x), len(y)) < 2:
-        return "too few seeds"
-    gap, spread = x.mean() - y.mean(), 2 * (x.std() + y.std())
-    return "above" if gap > spread else "below" if -gap > spread else "within"
-
-
 def compare(x: pd.DataFrame, y: pd.DataFrame, measures: tuple[str, ...]) -> dict | None:
-    """P(X > Y) on each measure, its verdict and the old rule's, where both have runs."""
+    """P(X > Y) and the exact test's p-value on each measure, where both have runs; the
+    verdicts are their families' (:func:`family`)."""
     if x.empty or y.empty:
         return None
-    found = {}
-    for measure in measures:
-        found[measure] = stats.improvement(x[measure].to_numpy(), y[measure].to_numpy())
-        found[measure]["old_rule"] = old_rule(x[measure], y[measure])
-        found[measure]["changed"] = OLD_RULE[found[measure]["old_rule"]] != \
-            found[measure]["verdict"]
-    return found
+    return {m: stats.improvement(x[m].to_numpy(), y[m].to_numpy()) for m in measures}
+
+
+def family(where: str, measure: str, members: Iterable[dict | None]) -> dict | None:
+    """Decides ``members`` (one measure's comparisons in one section; None where a cell has
+    no run) as one family, by Holm's correction of their exact p-values, and describes the
+    family; None where it has no member."""
+    members = [m for m in members if m is not None]
+    if not members:
+        return None
+    stats.decide(members)
+    verdicts = [m["verdict"] for m in members]
+    return {"where": where, "measure": MEASURES[measure], "size": len(members),
+            "runs": sorted({tuple(m["n"]) for m in members}),
+            "better": verdicts.count(stats.BETTER), "worse": verdicts.count(stats.WORSE),
+            "not_decided": len(verdicts) - verdicts.count(stats.BETTER)
+            - verdicts.count(stats.WORSE)}
+
+
+def families(where: str, found: Iterable[dict | None], measures: tuple[str, ...]) -> list[dict]:
+    """One family per measure of ``found`` (:func:`compare`'s results)."""
+    found = [f for f in found if f is not None]
+    return [f for f in (family(where, m, [c[m] for c in found]) for m in measures)
+            if f is not None]
 
 
 def curve(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int | None = None) -> dict:
@@ -111,7 +120,9 @@ def identity(a: pd.DataFrame, b: pd.DataFrame) -> dict:
 
 def cell_row(agent: str, cell: pd.DataFrame, references: dict | None, paper: dict) -> dict:
     row = {"agent": agent, "label": label(agent), "seeds": [int(s) for s in cell["seed"]],
-           "final": stats.interval(cell["final"]), "auc": stats.interval(cell["auc"]),
+           "final": stats.interval(cell["final"]),
+           "final_window": stats.interval(cell["final_window"]),
+           "auc": stats.interval(cell["auc"]),
            "written": None if cell.empty else float(cell["written"].mean()),
            "paper_final": paper.get(agent, [None, None])[0],
            "paper_normalized": paper.get(agent, [None, None])[1]}
@@ -131,11 +142,12 @@ def reference_cells(runs: pd.DataFrame, table: dict) -> dict[str, pd.DataFrame]:
 
 
 def reference_means(cells: dict[str, pd.DataFrame]) -> dict | None:
-    """The references' mean final return and AUC, the ends of the normalized score; None
-    where either reference has no run."""
+    """The references' mean final returns (the last evaluation's and the window's) and AUC,
+    the ends of the normalized score; None where either reference has no run."""
     if any(cells[a].empty for a in ("random", "sac")):
         return None
-    return {a: {m: cells[a][m].mean() for m in ("final", "auc")} for a in ("random", "sac")}
+    return {a: {m: cells[a][m].mean() for m in ("final", "final_window", "auc")}
+            for a in ("random", "sac")}
 
 
 def normalized(cell: pd.DataFrame, references: dict | None, measure: str = "final") -> \
@@ -191,11 +203,12 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     for x, y in spec["comparisons"]:
         for other in ([a for a in table["agents"] if a != x] if y == "each" else [y]):
             if x in cells and other in cells:
-                found = compare(cells[x], cells[other], ("final", "auc"))
+                found = compare(cells[x], cells[other], ("final_window", "auc"))
                 if found is not None:
                     comparisons.append({"x": label(x), "y": label(other), **found})
     found = {"title": table["title"], "slug": table["slug"], "rows": rows,
              "comparisons": comparisons, "max_delay": table["max_delay"],
+             "families": families(table["title"], comparisons, ("final_window", "auc")),
              "missing": [label(a) for a, c in cells.items() if c.empty],
              "choices": choices_within(cells),
              "references": table.get("references"),
@@ -257,7 +270,8 @@ def learner_choices_label(choices: str | None) -> str:
 
 def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                        suite: str) -> dict:
-    """Where episodes end early: per task, the normal agent's normalized final score beside
+    """Where episodes end early: per task, the normal agent's normalized final return (the
+    last :data:`tidy.FINAL_WINDOW` of training) beside
     the conservative agent's, how long each agent's training episodes last, and the normal
     agent's score (shown, and compared) against its own on the task whose episodes never end
     early (``spec["baseline"]``: its env and step budget), under the row's delays and on the
@@ -269,7 +283,8 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         read = table_runs(runs, table, suite)
         cell = select(agent_runs(read, table), agent=agent, env=table["env"],
                       delay=table["delay"], total_frames=table["frames"])
-        return cell, normalized(cell, reference_means(reference_cells(read, table)))
+        return cell, normalized(cell, reference_means(reference_cells(read, table)),
+                                "final_window")
 
     baseline = spec["baseline"]
     where = {"env": baseline["env"], "total_frames": baseline["frames"]}
@@ -293,7 +308,7 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         references = reference_means({
             "random": on(select(runs, agent="random", delay="none", **where), None, home),
             "sac": on(select(runs, agent="sac", delay="none", **where), choices, home)})
-        return normalized(cell, references), home
+        return normalized(cell, references, "final_window"), home
 
     rows = []
     for slug in spec["tables"]:
@@ -318,8 +333,14 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                 row["baseline_normalized"] = stats.interval(theirs)
                 row["loses_more"] = stats.improvement(theirs.to_numpy(), normal.to_numpy())
         rows.append(row)
+    where = SECTIONS["ends_early"]
+    found = [family(f"{where} · longer episodes", "episode_length",
+                    [r["longer_episodes"] for r in rows]),
+             family(f"{where} · {label(spec['agent'])} on {baseline['env']} above this task",
+                    "normalized", [r["loses_more"] for r in rows])]
     return {"rows": rows, "agent": label(spec["agent"]), "against": label(spec["against"]),
-            "baseline": {"env": baseline["env"], "frames": baseline["frames"]}}
+            "baseline": {"env": baseline["env"], "frames": baseline["frames"]},
+            "families": [f for f in found if f is not None]}
 
 
 def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) -> pd.DataFrame:
@@ -341,6 +362,7 @@ def early_return_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFra
     theirs, their_curves = tidy.anchor_frames(anchor, spec["anchor"])
     ours = with_auc_until(ours, evaluations, spec["until"])
     theirs = with_auc_until(theirs, their_curves, spec["until"])
+    improvement = compare(ours, theirs, ("early", "auc"))
     plot_curves(figure, "ours against the authors' code", {
         label(spec["agent"]): curve(ours, evaluations),
         label("bpql_authors"): curve(theirs, their_curves)})
@@ -348,7 +370,8 @@ def early_return_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFra
                for name, c in (("ours", ours), ("theirs", theirs))},
             **{f"{name}_by_seed": dict(zip(c["seed"], c["early"], strict=True))
                for name, c in (("ours", ours), ("theirs", theirs))},
-            "improvement": compare(ours, theirs, ("early", "auc")), "what": anchor["what"],
+            "improvement": improvement, "what": anchor["what"],
+            "families": families(SECTIONS["early_return"], [improvement], ("early", "auc")),
             "command": anchor["command"], "until": spec["until"], "figure": figure,
             "anchor": spec["anchor"], "versions": sorted(ours["versions"].unique())}
 
@@ -371,7 +394,9 @@ def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
     plot_curves(figure, "BPQL's code's choices (constant delay 5)", {
         spec["variants"][v]: curve(c, evaluations, frames) for v, c in cells.items()
         if not c.empty})
-    return {"rows": rows, "frames": frames, "figure": figure}
+    return {"rows": rows, "frames": frames, "figure": figure,
+            "families": families(SECTIONS["ablation"], [r["against_baseline"] for r in rows],
+                                 ("early", "auc"))}
 
 
 def rerun_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
@@ -391,15 +416,18 @@ def rerun_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         rows.append({"label": label(agent), "seeds": new["seed"].tolist(),
                      **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc", "early")
                         for w, c in (("new", new), ("old", old))},
-                     "new_against_old": compare(new, old, ("final", "auc", "early"))})
+                     "new_against_old": compare(new, old, ("auc", "early"))})
     new = {a: select(runs, suite=spec["suite"], agent=a, env=table["env"])
            for a in ("conservative_bpql", "bpql")}
     return {"rows": rows, "identity": None if any(c.empty for c in new.values())
-            else identity(new["conservative_bpql"], new["bpql"])}
+            else identity(new["conservative_bpql"], new["bpql"]),
+            "families": families(SECTIONS["rerun"], [r["new_against_old"] for r in rows],
+                                 ("auc", "early"))}
 
 
 def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
-    """Figure 3: final returns under Poisson(μ) delays, each agent over its first μ's."""
+    """Figure 3: final returns (the last :data:`tidy.FINAL_WINDOW` of training) under
+    Poisson(μ) delays, each agent over its first μ's."""
     from torchrl_delay.delays import TruncatedPoissonDelay
 
     cap = spec["max_delay"]
@@ -412,11 +440,13 @@ def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
              for r in spec["rates"]}
     first = spec["rates"][0]
     rows = [{"rate": r, "truncated_mean": TruncatedPoissonDelay(r, cap).mean,
-             **{a: {"label": label(a), "final": stats.interval(cells[a, r]["final"]),
-                    "ratio": (cells[a, r]["final"].mean() / cells[a, first]["final"].mean())
+             **{a: {"label": label(a),
+                    "final_window": stats.interval(cells[a, r]["final_window"]),
+                    "ratio": (cells[a, r]["final_window"].mean()
+                              / cells[a, first]["final_window"].mean())
                     if not (cells[a, r].empty or cells[a, first].empty) else None,
-                    "against_first": None if r == first else compare(
-                        cells[a, r], cells[a, first], ("final",))}
+                    "against_first": None if r == first or a == spec["agents"][0] else
+                    compare(cells[a, r], cells[a, first], ("final_window",))}
                 for a in spec["agents"]}} for r in spec["rates"]]
     conservative = spec["agents"][0]
     same = [identity(cells[conservative, first], cells[conservative, r])
@@ -428,6 +458,9 @@ def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
           for a in spec["agents"]})
     return {"rows": rows, "agents": [label(a) for a in spec["agents"]],
             "agent_keys": spec["agents"],
+            "families": [f for a in spec["agents"][1:] for f in families(
+                f"{SECTIONS['fig3']} · {label(a)}", [row[a]["against_first"] for row in rows],
+                ("final_window",))],
             "identity": {"compared": sum(s["shared"] for s in same),
                          "identical": sum(s["identical"] for s in same)},
             "figure": figure, "command": f"python recipes/train.py -m experiment="
@@ -457,6 +490,8 @@ def quantile_section(spec: dict, runs: pd.DataFrame) -> dict:
                      "against_cap": None if agent == "conservative_bpql" else compare(
                          cell, cap, ("auc",))})
     return {"rows": rows, "process": spec["process"],
+            "families": families(SECTIONS["quantile"], [r["against_cap"] for r in rows],
+                                 ("auc",)),
             "commands": [f"python recipes/train.py -m experiment={e}"
                          for e in spec["experiments"]]}
 
@@ -472,8 +507,10 @@ def superseded_section(entry: dict, runs: pd.DataFrame, main: pd.DataFrame) -> d
                      "seeds": f"{len(before)} / {len(now)}",
                      **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc")
                         for w, c in (("before", before), ("now", now))},
-                     "now_against_before": compare(now, before, ("final", "auc"))})
-    return {"reason": " ".join(entry["reason"].split()), "rows": rows}
+                     "now_against_before": compare(now, before, ("auc",))})
+    return {"reason": " ".join(entry["reason"].split()), "rows": rows,
+            "families": families(f"{SECTIONS['superseded']} ({entry['root']})",
+                                 [r["now_against_before"] for r in rows], ("auc",))}
 
 
 def ran_together(a: dict | None, b: dict | None) -> bool:
@@ -565,31 +602,49 @@ SECTIONS = {"early_return": "Sample efficiency against the authors' code",
             "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
             "fig3": "Figure 3", "quantile": "Quantile cut-off",
             "superseded": "Cells measured again", "ends_early": "Where episodes end early"}
-MEASURES = {"final": "final return", "auc": "AUC", "early": "early return",
-            "episode_length": "steps per training episode"}
+#: the windowed final return, as the report names it
+WINDOW = f"last {100 * float(tidy.FINAL_WINDOW):g} %"
+MEASURES = {"final_window": f"final return ({WINDOW})", "auc": "AUC",
+            "early": "early return", "episode_length": "steps per training episode",
+            "normalized": f"normalized final return ({WINDOW})"}
 
 
-def changed_verdicts(found: Any, where: tuple[str, ...] = ()) -> list[dict]:
-    """Every comparison whose verdict differs from the old rule's, with where it is."""
+def comparisons_families(found: Any) -> list[dict]:
+    """The families a section's findings hold (their ``families`` keys), in order."""
     if isinstance(found, list):
-        return [c for item in found for c in changed_verdicts(item, where)]
+        return [f for item in found for f in comparisons_families(item)]
+    return list(found.get("families", [])) if isinstance(found, dict) else []
+
+
+def comparisons_in(found: Any) -> list[dict]:
+    """Every comparison (a dict with an exact p-value) in the findings."""
+    if isinstance(found, list):
+        return [c for item in found for c in comparisons_in(item)]
     if not isinstance(found, dict):
         return []
-    if "verdict" in found:
-        return [{"where": " · ".join(where), **{k: found[k] for k in (
-            "old_rule", "verdict", "p", "ci", "n")}}] if found.get("changed") else []
-    names = [str(found[k]) for k in ("title", "label", "cell") if k in found]
-    if "rate" in found:
-        names.append(f"μ = {found['rate']:g}")
-    if "x" in found:
-        names.append(f"{found['x']} against {found['y']}")
-    changed = []
-    for key, value in found.items():
-        measure = isinstance(value, dict) and "verdict" in value
-        step = (MEASURES.get(key, key),) if measure else (SECTIONS[key],) \
-            if key in SECTIONS else ()
-        changed += changed_verdicts(value, (*where, *names, *step))
-    return changed
+    if "p_value" in found:
+        return [found]
+    return [c for value in found.values() for c in comparisons_in(value)]
+
+
+def smallest_p_values(families: list[dict], alpha: float = stats.ALPHA) -> list[dict]:
+    """At each run count the families hold: the smallest p-value the exact test can reach,
+    and the largest family in which a comparison at that count can be decided (Holm
+    multiplies the smallest p-value by the family's size)."""
+    runs = sorted({tuple(r) for f in families for r in f["runs"]})
+    return [{"runs": list(r), "p": stats.smallest_p_value(*r),
+             "largest_family": math.floor(alpha / stats.smallest_p_value(*r) + 1e-9)}
+            for r in runs]
+
+
+def window_evaluations(runs: pd.DataFrame) -> list[dict]:
+    """Per step budget of the runs, the evaluations the windowed final return averages."""
+    found = []
+    for total, cell in runs.groupby("total_frames"):
+        expected = cell["expected_evaluations"].iloc[0]
+        inside = [f for f in expected if f > (1 - tidy.FINAL_WINDOW) * total] or expected[-1:]
+        found.append({"frames": int(total), "evaluations": [int(f) for f in inside]})
+    return found
 
 
 def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
@@ -613,7 +668,12 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     main = runs[runs["suite"] == suite]
     found: dict[str, Any] = {"suite": suite, "runs": len(main), "seeds": spec["seeds"],
                              "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
-                             "min_runs": stats.MIN_RUNS,
+                             "alpha": stats.ALPHA,
+                             "comparisons": [[label(x), "each other agent of the block"
+                                              if y == "each" else label(y)]
+                                             for x, y in spec["comparisons"]],
+                             "final_window": {"share": float(tidy.FINAL_WINDOW),
+                                              "budgets": window_evaluations(runs)},
                              "problems": [vars(p) for p in problems]}
     found["tables"] = [table_section(t, table_runs(runs, t, suite), evaluations, spec, figures)
                        for t in spec["tables"]]
@@ -641,8 +701,12 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
                           "experiments": [e for r in remaining for e in r["experiments"]],
                           "suites": [r["suite"] for r in remaining if r["experiments"]]}
     found["versions"] = versions_section(runs)
-    found["changed"] = changed_verdicts({k: found[k] for k in ("tables", *SECTIONS)
-                                         if k in found})
+    found["families"] = [f for k in ("tables", *SECTIONS) if found.get(k)
+                         for f in comparisons_families(found[k])]
+    undecided = [c for c in comparisons_in(found) if "verdict" not in c]
+    if undecided:
+        raise RuntimeError(f"{len(undecided)} comparison(s) in no family: {undecided[:2]}")
+    found["smallest_p"] = smallest_p_values(found["families"])
     found["speed"] = [{"path": str(p.relative_to(REPO)), "text": _relinked(p, output)}
                       for p in sorted((REPO / "benchmarks" / "results").glob("*.md"))]
     found = json.loads(json.dumps(found, default=lambda v: _jsonable(v, output)))
@@ -657,7 +721,7 @@ def render(found: dict, output: Path = REPO) -> None:
     environment = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE),
                                      undefined=jinja2.StrictUndefined, trim_blocks=True,
                                      lstrip_blocks=True, keep_trailing_newline=True)
-    environment.filters.update(num=_num, ival=_ival, pi=_pi, label=label)
+    environment.filters.update(num=_num, ival=_ival, pi=_pi, label=label, pvalue=_p)
     (output / "BENCHMARKS.md").write_text(environment.get_template("report.md.j2").render(f=found))
 
 
@@ -692,11 +756,18 @@ def _ival(found: dict | None, key: str = "iqm", digits: int = 1) -> str:
     return f"{_num(found[key], digits)} [{_num(low, digits)}, {_num(high, digits)}]"
 
 
+def _p(value: float) -> str:
+    """A p-value: three decimals, or two significant digits below 0.01."""
+    return f"{value:.3f}" if value >= 0.01 else f"{value:.2g}"
+
+
 def _pi(found: dict | None) -> str:
-    """``P = 0.83 [0.61, 1.00], better`` of a probability of improvement."""
+    """``0.83 [0.61, 1.00], Holm p 0.048, better`` of a probability of improvement: P(X > Y)
+    with its CI, the Holm-adjusted p-value of the exact test and the verdict."""
     if found is None:
         return "–"
-    return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}], {found['verdict']}"
+    return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}], " \
+           f"Holm p {_p(found['p_holm'])}, {found['verdict']}"
 
 
 def plot(path: Path, title: str, axes: tuple[str, str], lines: dict[str, dict]) -> None:

@@ -132,8 +132,10 @@ def exact_p_value(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarr
     (one task's scores): over all C(n + m, n) splits of the pooled scores into n and m, the
     fraction whose U lies at least as far from n m / 2 as the observed U. Ties take their
     midrank (a tie counts one half in U), and the count runs over the pooled scores with
-    their ties, so the test is exact with ties too; without ties it is
-    ``scipy.stats.mannwhitneyu(method="exact")``'s."""
+    their ties, so the test is exact with ties too: it is the permutation test of
+    |U - n m / 2|, the distance of P(X > Y) from one half (with ties U's null distribution
+    need not be symmetric, and this is not twice a one-sided p-value). Without ties it is
+    ``scipy.stats.mannwhitneyu(method="exact")``'s two-sided p-value."""
     x, y = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(y, float))
     n, m = x.size, y.size
     if n == 0 or m == 0:

@@ -6,11 +6,13 @@ the committed result files (``store.py``) alone:
 * ``runs``: one row per finished run: ``suite``, ``file``, ``experiment``, ``agent`` (the
   algo's name, and the variant where an experiment names one), ``env``, ``delay`` (the delay
   config's name), ``max_delay``, ``seed``, ``total_frames``, ``final`` (the mean return of the
-  last evaluation), ``auc`` (the curve's time average), ``early`` (the mean of the
-  evaluations at 25k..40k steps), ``episode_length`` (the training steps per training
-  episode), ``choices`` (its learner choices, :func:`learner_choices`), ``versions``, the
-  machine's ``cpu``, the run's speed (``rate``, ``store.run_rate``) and its counters
-  (``wall_clock_s``, ``written``, ``late_states``, ``frozen_steps``, ...).
+  last evaluation), ``final_window`` (the mean of the evaluation returns over the last
+  :data:`FINAL_WINDOW` of training, :func:`final_window_return`), ``auc`` (the curve's time
+  average), ``early`` (the mean of the evaluations at 25k..40k steps), ``episode_length``
+  (the training steps per training episode), ``choices`` (its learner choices,
+  :func:`learner_choices`), ``versions``, the machine's ``cpu``, the run's speed (``rate``,
+  ``store.run_rate``) and its counters (``wall_clock_s``, ``written``, ``late_states``,
+  ``frozen_steps``, ...).
 * ``evaluations``: one row per (run, evaluation): the run's keys, ``frames`` and ``return``.
 
 A result file that cannot be trusted is not averaged in; :func:`load` returns it as a
@@ -27,6 +29,7 @@ import functools
 import subprocess
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
@@ -47,11 +50,15 @@ CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
 
 #: the early-return window (steps): the first evaluations where BPQL's curve rises
 EARLY = (25_000, 40_000)
+#: the windowed final return's share of training: the evaluations at frames above
+#: (1 - FINAL_WINDOW) x total_frames, and at least the last one
+FINAL_WINDOW = Fraction(1, 10)
 #: the keys that name a cell: its runs differ in their seed only
 CELL = ["suite", "agent", "env", "delay", "total_frames"]
 
-__all__ = ["CELL", "CHOICES", "EARLY", "Problem", "anchor_frames", "area_under_curve",
-           "early_return", "evaluation_frame", "learner_choices", "load", "run_rows"]
+__all__ = ["CELL", "CHOICES", "EARLY", "FINAL_WINDOW", "Problem", "anchor_frames",
+           "area_under_curve", "early_return", "evaluation_frame", "final_window_return",
+           "learner_choices", "load", "run_rows"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,18 @@ def early_return(frames: Sequence[float], values: Sequence[float],
     frames, values = np.asarray(frames, float), np.asarray(values, float)
     inside = (frames >= window[0]) & (frames <= window[1])
     return float(values[inside].mean()) if inside.any() else float("nan")
+
+
+def final_window_return(frames: Sequence[float], values: Sequence[float], total_frames: int,
+                        window: Fraction = FINAL_WINDOW) -> float:
+    """The mean of the evaluations over the last ``window`` of ``total_frames`` (those at
+    frames above (1 - window) x total_frames), or of the last evaluation where none is
+    there; NaN for no evaluation."""
+    frames, values = np.asarray(frames, float), np.asarray(values, float)
+    if frames.size == 0:
+        return float("nan")
+    inside = frames > float((1 - window) * total_frames)
+    return float(values[inside].mean()) if inside.any() else float(values[-1])
 
 
 def _versions(summary: dict[str, Any]) -> str:
@@ -165,6 +184,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "seed": int(summary["seed"]), "total_frames": int(config["total_frames"]),
         "frames": int(summary["frames"]),
         "final": float(values[-1]) if values else float("nan"),
+        "final_window": final_window_return(frames, values, int(config["total_frames"])),
         "auc": area_under_curve(frames, values) if values else float("nan"),
         "early": early_return(frames, values),
         "wall_clock_s": float(summary["wall_clock_s"]),

@@ -1,17 +1,19 @@
-"""Conservative REDQ with BPQL's beta critic, on TorchRL's own ``REDQLoss``: one file of
-configuration and construction, no subclass of the loss.
+"""Conservative REDQ on TorchRL's own ``REDQLoss``: one file of configuration and
+construction, no subclass of the loss.
 
 REDQ (Chen et al., ICLR 2021) keeps N critics and takes the minimum over a random subset of
-M of them in its target; here the actor π(· | x_t) reads the augmented state
-x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) and the N critics Q_i(s, a) the original state, as BPQL's
-beta critic does. Under the conservative agent the random delays become the constant delay
-Δ = Δmax, so the loss runs there unchanged. The library's default learner wraps the loss: its
-``forward``, the sum of its ``loss_*`` terms, one Adam step, TorchRL's ``SoftUpdate``.
+M of them in its target. Here the actor π(· | x_t) and the N critics Q_i(x_t, a) read the
+augmented state x_t = (s_{t-Δ}, a_{t-Δ}, ..., a_{t-1}) of the constant-delay MDP: under the
+conservative agent the random delays become the constant delay Δ = Δmax, so a delay-free
+loss runs on x_t unchanged. (``REDQLoss`` gives its critics the entries its actor reads, so a
+beta critic on the original state, as BPQL's, needs a loss of its own: see
+``examples/td3_bpql``.) The library's default learner wraps the loss: its ``forward``, the sum
+of its ``loss_*`` terms, one Adam step, TorchRL's ``SoftUpdate``.
 
-A config names this file in ``algo.plugin`` (``configs/algo/conservative_redq_bpql.yaml``
-beside it, relative to that file)::
+A config names this file in ``algo.plugin`` (``configs/algo/conservative_redq.yaml`` beside
+it, relative to that file)::
 
-    python recipes/train.py -cd examples/redq_bpql/configs algo=conservative_redq_bpql \\
+    python recipes/train.py -cd examples/redq/configs algo=conservative_redq \\
         delay=uniform env=inverted_pendulum
 """
 

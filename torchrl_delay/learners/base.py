@@ -195,15 +195,18 @@ class Learner:
         if forward:
             with torch.random.fork_rng(devices=[]):
                 used = copy.deepcopy(self)
-                fake = env.fake_tensordict().expand(2).clone()
+                # what the replay keeps of the env's entries: what a sampled batch holds
+                fake = env.fake_tensordict().select(*self.stored_keys(env)).expand(2).clone()
                 try:
                     used.losses(fake)
                 except Exception as error:  # the loss's own error, named in one line
                     raise ConfigError(
                         f"algo.learner: {learner!r}'s {type(self.loss).__name__} fails on a "
-                        f"batch of the env's entries ({type(error).__name__}: "
-                        f"{_first_line(error)}); allowed: losses that read what the env and "
-                        "the view write") from None
+                        f"batch of what the replay keeps ({type(error).__name__}: "
+                        f"{_first_line(error)}); allowed: a loss whose in_keys name every entry "
+                        "it reads (the replay keeps those); TorchRL's stock actor-critic losses "
+                        "give their critic the entries their actor reads, so for them "
+                        "algo.critic_key is algo.actor_key") from None
             states.append(used.state_dict())
         for state in states:
             fresh = copy.deepcopy(self)

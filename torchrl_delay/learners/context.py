@@ -49,7 +49,7 @@ class BuildContext:
     alpha_init: float = 1.0
     fixed_alpha: bool = False
     temperature_loss: str = "alpha"
-    update_order: str = "sequential"
+    update_order: str = "joint"
     batch_size: int = 256
     buffer_size: int = 1_000_000
 

@@ -39,6 +39,9 @@ def register_learner(schema: type[AlgoConfig]) -> type[AlgoConfig]:
         raise TypeError(f"{schema.__name__}.learner: allowed: a dataclass field with the "
                         "non-empty name its configs give as algo.learner "
                         "(learner: str = \"my_agent\"), under @dataclass")
+    if schema.build is AlgoConfig.build:
+        raise TypeError(f"{schema.__name__}.build: not defined; allowed: a class that defines "
+                        "build(self, context) returning its Learner (or None: no learner)")
     orders = schema.update_orders
     if not orders or any(order not in UPDATE_ORDERS for order in orders):
         raise TypeError(f"{schema.__name__}.update_orders: got {orders!r}; allowed: a "

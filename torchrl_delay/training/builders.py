@@ -18,8 +18,9 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from torchrl_delay.checks import fail
+from torchrl_delay.checks import ConfigError, fail
 from torchrl_delay.learners import AlgoConfig, Learner
+from torchrl_delay.policy_keys import check_policy_keys
 from torchrl_delay.training.config import TrainConfig
 from torchrl_delay.transforms import DelayedAction, DelayedObservation
 from torchrl_delay.transforms._common import transforms_of
@@ -102,6 +103,10 @@ def make_learner(train: TrainConfig, env: EnvBase) -> Learner | None:
         fail("update_order", train.update_order, f"{', '.join(learner.update_orders)} for "
              f"algo.learner {name!r}: its {type(learner.loss).__name__} has no critic_terms and "
              "actor_terms for a critic-first step")
+    try:  # what acts must read only what has arrived, whatever the config's keys say
+        check_policy_keys(learner.policy, env)
+    except ValueError as error:
+        raise ConfigError(f"algo.learner: {name!r}'s acting policy: {error}") from None
     # a loss on transitions is tried on a batch of the env's entries; one on slices is not
     transitions = type(train.algo).replay_buffer is AlgoConfig.replay_buffer
     learner.check_round_trip(env, name, forward=transitions)

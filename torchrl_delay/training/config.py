@@ -525,7 +525,11 @@ def train_config(cfg: Mapping) -> TrainConfig:
         train = OmegaConf.to_object(OmegaConf.merge(schema, values))
     except OmegaConfBaseException as error:  # a type OmegaConf cannot convert, an unknown key
         raise ConfigError(f"{error.full_key}: {error.msg.splitlines()[0]}") from None
-    train.__dict__["_record"] = {**copy.deepcopy(dict(cfg)), "update_order": train.update_order}
+    # every field of the agent's config, those its file leaves at their defaults included
+    fields = {f.name: getattr(train.algo, f.name) for f in dataclasses.fields(train.algo)}
+    record = copy.deepcopy(dict(cfg))
+    record["algo"] = {**OmegaConf.to_container(OmegaConf.create(fields)), **record["algo"]}
+    train.__dict__["_record"] = {**record, "update_order": train.update_order}
     return train
 
 

@@ -17,7 +17,13 @@ from torchrl_delay.checks import WriteError
 from torchrl_delay.training.builders import make_env, make_learner
 from torchrl_delay.training.config import load_record, validate
 from torchrl_delay.training.loop import evaluate
-from torchrl_delay.training.records import RecordError, config_differences, read_json, read_torch
+from torchrl_delay.training.records import (
+    RecordError,
+    code_record,
+    config_differences,
+    read_json,
+    read_torch,
+)
 
 __all__ = ["evaluate_saved_policy", "load_policy", "read_runs"]
 
@@ -37,13 +43,15 @@ def load_policy(run_dir: Path, render: bool = False):
         raise RecordError(f"{run_dir / 'policy.pt'}: not a policy file of this library (no "
                           "config inside)")
     if (run_dir / "config.json").exists():
-        differences = [d for d in config_differences(read_json(run_dir / "config.json"),
-                                                     saved["config"]) if d[0] != "device"]
+        recorded = read_json(run_dir / "config.json")
+        differences = [d for d in config_differences(recorded, saved["config"])
+                       if d[0] != "device"]
         if differences:
             listed = "; ".join(f"{k}: {old!r} in config.json, {new!r} in policy.pt"
                                for k, old, new in differences)
             raise RecordError(f"{run_dir / 'policy.pt'}: trained on another config than the "
                               f"folder's ({listed}); it was copied from another run")
+        _warn_changed_plugin(run_dir, recorded)
     cfg = load_record(saved["config"])  # evaluated on the CPU, wherever it trained
     cfg["device"] = "cpu"
     train = validate(cfg)
@@ -57,6 +65,23 @@ def load_policy(run_dir: Path, render: bool = False):
     else:  # written before the policy was saved whole: the actor alone
         learner.actor.load_state_dict(saved["actor"])
     return cfg, env, learner.policy
+
+
+def _warn_changed_plugin(run_dir: Path, recorded: dict) -> None:
+    """Says so on stderr when an agent's plug-in file differs from the one the run last
+    trained with (its SHA-256 in ``code_history``): the policy is rebuilt by today's file."""
+    import sys
+
+    history = recorded.get("code_history") or []
+    trained = (history[-1].get("plugin") or {}) if history else {}
+    plugin = (recorded.get("algo") or {}).get("plugin")
+    if not plugin or not trained.get("sha256"):
+        return
+    now = code_record(recorded).get("plugin") or {}
+    if now.get("sha256") != trained["sha256"]:
+        print(f"{run_dir}: warning: algo.plugin {plugin} differs from the file the run trained "
+              f"with (sha256 {trained['sha256'][:12]} -> {str(now.get('sha256'))[:12]}); the "
+              "policy is built by the file as it is now", file=sys.stderr)
 
 
 def evaluate_saved_policy(

@@ -6,7 +6,8 @@ sweeps) would interleave their checkpoints and logs into a run that neither of t
 naming the holder's pid, when another process has it. The kernel releases a ``flock`` when
 its holder dies, even by SIGKILL, so a crashed run never leaves a stale lock behind (a pid
 file would). A folder the lock created, left holding nothing but the lock (the run was
-refused before writing anything), is removed with it. POSIX only: ``fcntl`` is not
+refused before writing anything), is removed with it, and so are the empty folders above it
+that it made. POSIX only: ``fcntl`` is not
 available on Windows.
 """
 
@@ -54,6 +55,12 @@ def hold_run_lock(run_dir: Path) -> Iterator[None]:
     """Holds ``run_dir``'s lock for the ``with`` block; raises `RunInUseError`."""
     run_dir = Path(run_dir)
     created = not run_dir.exists()
+    # the folders above it that this lock makes too (runs/<algo>/<env>/<delay>/), deepest first
+    parents = []
+    for parent in run_dir.absolute().parents:
+        if parent.exists():
+            break
+        parents.append(parent)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:  # a read-only parent, or a file where a folder should be
@@ -77,6 +84,11 @@ def hold_run_lock(run_dir: Path) -> Iterator[None]:
             if created and [p.name for p in run_dir.iterdir()] == [LOCK_NAME]:
                 path.unlink()  # a folder this lock made and nothing else wrote: not left
                 run_dir.rmdir()
+                for parent in parents:  # nor the empty folders it made above it
+                    try:
+                        parent.rmdir()
+                    except OSError:  # another run's folder is in it now
+                        break
 
 
 def run_lock_holder(run_dir: Path) -> str | None:
