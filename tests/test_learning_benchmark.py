@@ -535,7 +535,7 @@ def test_every_suite_expands_to_distinct_valid_runs():
         assert len({job.run_dir for job in jobs}) == len(jobs), name
         searchpath = suites.searchpath_overrides(suites.suite_path(name))
         for job in jobs[:: max(len(jobs) // 4, 1)]:
-            validate(OmegaConf.to_container(suites._compose([*searchpath, *job.overrides]),
+            validate(OmegaConf.to_container(suites.composed([*searchpath, *job.overrides]),
                                             resolve=True))
 
 

@@ -127,16 +127,24 @@ def expand(experiment: str, searchpath: list[str] = ()) -> list[list[str]]:
     return [[f"experiment={experiment}", *combo] for combo in itertools.product(*choices)]
 
 
-def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) -> Job:
+def composed(overrides: list[str]):
+    """The train config of ``overrides`` as the recipe composes it: a plug-in's path made
+    absolute, relative to the algo file that names it."""
     from omegaconf import open_dict
 
-    from torchrl_delay.learners import learner_schema
     from torchrl_delay.learners.registry import composed_plugin
 
-    cfg = _compose([*overrides, *extra], hydra_config=True)
+    cfg = _compose(overrides, hydra_config=True)
     composed_plugin(cfg)
     with open_dict(cfg):
         del cfg["hydra"]
+    return cfg
+
+
+def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) -> Job:
+    from torchrl_delay.learners import learner_schema
+
+    cfg = composed([*overrides, *extra])
     try:
         stacked = learner_schema(cfg.algo).seed_stack is not None
     except ConfigError as error:
