@@ -553,7 +553,7 @@ def _segments(cfg: dict):
 
     run = Run(validate(cfg))
     while run.frames < cfg["total_frames"]:
-        run_segment(run, None, None)
+        run_segment([run], {})
     return run
 
 

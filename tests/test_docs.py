@@ -75,7 +75,9 @@ def test_the_docs_examples_run():
     for page in _nav_pages():
         text = page.read_text()
         for code in [part.split("```", 1)[0] for part in text.split("```python\n")[1:]]:
-            exec(compile(code, str(page.relative_to(ROOT)), "exec"), namespace)
+            # as a reader's own file: not under this test file's __future__ imports
+            exec(compile(code, str(page.relative_to(ROOT)), "exec", dont_inherit=True),
+                 namespace)
             ran += 1
     assert ran >= 3
     rollout = namespace["rollout"]

@@ -394,7 +394,7 @@ def test_a_view_a_link_cannot_give_is_refused_naming_the_key():
     from torchrl_delay.training.config import validate
 
     cfg = composed("algo=dcac", "delay.low=1")
-    with pytest.raises(ValueError, match=r"algo\.loss: 'dcac'"):
+    with pytest.raises(ValueError, match=r"algo\.learner: 'dcac'"):
         link_rule(validate(cfg))
     cfg = composed("algo=freeze_bpql")
     with pytest.raises(ValueError, match=r"algo\.view: 'freeze'"):
