@@ -199,9 +199,12 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     references = reference_means(cells)
     paper = paper_figures(table["env"], table["max_delay"], cells)
     rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
-    comparisons = []
+    comparisons, pairs = [], set()
     for x, y in spec["comparisons"]:
         for other in ([a for a in table["agents"] if a != x] if y == "each" else [y]):
+            if frozenset((x, other)) in pairs:  # one comparison, counted once in its family
+                continue
+            pairs.add(frozenset((x, other)))
             if x in cells and other in cells:
                 found = compare(cells[x], cells[other], ("final_window", "auc"))
                 if found is not None:
