@@ -285,15 +285,16 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     assert rows["sac"]["paper_final"] == 964.3
     versus = {(c["x"], c["y"]): c for c in table["comparisons"]}
     normal = versus[(report.label("conservative_bpql"), report.label("normal_sac"))]
-    # every run above: P = 1, exact p 2 / C(6, 3) = 0.1, and Holm over the table's 3
+    # every run above: P = 1, exact p 2 / C(6, 3) = 0.1, and Holm over the table's 2 (BPQL
+    # against conservative-BPQL is listed on its own, and not counted again among "each")
     assert normal["final_window"]["p"] == 1.0
     assert normal["final_window"]["p_value"] == pytest.approx(0.1)
-    assert normal["final_window"]["p_holm"] == pytest.approx(0.3)
+    assert normal["final_window"]["p_holm"] == pytest.approx(0.2)
     assert normal["final_window"]["verdict"] == "not decided at 3 vs 3 runs"
     same = versus[(report.label("bpql"), report.label("conservative_bpql"))]
     assert same["final_window"]["p"] == 0.5 and same["final_window"]["p_value"] == 1.0
     assert [(f["where"], f["measure"], f["size"]) for f in table["families"]] == [
-        ("a small table", "final return (last 10 %)", 3), ("a small table", "AUC", 3)]
+        ("a small table", "final return (last 10 %)", 2), ("a small table", "AUC", 2)]
     assert found["families"] == table["families"]
     assert found["smallest_p"] == [{"runs": [3, 3], "p": pytest.approx(0.1),
                                     "largest_family": 0}]
@@ -309,7 +310,7 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     learning = [link for link in links if "results/learning" in link or "plots" in link]
     assert len(learning) == 2 and all("another_suite/plots" in link for link in learning)
     assert "P(X > Y)" in text
-    assert "1.00 [1.00, 1.00], Holm p 0.300, not decided at 3 vs 3 runs" in text
+    assert "1.00 [1.00, 1.00], Holm p 0.200, not decided at 3 vs 3 runs" in text
     assert "| 3 vs 3 | 0.100 | none: no verdict is possible |" in text
 
 
@@ -318,14 +319,14 @@ def test_at_five_runs_a_side_a_table_decides_its_comparisons(tmp_path, quick_boo
     (table,) = report.build(suite, results, tmp_path / "out")["tables"]
     versus = {(c["x"], c["y"]): c for c in table["comparisons"]}
     normal = versus[(report.label("conservative_bpql"), report.label("normal_sac"))]
-    # exact p 2 / 252 (every run above), Holm over the table's 3: 3 x 2 / 252 = 0.024
-    assert normal["final_window"]["p_holm"] == pytest.approx(3 * 2 / 252)
+    # exact p 2 / 252 (every run above), Holm over the table's 2: 2 x 2 / 252 = 0.016
+    assert normal["final_window"]["p_holm"] == pytest.approx(2 * 2 / 252)
     assert normal["final_window"]["verdict"] == normal["auc"]["verdict"] == stats.BETTER
     same = versus[(report.label("bpql"), report.label("conservative_bpql"))]
     assert same["auc"]["verdict"] == "not decided at 5 vs 5 runs"
     assert [f["better"] for f in table["families"]] == [1, 1]
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
-    assert "1.00 [1.00, 1.00], Holm p 0.024, better" in text
+    assert "1.00 [1.00, 1.00], Holm p 0.016, better" in text
     assert "| 5 vs 5 | 0.0079 | 6 |" in text
 
 

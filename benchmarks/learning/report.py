@@ -199,12 +199,14 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     references = reference_means(cells)
     paper = paper_figures(table["env"], table["max_delay"], cells)
     rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
-    comparisons, pairs = [], set()
+    comparisons = []
+    # one comparison is counted once in its family: a pair listed on its own is not also
+    # taken among "each"
+    named = {frozenset((x, y)) for x, y in spec["comparisons"] if y != "each"}
     for x, y in spec["comparisons"]:
         for other in ([a for a in table["agents"] if a != x] if y == "each" else [y]):
-            if frozenset((x, other)) in pairs:  # one comparison, counted once in its family
+            if y == "each" and frozenset((x, other)) in named:
                 continue
-            pairs.add(frozenset((x, other)))
             if x in cells and other in cells:
                 found = compare(cells[x], cells[other], ("final_window", "auc"))
                 if found is not None:

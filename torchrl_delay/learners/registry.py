@@ -39,9 +39,6 @@ def register_learner(schema: type[AlgoConfig]) -> type[AlgoConfig]:
         raise TypeError(f"{schema.__name__}.learner: allowed: a dataclass field with the "
                         "non-empty name its configs give as algo.learner "
                         "(learner: str = \"my_agent\"), under @dataclass")
-    if schema.build is AlgoConfig.build:
-        raise TypeError(f"{schema.__name__}.build: not defined; allowed: a class that defines "
-                        "build(self, context) returning its Learner (or None: no learner)")
     orders = schema.update_orders
     if not orders or any(order not in UPDATE_ORDERS for order in orders):
         raise TypeError(f"{schema.__name__}.update_orders: got {orders!r}; allowed: a "
@@ -50,6 +47,9 @@ def register_learner(schema: type[AlgoConfig]) -> type[AlgoConfig]:
     if known is not None and known.__qualname__ != schema.__qualname__:
         raise ValueError(f"{schema.__name__}.learner: {name!r} is registered already, by "
                          f"{known.__module__}.{known.__qualname__}")
+    if schema.build is AlgoConfig.build:
+        raise TypeError(f"{schema.__name__}.build: not defined; allowed: a class that defines "
+                        "build(self, context) returning its Learner (or None: no learner)")
     LEARNERS[name] = schema
     ConfigStore.instance().store(group="algo", name=f"{name}_schema", node=schema)
     return schema
