@@ -27,10 +27,9 @@ from torchrl_delay.training.checkpoint import atomic_write_json
 from torchrl_delay.training.config import ConfigError
 from torchrl_delay.training.run import Run, derived_seed, evaluate_episodes
 from torchrl_delay.training.run_folder import csv_log_name
-from torchrl_delay.training.updates import stack_refusal, update_for
+from torchrl_delay.training.updates import update_for
 
-__all__ = ["after_batch", "end_of_batch", "run_segment", "segment_frames", "stack_refusal",
-           "start_collector"]
+__all__ = ["after_batch", "end_of_batch", "run_segment", "segment_frames", "start_collector"]
 
 
 def show_progress(progress, run: Run, frames: int) -> None:
