@@ -3,6 +3,7 @@ result files, and the sweep as Hydra multiruns."""
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import re
@@ -144,7 +145,8 @@ def test_a_run_row_holds_its_final_return_auc_and_early_return():
     assert run["final_window"] == 900.0  # at 40k, the last 10 % (above 36k) is the last one
     # trapezoid over 5k..40k: (50+150+200+300+500+700+850) * 5000 / 35000
     assert run["auc"] == pytest.approx((50 + 150 + 200 + 300 + 500 + 700 + 850) / 7)
-    assert run["early"] == pytest.approx((400 + 600 + 800 + 900) / 4)  # 25k, 30k, 35k, 40k
+    assert tidy.EARLY == (20_000, 40_000)
+    assert run["early"] == pytest.approx((200 + 400 + 600 + 800 + 900) / 5)  # 20k .. 40k
     assert run["written"] == pytest.approx(0.9) and run["versions"] == "not recorded"
     assert [r["frames"] for r in rows] == list(range(5000, 40001, 5000))
     assert tidy.area_under_curve([5000, 10000, 15000], [0, 10, 30], until=10000) == 5.0
@@ -194,6 +196,119 @@ def test_missing_evaluations_duplicated_seeds_and_mixed_versions_are_named(tmp_p
     assert "mixes versions" in named[other.name] and "torchrl 0.16.0" in named[other.name]
     assert sorted(runs["final"]) == [20.0, 30.0, 40.0, 50.0]  # not 99, nor either seed 0
     assert set(evaluations["file"]) == set(runs["file"])
+
+
+def test_each_integrity_flag_names_its_files_by_kind(tmp_path):
+    """A fixture of result files, one per flag: resumed before each stretch's commit was
+    recorded, no record of a resume at all, no versions; and the files no flag fits."""
+    root = tmp_path / "results" / "s"
+    history = [{"from_frames": 0, "git_commit": "a1", "environment": {"versions": VERSIONS}}]
+    fine = _record("sac", 0, [1.0, 2.0], versions=VERSIONS, queue={"started_at_frames": 0})
+    recorded = _record("sac", 1, [1.0, 2.0], versions=VERSIONS,
+                       queue={"started_at_frames": 5000})
+    recorded["summary"]["code_history"] = history  # resumed, every stretch recorded
+    resumed = _record("sac", 2, [1.0, 2.0], versions=VERSIONS,
+                      queue={"started_at_frames": 5000})  # resumed with no code history
+    unknown = _record("sac", 3, [1.0, 2.0], versions=VERSIONS)  # no queue, no history
+    bare = _record("sac", 4, [1.0, 2.0], queue={"started_at_frames": 0})  # no versions
+    paths = [_write(root, r) for r in (fine, recorded, resumed, unknown, bare)]
+    runs, _, problems = tidy.load({"s": root})
+    assert len(runs) == 5  # flagged files are kept
+    kinds = {(Path(p.file).name, p.kind) for p in problems}
+    assert kinds == {("seed2.json", tidy.FIRST_STRETCH_UNKNOWN),
+                     ("seed3.json", tidy.FIRST_STRETCH_UNKNOWN),
+                     ("seed4.json", tidy.VERSIONS_MISSING)}
+    what = {Path(p.file).name: p.what for p in problems}
+    assert what["seed2.json"].startswith("resumed with no code history")
+    assert what["seed3.json"].startswith("no code history and no sweep queue")
+    grouped = report.flags(problems)
+    assert [(g["kind"], g["files"]) for g in grouped] == [
+        (tidy.FIRST_STRETCH_UNKNOWN, 2), (tidy.VERSIONS_MISSING, 1)]
+    assert grouped[1]["entries"] == [{"files": str(paths[4]), "what": what["seed4.json"]}]
+    folder = paths[0].parent.as_posix()
+    assert report._files(folder, ["seed10", "seed2", "seed0"]) == f"{folder}/seed{{0,2,10}}.json"
+
+
+def test_a_cell_of_runs_on_different_code_says_so_beside_its_numbers(
+        tmp_path, quick_bootstrap, monkeypatch):
+    """Two commits whose training code differs in one file; one seed of conservative-BPQL
+    trained on the second."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              cwd=repo, check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git("init", "-q")
+    commits = []
+    for text in ("x = 1\n", "x = 2\n"):
+        (repo / "torchrl_delay").mkdir(exist_ok=True)
+        (repo / "torchrl_delay" / "a.py").write_text(text)
+        git("add", "-A")
+        git("commit", "-qm", text)
+        commits.append(git("rev-parse", "HEAD"))
+    monkeypatch.setattr(tidy, "code_spread", functools.partial(tidy.code_spread, repo=repo))
+    suite, results = _fixture(tmp_path)
+    for path in (results / "another_suite").rglob("*.json"):
+        record = json.loads(path.read_text())
+        moved = record["config"]["algo"]["name"] == "conservative_bpql" and \
+            record["config"]["seed"] == 2
+        record["config"]["git_commit"] = commits[1] if moved else commits[0]
+        path.write_text(json.dumps(record))
+    (table,) = report.build(suite, results, tmp_path / "out")["tables"]
+    rows = {r["agent"]: r for r in table["rows"]}
+    assert rows["conservative_bpql"]["code"]["commits"] == 2
+    assert rows["conservative_bpql"]["code"]["files"] == 1
+    assert rows["bpql"]["code"]["commits"] == 1
+    assert table["code"]["commits"] == 2 and table["code"]["files"] == 1
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert f"- {report.label('conservative_bpql')}: runs on 2 commits, the training code " \
+           "differing in 1 file between them, 3 runs without the commit of their first " \
+           "stretch\n" in text
+    assert f"- {report.label('bpql')}: runs on 1 commit, 3 runs without" in text
+
+
+def test_the_verdicts_say_where_a_decided_one_contradicts_the_papers_order(
+        tmp_path, quick_bootstrap):
+    """Normal SAC above conservative-BPQL in every run, where the paper's Table 1 has it far
+    below (InvertedPendulum, Δmax 5: 32.2 against 958.8)."""
+    suite, results = _fixture(tmp_path, seeds=5)
+    for path in (results / "another_suite" / "runs" / "normal_sac").rglob("*.json"):
+        record = json.loads(path.read_text())
+        for e in record["summary"]["evaluations"]:
+            e["mean"] += 5000.0
+        path.write_text(json.dumps(record))
+    found = report.build(suite, results, tmp_path / "out")
+    (shown,) = [c for c in found["verdicts"]["shown"] if c["y"] == report.label("normal_sac")
+                and c["measure"] == "AUC"]
+    assert shown["verdict"] == stats.WORSE and shown["contradicts"]
+    assert shown["paper"] == "X above (958.8 vs 32.2)"
+    assert found["verdicts"]["worse"] == 2 and found["verdicts"]["better"] == 0
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "| **worse** | X above (958.8 vs 32.2) · **contradicts** | the same |" in text
+    assert text.index("## Verdicts") < text.index("## How to read the numbers")
+
+
+def test_a_fixed_temperature_is_named_beside_the_learner_choices_it_departs_from():
+    table4 = report.LEARNER_CHOICES["Table 4's"]
+    assert "fixed_alpha=False" in table4
+    assert report.learner_choices_label(table4) == "Table 4's"
+    assert report.learner_choices_label(table4.replace("fixed_alpha=False", "fixed_alpha=True")) \
+        == "Table 4's but α fixed at 0.2 (no temperature loss)"
+    other = table4.replace("init=default", "init=orthogonal")
+    assert report.learner_choices_label(other) == other
+
+
+def test_the_speed_page_holds_every_speed_result_and_the_report_every_other(tmp_path):
+    report.write_speed(tmp_path)
+    speed = (tmp_path / "docs" / "speed.md").read_text()
+    others = report.result_tables(tmp_path, speed=False)
+    for path in sorted((store.REPO / "benchmarks" / "results").glob("*.md")):
+        shown = f"`{path.relative_to(store.REPO)}`" in speed
+        assert shown == (path.stem in report.SPEED_RESULTS), path.name
+        assert (path.stem in others) != shown
+    assert "do not edit by hand" in speed
 
 
 def test_a_change_of_commit_says_whether_the_training_code_differs(tmp_path):
@@ -356,38 +471,80 @@ def test_a_flawed_result_file_is_named_in_the_report(tmp_path, quick_bootstrap):
     assert "evaluations missing at [10000]" in text
 
 
-def test_the_early_return_is_set_beside_the_authors_curves(tmp_path, quick_bootstrap):
-    suite, results = _fixture(tmp_path)
-    anchor = tmp_path / "anchor.json"
-    their = {3: [0, 0, 0, 0, 100, 100, 100, 100, 500], 4: [0, 0, 0, 0, 200, 200, 200, 200]}
-    anchor.write_text(json.dumps({"what": "their code", "command": "python main.py", "runs": [
-        {"seed": seed, "evaluations": [{"frames": 5000 * (i + 1), "mean": v}
+def _anchor(path: Path, curves: dict[int, list[float]], episodes: int | None = None) -> Path:
+    """An anchors file: one curve per seed, evaluated every 5k; ``episodes`` a run's
+    episode count at each evaluation where given."""
+    path.write_text(json.dumps({"what": "their code", "command": "python main.py", "runs": [
+        {"seed": seed, "evaluations": [{"frames": 5000 * (i + 1), "mean": v,
+                                        **({"episodes": episodes * (i + 1)} if episodes
+                                           else {})}
                                        for i, v in enumerate(curve)]}
-        for seed, curve in their.items()]}))
-    suite.write_text(SUITE + f"""  early_return:
-    suite: early
-    agent: conservative_bpql
-    env: HalfCheetah-v5
-    delay: uniform1-5
-    until: 40000
-    anchor: {anchor}
-""")
-    for seed in range(3):  # 12 evaluations to 60k: 300 + seed from 25k on
-        curve = [0.0] * 4 + [300.0 + seed] * 8
+        for seed, curve in curves.items()]}))
+    return path
+
+
+AUTHORS = """  authors:
+    - {{env: HalfCheetah-v5, max_delay: 5, suite: early, agent: conservative_bpql,
+       delay: uniform1-5, frames: 40000, measures: [early, auc], anchors: [{cheetah}]}}
+    - {{env: InvertedPendulum-v5, max_delay: 5, suite: falls, agent: conservative_bpql,
+       delay: uniform1-5, frames: 60000, measures: [early, auc, final_window],
+       anchors: [{pendulum}]}}
+"""
+
+
+def test_the_authors_code_is_set_beside_ours_task_by_task(tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    their = {3: [0, 0, 0, 100, 100, 100, 100, 100, 500], 4: [0, 0, 0, 200, 200, 200, 200, 200]}
+    cheetah = _anchor(tmp_path / "cheetah.json", their)
+    # on the pendulum: seed 1 ran the whole 60k, seed 2 stopped at 40k, seed 3 at 30k
+    pendulum = _anchor(tmp_path / "pendulum.json", {
+        1: [0.0] * 3 + [50.0] * 9, 2: [0.0] * 3 + [70.0] * 5, 3: [0.0] * 6}, episodes=25)
+    suite.write_text(SUITE + AUTHORS.format(cheetah=cheetah, pendulum=pendulum))
+    for seed in range(3):  # 12 evaluations to 60k: 300 + seed from 20k on
+        curve = [0.0] * 3 + [300.0 + seed] * 9
         _write(results / "early", _record("conservative_bpql", seed, curve,
                                           env="HalfCheetah-v5"))
-    found = report.build(suite, results, tmp_path / "out")["early_return"]
-    assert found["ours"]["early"]["iqm"] == pytest.approx(301.0)
-    assert found["theirs"]["early"]["mean"] == pytest.approx(150.0)
-    # AUC to 40k: zeros to 20k, a ramp to 25k, then flat: (2.5 k + 15 k) x level / 35 k
-    assert found["theirs"]["auc"]["mean"] == pytest.approx(np.mean([100, 200]) * 17.5 / 35)
-    assert found["ours"]["auc"]["iqm"] == pytest.approx(301.0 * 17.5 / 35)
-    assert found["improvement"]["early"]["p"] == 1.0
-    assert found["improvement"]["early"]["n"] == [3, 2]
-    assert found["improvement"]["early"]["p_value"] == pytest.approx(0.2)  # 2 / C(5, 2)
-    assert found["improvement"]["early"]["verdict"] == "not decided at 3 vs 2 runs"
+        _write(results / "falls", _record("conservative_bpql", seed, curve))
+    found = report.build(suite, results, tmp_path / "out")
+    cheetah_task, pendulum_task = found["authors"]["tasks"]
+    assert cheetah_task["ours"]["early"]["iqm"] == pytest.approx(301.0)
+    assert cheetah_task["theirs"]["early"]["mean"] == pytest.approx(150.0)
+    # AUC to 40k: zeros to 15k, a ramp to 20k, then flat: (2.5 k + 20 k) x level / 35 k
+    assert cheetah_task["theirs"]["auc"]["mean"] == pytest.approx(150.0 * 22.5 / 35)
+    assert cheetah_task["ours"]["auc"]["iqm"] == pytest.approx(301.0 * 22.5 / 35)
+    assert set(cheetah_task["improvement"]) == {"early", "auc"}
+    # the early return reads the runs that reached 40k (seeds 1 and 2), the AUC and final
+    # return the one that reached 60k (seed 1)
+    assert pendulum_task["theirs"]["early"]["n"] == 2
+    assert pendulum_task["theirs"]["early"]["mean"] == pytest.approx(60.0)
+    assert pendulum_task["theirs"]["auc"]["n"] == pendulum_task["theirs"]["final_window"]["n"] == 1
+    assert pendulum_task["theirs"]["final_window"]["mean"] == 50.0
+    assert pendulum_task["theirs_reached"] == {"1": 60000, "2": 40000, "3": 30000}  # JSON
+    assert pendulum_task["extra_steps"] == pytest.approx(5 * 25 * 8 / 40000)
+    assert cheetah_task["extra_steps"] is None  # no episode counts in its anchors
+    early = cheetah_task["improvement"]["early"]
+    assert early["p"] == 1.0 and early["n"] == [3, 2]
+    assert early["p_value"] == pytest.approx(0.2)  # 2 / C(5, 2)
+    # each measure is one family over the tasks: Holm over the 2 early returns
+    families = {f["measure"]: f for f in found["families"]
+                if f["where"] == report.SECTIONS["authors"]}
+    assert families["early return"]["size"] == 2 and families["AUC"]["size"] == 2
+    assert families[report.MEASURES["final_window"]]["size"] == 1
+    assert early["p_holm"] == pytest.approx(0.4)
+    assert early["verdict"] == "not decided at 3 vs 2 runs"
+    shown = [c for c in found["verdicts"]["shown"] if c["where"] == report.SECTIONS["authors"]]
+    assert len(shown) == 5  # every comparison with the authors' code, decided or not
+    assert {c["task"] for c in shown} == {"HalfCheetah-v5, Δ 5", "InvertedPendulum-v5, Δ 5"}
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
-    assert "## Sample efficiency against the authors' BPQL code" in text
+    assert text.index("## Verdicts") < text.index("## Against the authors' BPQL code") < \
+        text.index("## How to read the numbers")
+    assert "seed 2 at 40k, seed 3 at 30k" in text
+    assert "1.00 [1.00, 1.00], Holm p 0.400, not decided at 3 vs 2 runs" in text
+    _anchor(tmp_path / "again.json", {1: [0.0] * 12})
+    suite.write_text(SUITE + AUTHORS.format(cheetah=cheetah, pendulum=f"{pendulum}, "
+                                            f"{tmp_path / 'again.json'}"))
+    with pytest.raises(ValueError, match=r"seed\(s\) \[1\] in more than one file"):
+        report.build(suite, results, tmp_path / "out")
 
 
 def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bootstrap):
@@ -921,11 +1078,16 @@ def test_each_ablation_variant_is_the_config_its_name_says_and_has_its_own_run_f
     for job in jobs:
         cfg = _config(job)
         validate(cfg)
-        assert tuple(cfg[key] for key in tidy.CHOICES) == expected[cfg["variant"]]
+        assert tuple(cfg[key] for key in LEARNED_CHOICES) == expected[cfg["variant"]]
+        assert cfg["fixed_alpha"] is False
         assert (cfg["algo"]["name"], cfg["env"]["id"], cfg["delay"]["name"]) == (
             "bpql", "HalfCheetah-v5", "constant5")
         assert job.run_dir.parts[-5] == cfg["variant"]
     assert set(suites.report_spec("cpu_scale")["ablation"]["variants"]) == set(expected)
+
+
+#: the learner choices that set how the temperature is learned, not whether (fixed_alpha)
+LEARNED_CHOICES = [key for key in tidy.CHOICES if key != "fixed_alpha"]
 
 
 def test_the_rerun_and_early_return_suites_run_on_train_yamls_learner_defaults():
@@ -946,5 +1108,5 @@ def test_the_cpu_scale_suite_stays_on_the_learner_choices_its_runs_were_made_wit
     """Its finished runs used the paper's Table 4 choices; a job still to run must match."""
     jobs = suites.suite_jobs("cpu_scale")
     for job in jobs[:: max(len(jobs) // 12, 1)]:
-        assert tuple(_config(job)[key] for key in tidy.CHOICES) == (
+        assert tuple(_config(job)[key] for key in LEARNED_CHOICES) == (
             "default", 0.2, "log_alpha", "joint")

@@ -6,7 +6,8 @@ The suite file's ``report`` section says which cells make each table and which o
 and files are read beside them. Every number is computed here, as data, from the tidy
 tables of ``tidy.py`` with the statistics of ``stats.py``, into ``BENCHMARKS.json``; the
 prose is one template (``report.md.j2``) that fills the numbers in. The speed benchmarks'
-Markdown tables (``benchmarks/results/*.md``) are included as they are.
+Markdown tables (``benchmarks/results/*.md``) go, as they are, into ``docs/speed.md``
+(``speed.md.j2``).
 """
 
 from __future__ import annotations
@@ -60,6 +61,11 @@ def label(agent: str) -> str:
     return PAPER["labels"].get(name, name) + (f" [{variant}]" if variant else "")
 
 
+def task_of(table: dict) -> str:
+    """A table's task and Δmax, as the verdicts' summary names it."""
+    return f"{table['env']}, Δ {table['max_delay']}"
+
+
 def select(runs: pd.DataFrame, **keys: Any) -> pd.DataFrame:
     mask = np.ones(len(runs), bool)
     for key, value in keys.items():
@@ -67,22 +73,38 @@ def select(runs: pd.DataFrame, **keys: Any) -> pd.DataFrame:
     return runs[mask].sort_values("seed")
 
 
-def compare(x: pd.DataFrame, y: pd.DataFrame, measures: tuple[str, ...]) -> dict | None:
-    """P(X > Y) and the exact test's p-value on each measure, where both have runs; the
-    verdicts are their families' (:func:`family`)."""
+def compare(x: pd.DataFrame, y: pd.DataFrame, measures: tuple[str, ...],
+            names: tuple[str, str], task: str | None = None) -> dict | None:
+    """P(X > Y) and the exact test's p-value on each measure, over the runs that have it
+    (None for a measure where a side has none), labelled with the two sides' ``names`` and
+    the ``task`` for the verdicts' summary; None where a cell has no run. The verdicts are
+    their families' (:func:`family`)."""
     if x.empty or y.empty:
         return None
-    return {m: stats.improvement(x[m].to_numpy(), y[m].to_numpy()) for m in measures}
+    found = {}
+    for m in measures:
+        found[m] = stats.improvement(x[m].dropna().to_numpy(), y[m].dropna().to_numpy())
+        if found[m] is not None:
+            found[m] = _named(found[m], names, task)
+    return found
+
+
+def _named(found: dict | None, names: tuple[str, str], task: str) -> dict | None:
+    """A :func:`stats.improvement` labelled as :func:`compare` labels its measures."""
+    return None if found is None else found | {"x": names[0], "y": names[1], "task": task}
 
 
 def family(where: str, measure: str, members: Iterable[dict | None]) -> dict | None:
     """Decides ``members`` (one measure's comparisons in one section; None where a cell has
     no run) as one family, by Holm's correction of their exact p-values, and describes the
-    family; None where it has no member."""
+    family; None where it has no member. Each member is stamped with the family's ``where``
+    and ``measure``."""
     members = [m for m in members if m is not None]
     if not members:
         return None
     stats.decide(members)
+    for member in members:
+        member |= {"where": where, "measure": MEASURES[measure]}
     verdicts = [m["verdict"] for m in members]
     return {"where": where, "measure": MEASURES[measure], "size": len(members),
             "runs": sorted({tuple(m["n"]) for m in members}),
@@ -94,7 +116,7 @@ def family(where: str, measure: str, members: Iterable[dict | None]) -> dict | N
 def families(where: str, found: Iterable[dict | None], measures: tuple[str, ...]) -> list[dict]:
     """One family per measure of ``found`` (:func:`compare`'s results)."""
     found = [f for f in found if f is not None]
-    return [f for f in (family(where, m, [c[m] for c in found]) for m in measures)
+    return [f for f in (family(where, m, [c.get(m) for c in found]) for m in measures)
             if f is not None]
 
 
@@ -125,11 +147,22 @@ def cell_row(agent: str, cell: pd.DataFrame, references: dict | None, paper: dic
            "auc": stats.interval(cell["auc"]),
            "written": None if cell.empty else float(cell["written"].mean()),
            "paper_final": paper.get(agent, [None, None])[0],
-           "paper_normalized": paper.get(agent, [None, None])[1]}
+           "paper_normalized": paper.get(agent, [None, None])[1],
+           "code": code_of(cell)}
     if references is not None and not cell.empty:
         for measure in ("final", "auc"):
             row[f"normalized_{measure}"] = stats.interval(normalized(cell, references, measure))
     return row
+
+
+def code_of(cells: pd.DataFrame) -> dict:
+    """What runs trained on: their distinct commits over every recorded stretch, the
+    training-code files that differ between them (:func:`tidy.code_spread`), and how many
+    runs do not record their first stretch's commit."""
+    commits = [c for run in cells.get("commits", []) for c in run]
+    return {**tidy.code_spread(commits),
+            "unknown_first": int((cells.get("first_stretch", pd.Series(dtype=str))
+                                  != "known").sum())}
 
 
 def reference_cells(runs: pd.DataFrame, table: dict) -> dict[str, pd.DataFrame]:
@@ -208,14 +241,26 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
             if y == "each" and frozenset((x, other)) in named:
                 continue
             if x in cells and other in cells:
-                found = compare(cells[x], cells[other], ("final_window", "auc"))
+                found = compare(cells[x], cells[other], ("final_window", "auc"),
+                                (label(x), label(other)), task_of(table))
                 if found is not None:
+                    order = paper_order(paper.get(x, [None])[0], paper.get(other, [None])[0])
+                    choices = [", ".join(sorted({learner_choices_label(c) for c in
+                                                 cells[a]["choices"].dropna()})) or "–"
+                               for a in (x, other)]
+                    for measure in found.values():
+                        if measure is not None:
+                            measure["paper"] = order
+                            measure["choices"] = None if choices[0] == choices[1] else \
+                                f"X: {choices[0]}; Y: {choices[1]}"
                     comparisons.append({"x": label(x), "y": label(other), **found})
     found = {"title": table["title"], "slug": table["slug"], "rows": rows,
              "comparisons": comparisons, "max_delay": table["max_delay"],
              "families": families(table["title"], comparisons, ("final_window", "auc")),
              "missing": [label(a) for a, c in cells.items() if c.empty],
              "choices": choices_within(cells),
+             "code": code_of(pd.concat([c for c in cells.values() if not c.empty]))
+             if any(not c.empty for c in cells.values()) else None,
              "references": table.get("references"),
              "references_choices": ", ".join(sorted(
                  learner_choices_label(c) for c in cells["sac"]["choices"].dropna().unique())),
@@ -235,6 +280,14 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     plot_curves(found["figure"], table["title"], {
         label(a): curve(c, evaluations) for a, c in cells.items() if not c.empty})
     return found
+
+
+def paper_order(x: float | None, y: float | None) -> str | None:
+    """The order of two agents' final returns in the paper (``X above (x vs y)``); None
+    where it does not give both."""
+    if x is None or y is None:
+        return None
+    return f"{'X above' if x > y else 'Y above' if x < y else 'equal'} ({x:g} vs {y:g})"
 
 
 def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dict | None:
@@ -266,10 +319,17 @@ def profile_section(tables: list[dict], runs: pd.DataFrame, figure: Path) -> dic
 
 
 def learner_choices_label(choices: str | None) -> str:
-    """The name of a run's learner choices where a ``configs/learner`` file holds them."""
+    """The name of a run's learner choices where a ``configs/learner`` file holds them (with
+    "α fixed at α₀" where they hold them but for a fixed temperature), else the choices'
+    words."""
+    fixed = choices is not None and "fixed_alpha=True" in choices
+    free = choices.replace("fixed_alpha=True", "fixed_alpha=False") if fixed else choices
     for name, text in LEARNER_CHOICES.items():
-        if choices == text:
-            return name
+        if free == text:
+            if not fixed:
+                return name
+            alpha = re.search(r"alpha_init=(\S+)", choices)[1]
+            return f"{name} but α fixed at {alpha} (no temperature loss)"
     return choices or "–"
 
 
@@ -327,7 +387,10 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                          "normalized": None if normal is None else stats.interval(normal),
                          "episode_length": stats.interval(cell["episode_length"].dropna())}
         longer, shorter = (cells[r][0]["episode_length"].dropna() for r in ("against", "agent"))
-        row["longer_episodes"] = stats.improvement(longer.to_numpy(), shorter.to_numpy())
+        row["longer_episodes"] = _named(stats.improvement(longer.to_numpy(),
+                                                           shorter.to_numpy()),
+                                        (label(spec["against"]), label(spec["agent"])),
+                                        task_of(table))
         agent_cell, normal = cells["agent"]
         choices = agent_cell["choices"].unique()
         row["choices"] = learner_choices_label(choices[0]) if len(choices) == 1 else None
@@ -336,7 +399,10 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
             theirs, row["baseline_suite"] = baseline_scores(choices[0], table["delay"])
             if theirs is not None:
                 row["baseline_normalized"] = stats.interval(theirs)
-                row["loses_more"] = stats.improvement(theirs.to_numpy(), normal.to_numpy())
+                row["loses_more"] = _named(
+                    stats.improvement(theirs.to_numpy(), normal.to_numpy()),
+                    (f"{label(spec['agent'])} on {baseline['env']}",
+                     f"{label(spec['agent'])} here"), task_of(table))
         rows.append(row)
     where = SECTIONS["ends_early"]
     found = [family(f"{where} · longer episodes", "episode_length",
@@ -356,29 +422,67 @@ def with_auc_until(cell: pd.DataFrame, evaluations: pd.DataFrame, until: int) ->
                             for f in cell["file"]])
 
 
-def early_return_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
-                         figure: Path) -> dict | None:
-    """Our conservative-BPQL beside the authors' BPQL code (the anchors file)."""
-    ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
-                  delay=spec["delay"])
-    if ours.empty:
+def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataFrame,
+                    figures: Path) -> dict | None:
+    """Our agent beside the authors' code (its anchors files), task by task: the early
+    return (every run that reached the end of :data:`tidy.EARLY`), the AUC to the task's
+    ``frames`` and the final return (last :data:`tidy.FINAL_WINDOW`; the runs that reached
+    ``frames``), each measure one family over the tasks."""
+    tasks = []
+    for spec in specs:
+        ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
+                      delay=spec["delay"])
+        anchors = [json.loads((REPO / file).read_text()) for file in spec["anchors"]]
+        pieces = [tidy.anchor_frames(a, file, spec["frames"])
+                  for a, file in zip(anchors, spec["anchors"], strict=True)]
+        theirs = pd.concat([r for r, _ in pieces], ignore_index=True)
+        their_curves = pd.concat([c for _, c in pieces], ignore_index=True)
+        if ours.empty or theirs.empty:
+            continue
+        twice = theirs["seed"][theirs["seed"].duplicated()].tolist()
+        if twice:
+            raise ValueError(f"anchors of {spec['env']}: seed(s) {twice} in more than one file")
+        complete = theirs["reached"] >= spec["frames"]
+        theirs.loc[complete, "auc"] = with_auc_until(theirs[complete], their_curves,
+                                                     spec["frames"])["auc"]
+        ours = with_auc_until(ours, evaluations, spec["frames"])
+        measures = tuple(spec["measures"])
+        task = f"{spec['env']}, Δ {spec['max_delay']}"
+        slug = spec["env"].split("-")[0].lower()
+        figure = figures / f"authors_{slug}.png"
+        plot_curves(figure, f"ours against the authors' code, {spec['env']}", {
+            label(spec["agent"]): curve(ours, evaluations, spec["frames"]),
+            label("bpql_authors"): curve(theirs[complete], their_curves, spec["frames"])})
+        tasks.append({
+            "env": spec["env"], "max_delay": spec["max_delay"], "frames": spec["frames"],
+            "measures": list(measures),
+            **{name: {m: stats.interval(c[m].dropna()) for m in measures}
+               for name, c in (("ours", ours), ("theirs", theirs))},
+            **{f"{name}_early": {int(s): float(v) for s, v in zip(c["seed"], c["early"],
+                                                                  strict=True) if v == v}
+               for name, c in (("ours", ours), ("theirs", theirs))},
+            "theirs_reached": {int(s): int(r) for s, r in zip(theirs["seed"],
+                                                              theirs["reached"], strict=True)},
+            "improvement": compare(ours, theirs, measures,
+                                   (label(spec["agent"]), label("bpql_authors")), task),
+            "extra_steps": _extra_steps(anchors, spec["max_delay"]),
+            "what": anchors[0]["what"], "command": anchors[0]["command"],
+            "anchors": spec["anchors"], "figure": figure, "suite": spec["suite"],
+            "versions": sorted(ours["versions"].unique()), "code": code_of(ours)})
+    if not tasks:
         return None
-    anchor = json.loads((REPO / spec["anchor"]).read_text())
-    theirs, their_curves = tidy.anchor_frames(anchor, spec["anchor"])
-    ours = with_auc_until(ours, evaluations, spec["until"])
-    theirs = with_auc_until(theirs, their_curves, spec["until"])
-    improvement = compare(ours, theirs, ("early", "auc"))
-    plot_curves(figure, "ours against the authors' code", {
-        label(spec["agent"]): curve(ours, evaluations),
-        label("bpql_authors"): curve(theirs, their_curves)})
-    return {**{name: {m: stats.interval(c[m]) for m in ("early", "auc")}
-               for name, c in (("ours", ours), ("theirs", theirs))},
-            **{f"{name}_by_seed": dict(zip(c["seed"], c["early"], strict=True))
-               for name, c in (("ours", ours), ("theirs", theirs))},
-            "improvement": improvement, "what": anchor["what"],
-            "families": families(SECTIONS["early_return"], [improvement], ("early", "auc")),
-            "command": anchor["command"], "until": spec["until"], "figure": figure,
-            "anchor": spec["anchor"], "versions": sorted(ours["versions"].unique())}
+    return {"tasks": tasks, "early": list(tidy.EARLY),
+            "families": families(SECTIONS["authors"], [t["improvement"] for t in tasks],
+                                 ("early", "auc", "final_window"))}
+
+
+def _extra_steps(anchors: list[dict], delay: int) -> float | None:
+    """The share of the authors' code's steps that its delay wrapper adds (``delay`` steps
+    after each episode's end, counted as steps), at its evaluation at the end of
+    :data:`tidy.EARLY`, mean over runs; None where the anchors record no episode counts."""
+    shares = [delay * e["episodes"] / e["frames"] for a in anchors for r in a["runs"]
+              for e in r["evaluations"] if e["frames"] == tidy.EARLY[1] and "episodes" in e]
+    return float(np.mean(shares)) if shares else None
 
 
 def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
@@ -393,8 +497,10 @@ def ablation_section(spec: dict, runs: pd.DataFrame, main: pd.DataFrame,
     rows = [{"variant": v, "label": spec["variants"][v], "seeds": c["seed"].tolist(),
              "early": stats.interval(c["early"]), "auc": stats.interval(c["auc"]),
              "early_by_seed": c["early"].round(0).tolist(),
-             "against_baseline": None if v == baseline else compare(c, cells[baseline],
-                                                                     ("early", "auc"))}
+             "against_baseline": None if v == baseline else compare(
+                 c, cells[baseline], ("early", "auc"),
+                 (f"BPQL, {spec['variants'][v]}", f"BPQL, {spec['variants'][baseline]}"),
+                 f"{spec['baseline']['env']}, Δ 5")}
             for v, c in cells.items() if not c.empty]
     plot_curves(figure, "BPQL's code's choices (constant delay 5)", {
         spec["variants"][v]: curve(c, evaluations, frames) for v, c in cells.items()
@@ -421,7 +527,10 @@ def rerun_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
         rows.append({"label": label(agent), "seeds": new["seed"].tolist(),
                      **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc", "early")
                         for w, c in (("new", new), ("old", old))},
-                     "new_against_old": compare(new, old, ("auc", "early"))})
+                     "new_against_old": compare(
+                         new, old, ("auc", "early"), (f"{label(agent)}, the library's "
+                                                      "defaults", f"{label(agent)}, Table 4's"),
+                         task_of(table))})
     new = {a: select(runs, suite=spec["suite"], agent=a, env=table["env"])
            for a in ("conservative_bpql", "bpql")}
     return {"rows": rows, "identity": None if any(c.empty for c in new.values())
@@ -451,7 +560,9 @@ def fig3_section(spec: dict, runs: pd.DataFrame, figure: Path) -> dict:
                               / cells[a, first]["final_window"].mean())
                     if not (cells[a, r].empty or cells[a, first].empty) else None,
                     "against_first": None if r == first or a == spec["agents"][0] else
-                    compare(cells[a, r], cells[a, first], ("final_window",))}
+                    compare(cells[a, r], cells[a, first], ("final_window",),
+                            (f"{label(a)}, μ {r:g}", f"{label(a)}, μ {first:g}"),
+                            f"{spec['env']}, Poisson, Δ {cap}")}
                 for a in spec["agents"]}} for r in spec["rates"]]
     conservative = spec["agents"][0]
     same = [identity(cells[conservative, first], cells[conservative, r])
@@ -493,7 +604,8 @@ def quantile_section(spec: dict, runs: pd.DataFrame) -> dict:
                      if not cell.empty else None,
                      "written": float(cell["written"].mean()) if not cell.empty else None,
                      "against_cap": None if agent == "conservative_bpql" else compare(
-                         cell, cap, ("auc",))})
+                         cell, cap, ("auc",), (f"Δ at the {quantile} quantile", "Δ at the cap"),
+                         f"{spec['env']}, log-normal")})
     return {"rows": rows, "process": spec["process"],
             "families": families(SECTIONS["quantile"], [r["against_cap"] for r in rows],
                                  ("auc",)),
@@ -502,7 +614,7 @@ def quantile_section(spec: dict, runs: pd.DataFrame) -> dict:
 
 
 def superseded_section(entry: dict, runs: pd.DataFrame, main: pd.DataFrame) -> dict:
-    """Cells measured again after a change to their agent: before and now."""
+    """Superseded variants of an agent beside the current agent's cells."""
     old = runs[runs["suite"] == entry["root"]]
     rows = []
     for key, before in old.groupby(["agent", "env", "delay", "total_frames"]):
@@ -511,11 +623,13 @@ def superseded_section(entry: dict, runs: pd.DataFrame, main: pd.DataFrame) -> d
         rows.append({"cell": f"{label(key[0])}, {key[1]}, {key[2]}, {key[3] // 1000}k",
                      "seeds": f"{len(before)} / {len(now)}",
                      **{f"{m}_{w}": stats.interval(c[m]) for m in ("final", "auc")
-                        for w, c in (("before", before), ("now", now))},
-                     "now_against_before": compare(now, before, ("auc",))})
+                        for w, c in (("superseded", before), ("current", now))},
+                     "current_against_superseded": compare(
+                         now, before, ("auc",), (f"{label(key[0])}, current", "superseded"),
+                         f"{key[1]}, {key[2]}")})
     return {"reason": " ".join(entry["reason"].split()), "rows": rows,
             "families": families(f"{SECTIONS['superseded']} ({entry['root']})",
-                                 [r["now_against_before"] for r in rows], ("auc",))}
+                                 [r["current_against_superseded"] for r in rows], ("auc",))}
 
 
 def ran_together(a: dict | None, b: dict | None) -> bool:
@@ -603,10 +717,10 @@ def versions_section(runs: pd.DataFrame) -> dict:
             "cpus": runs["cpu"].fillna("not recorded").value_counts().to_dict()}
 
 
-SECTIONS = {"early_return": "Sample efficiency against the authors' code",
+SECTIONS = {"authors": "Against the authors' BPQL code",
             "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
             "fig3": "Figure 3", "quantile": "Quantile cut-off",
-            "superseded": "Cells measured again", "ends_early": "Where episodes end early"}
+            "superseded": "Superseded variants", "ends_early": "Where episodes end early"}
 #: the windowed final return, as the report names it
 WINDOW = f"last {100 * float(tidy.FINAL_WINDOW):g} %"
 MEASURES = {"final_window": f"final return ({WINDOW})", "auc": "AUC",
@@ -630,6 +744,53 @@ def comparisons_in(found: Any) -> list[dict]:
     if "p_value" in found:
         return [found]
     return [c for value in found.values() for c in comparisons_in(value)]
+
+
+def verdicts(comparisons: list[dict]) -> dict:
+    """The summary at the report's top: every decided comparison, and every comparison with
+    the authors' code, decided or not; the count of the others."""
+    shown = [c for c in comparisons if c["verdict"] in (stats.BETTER, stats.WORSE)
+             or c["where"] == SECTIONS["authors"]]
+    shown.sort(key=lambda c: (c["where"] != SECTIONS["authors"], c["verdict"] != stats.WORSE))
+    for c in shown:
+        order = (c.get("paper") or "").split(" (")[0]
+        c["contradicts"] = (order == "X above" and c["verdict"] == stats.WORSE) or \
+            (order == "Y above" and c["verdict"] == stats.BETTER)
+    return {"shown": shown, "others": len(comparisons) - len(shown),
+            "better": sum(c["verdict"] == stats.BETTER for c in comparisons),
+            "worse": sum(c["verdict"] == stats.WORSE for c in comparisons),
+            "all": len(comparisons)}
+
+
+def flags(problems: list[tidy.Problem]) -> list[dict]:
+    """The problems by kind (:data:`tidy.KINDS`); the files of one folder that a
+    description fits alike are one entry (``folder/seed{0,1,2}.json``)."""
+    found = []
+    for kind in tidy.KINDS:
+        entries, grouped, count = [], {}, 0
+        for problem in (p for p in problems if p.kind == kind):
+            files = problem.file.split(", ")
+            count += len(files)
+            if len(files) > 1:  # one problem of several files
+                entries.append({"files": problem.file, "what": problem.what})
+            else:
+                path = Path(problem.file)
+                grouped.setdefault((path.parent.as_posix(), problem.what), []).append(path.stem)
+        entries += [{"files": _files(folder, stems), "what": what}
+                    for (folder, what), stems in grouped.items()]
+        if entries:
+            found.append({"kind": kind, "files": count, "entries": entries})
+    return found
+
+
+def _files(folder: str, stems: list[str]) -> str:
+    """``folder/seed{0,1}.json`` of the result files ``stems`` of one folder."""
+    stems = sorted(stems, key=lambda s: (len(s), s))
+    if len(stems) == 1:
+        return f"{folder}/{stems[0]}.json"
+    if all(s.startswith("seed") for s in stems):
+        return f"{folder}/seed{{{','.join(s.removeprefix('seed') for s in stems)}}}.json"
+    return f"{folder}/{{{','.join(stems)}}}.json"
 
 
 def smallest_p_values(families: list[dict], alpha: float = stats.ALPHA) -> list[dict]:
@@ -662,18 +823,19 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     remaining = [remaining_section(s, results) for s in [suite, *others]]
     suite = suite_path(suite).stem
     roots = {s: results / s for s in [suite, *others]}
-    for key in ("early_return", "ablation", "rerun"):
+    for key in ("ablation", "rerun"):
         if key in spec:
             roots[spec[key]["suite"]] = results / spec[key]["suite"]
+    roots |= {a["suite"]: results / a["suite"] for a in spec.get("authors", [])}
     roots |= {s["root"]: results / s["root"] for s in spec.get("superseded", [])}
     roots |= {t["references"]: results / t["references"] for t in spec["tables"]
               if "references" in t}
     runs, evaluations, problems = tidy.load(roots)
     figures = results / suite / "plots"
     main = runs[runs["suite"] == suite]
-    found: dict[str, Any] = {"suite": suite, "runs": len(main), "seeds": spec["seeds"],
+    found: dict[str, Any] = {"suite": suite, "runs": len(main),
                              "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
-                             "alpha": stats.ALPHA,
+                             "alpha": stats.ALPHA, "early": list(tidy.EARLY),
                              "comparisons": [[label(x), "each other agent of the block"
                                               if y == "each" else label(y)]
                                              for x, y in spec["comparisons"]],
@@ -683,10 +845,11 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     found["tables"] = [table_section(t, table_runs(runs, t, suite), evaluations, spec, figures)
                        for t in spec["tables"]]
     table1 = [t for t in spec["tables"] if "suite" not in t]
+    counts = sorted({len(r["seeds"]) for t in found["tables"] for r in t["rows"] if r["seeds"]})
+    found["seeds_per_cell"] = sorted({counts[0], counts[-1]}) if counts else [0]
     found["profile"] = profile_section(table1, main, figures / "profile.png")
-    if "early_return" in spec:
-        found["early_return"] = early_return_section(spec["early_return"], runs, evaluations,
-                                                     figures / "early_return.png")
+    if "authors" in spec:
+        found["authors"] = authors_section(spec["authors"], runs, evaluations, figures)
     if "ablation" in spec:
         found["ablation"] = ablation_section(spec["ablation"], runs, main, evaluations,
                                              figures / "ablation.png")
@@ -712,22 +875,62 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     if undecided:
         raise RuntimeError(f"{len(undecided)} comparison(s) in no family: {undecided[:2]}")
     found["smallest_p"] = smallest_p_values(found["families"])
-    found["speed"] = [{"path": str(p.relative_to(REPO)), "text": _relinked(p, output)}
-                      for p in sorted((REPO / "benchmarks" / "results").glob("*.md"))]
+    found["verdicts"] = verdicts(comparisons_in(found))
+    found["flags"] = flags(problems)
+    found["other_results"] = list(result_tables(output, speed=False).values())
     found = json.loads(json.dumps(found, default=lambda v: _jsonable(v, output)))
     output.mkdir(parents=True, exist_ok=True)
     (output / "BENCHMARKS.json").write_text(json.dumps(found, indent=1) + "\n")
     render(found, output)
+    write_speed(output)
     return found
 
 
-def render(found: dict, output: Path = REPO) -> None:
-    """Fills the template with the findings into ``output/BENCHMARKS.md``."""
+#: the speed benchmarks' result files (``benchmarks/results/<name>.md``), which
+#: ``docs/speed.md`` shows (``speed.md.j2`` places each); the report shows the others
+SPEED_RESULTS = ("transform_overhead", "transform_overhead_16envs",
+                 "side_by_side_transform_overhead", "train_throughput",
+                 "side_by_side_train_throughput", "train_throughput_seeds", "update_order_cost",
+                 "update_cost", "dcac_chain", "dcac_seeds", "stored_bytes", "same_training")
+
+
+def result_tables(output: Path, speed: bool) -> dict[str, dict]:
+    """The benchmarks' Markdown results (``benchmarks/results/*.md``), their image links
+    made relative to ``output``: those of :data:`SPEED_RESULTS`, or the others."""
+    return {p.stem: {"path": str(p.relative_to(REPO)), "text": _relinked(p, output)}
+            for p in sorted((REPO / "benchmarks" / "results").glob("*.md"))
+            if (p.stem in SPEED_RESULTS) == speed}
+
+
+def write_speed(output: Path = REPO) -> None:
+    """``output/docs/speed.md``: the speed benchmarks' Markdown tables
+    (:data:`SPEED_RESULTS`, as their scripts wrote them), each under what it measures."""
+    docs = output / "docs"
+    tables = result_tables(docs, speed=True)
+    docs.mkdir(parents=True, exist_ok=True)
+    (docs / "speed.md").write_text(_environment().get_template("speed.md.j2").render(
+        tables=tables))
+
+
+def _environment() -> jinja2.Environment:
     environment = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE),
                                      undefined=jinja2.StrictUndefined, trim_blocks=True,
                                      lstrip_blocks=True, keep_trailing_newline=True)
     environment.filters.update(num=_num, ival=_ival, pi=_pi, label=label, pvalue=_p)
-    (output / "BENCHMARKS.md").write_text(environment.get_template("report.md.j2").render(f=found))
+    environment.tests["mixed"] = mixed_code
+    return environment
+
+
+def mixed_code(code: dict) -> bool:
+    """Whether runs trained on code that differs (or is unknown in part):
+    :func:`code_of`'s record."""
+    return bool((code["commits"] > 1 and code["files"] != 0) or code["unknown_first"])
+
+
+def render(found: dict, output: Path = REPO) -> None:
+    """Fills the template with the findings into ``output/BENCHMARKS.md``."""
+    (output / "BENCHMARKS.md").write_text(
+        _environment().get_template("report.md.j2").render(f=found))
 
 
 def _relinked(path: Path, output: Path) -> str:
@@ -819,6 +1022,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.render:
         render(json.loads((REPO / "BENCHMARKS.json").read_text()))
+        write_speed()
         return 0
     try:
         found = build(args.suite)

@@ -8,7 +8,7 @@ the committed result files (``store.py``) alone:
   config's name), ``max_delay``, ``seed``, ``total_frames``, ``final`` (the mean return of the
   last evaluation), ``final_window`` (the mean of the evaluation returns over the last
   :data:`FINAL_WINDOW` of training, :func:`final_window_return`), ``auc`` (the curve's time
-  average), ``early`` (the mean of the evaluations at 25k..40k steps), ``episode_length``
+  average), ``early`` (the mean of the evaluations at 20k..40k steps), ``episode_length``
   (the training steps per training episode), ``choices`` (its learner choices,
   :func:`learner_choices`), ``versions``, the machine's ``cpu``, the run's speed (``rate``,
   ``store.run_rate``) and its counters (``wall_clock_s``, ``written``, ``late_states``,
@@ -46,27 +46,39 @@ from torchrl_delay.training.records import (  # VERSIONED: the packages a run re
 
 #: the learner choices that tell the paper's Table 4 apart from BPQL's code's (the
 #: library's defaults): configs/learner/*.yaml
-CHOICES = ("init", "alpha_init", "temperature_loss", "update_order")
+CHOICES = ("init", "alpha_init", "temperature_loss", "update_order", "fixed_alpha")
 
-#: the early-return window (steps): the first evaluations where BPQL's curve rises
-EARLY = (25_000, 40_000)
+#: the early-return window (steps, both ends included): where BPQL's curve rises after its
+#: 10k steps of random actions
+EARLY = (20_000, 40_000)
 #: the windowed final return's share of training: the evaluations at frames above
 #: (1 - FINAL_WINDOW) x total_frames, and at least the last one
 FINAL_WINDOW = Fraction(1, 10)
 #: the keys that name a cell: its runs differ in their seed only
 CELL = ["suite", "agent", "env", "delay", "total_frames"]
 
-__all__ = ["CELL", "CHOICES", "EARLY", "FINAL_WINDOW", "Problem", "anchor_frames",
-           "area_under_curve", "early_return", "evaluation_frame", "final_window_return",
-           "learner_choices", "load", "run_rows"]
+__all__ = ["CELL", "CHOICES", "EARLY", "FINAL_WINDOW", "KINDS", "Problem", "anchor_frames",
+           "area_under_curve", "code_spread", "early_return", "evaluation_frame",
+           "final_window_return", "learner_choices", "load", "run_rows"]
+
+
+#: the kinds of :class:`Problem`: a file left out, and the flags of a file that is kept
+LEFT_OUT = "left out of the tables"
+CODE_CHANGED = "trained on other code part of the way"
+FIRST_STRETCH_UNKNOWN = "the code of its first stretch is not recorded"
+VERSIONS_MISSING = "no package versions recorded"
+MIXED_VERSIONS = "a cell of runs on different package versions"
+KINDS = (LEFT_OUT, CODE_CHANGED, FIRST_STRETCH_UNKNOWN, VERSIONS_MISSING, MIXED_VERSIONS)
 
 
 @dataclass(frozen=True)
 class Problem:
-    """A result file left out of (or flagged in) the tables, and why."""
+    """A result file left out of (or flagged in) the tables, and why (``kind``, one of
+    :data:`KINDS`)."""
 
     file: str
     what: str
+    kind: str = LEFT_OUT
 
 
 def area_under_curve(frames: Sequence[float], values: Sequence[float],
@@ -129,6 +141,20 @@ def training_code_diff(old: str, new: str, repo: Path = REPO) -> tuple[str, ...]
     return tuple(diff.stdout.split())
 
 
+def code_spread(commits: Iterable[str], repo: Path = REPO) -> dict[str, Any]:
+    """What a set of runs trained on: its distinct ``commits`` (a ``-dirty`` one counts as its
+    commit) and the :data:`TRAINING_CODE` files that differ between the first and any other
+    (``files``; None where this clone cannot tell)."""
+    distinct = sorted({str(c).removesuffix("-dirty") for c in commits if c})
+    differing: set[str] = set()
+    for other in distinct[1:]:
+        files = training_code_diff(distinct[0], other, repo)
+        if files is None:
+            return {"commits": len(distinct), "files": None}
+        differing.update(files)
+    return {"commits": len(distinct), "files": len(differing)}
+
+
 def _training_code_verdict(old: str, new: str, repo: Path = REPO) -> str:
     files = training_code_diff(old, new, repo)
     if files is None:
@@ -155,6 +181,21 @@ def _code_changes(history: list[dict[str, Any]], repo: Path = REPO) -> list[str]
     return found
 
 
+def _first_stretch(history: list[dict[str, Any]], queue: dict[str, Any] | None) -> str:
+    """``known`` where the commit a run's training began on is recorded (its code history
+    starts at 0 frames, or the sweep that finished it launched it at 0 frames), else what
+    is not known."""
+    if history and history[0].get("from_frames") == 0:
+        return "known"
+    started = (queue or {}).get("started_at_frames")
+    if started == 0:
+        return "known"
+    if started is None:
+        return "no code history and no sweep queue: whether it was resumed cannot be told"
+    return "resumed with no code history: the commit it trained on before its last resume " \
+           "is unknown"
+
+
 def learner_choices(config: dict[str, Any]) -> str | None:
     """A run's :data:`CHOICES` as ``key=value`` words (a config saved before a key existed
     holds the value of its time); None for the random policy, which learns nothing."""
@@ -176,6 +217,7 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
     frames = [e["frames"] for e in evaluations]
     values = [e["mean"] for e in evaluations]
     replay = summary.get("replay") or {}
+    history = summary.get("code_history") or []
     run = {
         "suite": suite, "file": file, "experiment": record.get("experiment"),
         "agent": _agent(config), "algo": config["algo"]["name"],
@@ -201,9 +243,15 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
         "cpu": (summary.get("environment") or {}).get("cpu")
                or record.get("machine", {}).get("cpu_model"),
         "commit": (config.get("git_commit") or "")[:7],
+        # every stretch's commit where the run recorded them, else the last stretch's
+        "commits": tuple(h.get("git_commit") for h in history) if history
+                   else (config.get("git_commit"),),
+        # whether the commit of the run's first stretch is known: it recorded each stretch,
+        # or the sweep launched it from zero frames
+        "first_stretch": _first_stretch(history, record.get("queue")),
         "queue": record.get("queue"),
         "returns": tuple(tuple(e["returns"]) for e in evaluations),
-        "code_changes": _code_changes(summary.get("code_history") or []),
+        "code_changes": _code_changes(history),
         "expected_evaluations": list(range(config["eval_every"], config["total_frames"] + 1,
                                            config["eval_every"])),
         "evaluated": frames,
@@ -213,16 +261,26 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
     return run, rows
 
 
-def anchor_frames(anchor: dict[str, Any], file: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+def anchor_frames(anchor: dict[str, Any], file: str,
+                  total_frames: int | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(runs, evaluations) of an anchors file: evaluation curves of another code base, one
-    per seed, ``{"runs": [{"seed", "evaluations": [{"frames", "mean"}]}]}``."""
+    per seed, ``{"runs": [{"seed", "evaluations": [{"frames", "mean"}]}]}``. A run stopped
+    part of the way (its last evaluation before ``total_frames``) has an ``early`` return
+    only where it reached the end of :data:`EARLY`, and a ``final_window`` only where it
+    reached ``total_frames`` (NaN otherwise); ``reached`` is its last evaluation's frames."""
     runs, rows = [], []
     for run in anchor["runs"]:
         frames = [e["frames"] for e in run["evaluations"]]
         values = [e["mean"] for e in run["evaluations"]]
         name = f"{file}#seed{run['seed']}"
-        runs.append({"file": name, "seed": int(run["seed"]), "final": float(values[-1]),
-                     "early": early_return(frames, values)})
+        reached = frames[-1] if frames else 0
+        complete = total_frames is None or reached >= total_frames
+        runs.append({"file": name, "seed": int(run["seed"]), "reached": reached,
+                     "final": float(values[-1]) if complete else float("nan"),
+                     "final_window": final_window_return(frames, values, total_frames)
+                     if total_frames is not None and complete else float("nan"),
+                     "early": early_return(frames, values) if reached >= EARLY[1]
+                     else float("nan")})
         rows += [{"file": name, "frames": f, "return": v} for f, v in zip(frames, values,
                                                                            strict=True)]
     return pd.DataFrame(runs), pd.DataFrame(rows)
@@ -246,13 +304,20 @@ def _check(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[Problem]]:
     runs = runs[~duplicated]
     for _, run in runs[runs["code_changes"].map(bool)].iterrows():
         problems.append(Problem(run["file"], "trained on other code part of the way ("
-                                f"{', '.join(run['code_changes'])}): kept"))
+                                f"{', '.join(run['code_changes'])}): kept", CODE_CHANGED))
+    for _, run in runs[runs["first_stretch"] != "known"].iterrows():
+        problems.append(Problem(run["file"], f"{run['first_stretch']} (the commit its record "
+                                "names is its last stretch's): kept", FIRST_STRETCH_UNKNOWN))
+    for _, run in runs[runs["versions"] == "not recorded"].iterrows():
+        problems.append(Problem(run["file"], "records no package versions (no `environment` "
+                                "in its summary): kept", VERSIONS_MISSING))
     recorded = runs[runs["versions"] != "not recorded"]
     for key, cell in recorded.groupby(CELL):
         if cell["versions"].nunique() > 1:
             for versions, files in cell.groupby("versions")["file"]:
                 problems.append(Problem(", ".join(files), f"cell {'/'.join(map(str, key))} "
-                                        f"mixes versions; these ran on {versions}"))
+                                        f"mixes versions; these ran on {versions}",
+                                        MIXED_VERSIONS))
     return runs.reset_index(drop=True), problems
 
 

@@ -23,23 +23,42 @@ blocks:
 # (by env, step budget and delay config name), the comparisons, Figure 3's rates, the
 # quantile experiment and the other suites it sets beside these.
 report:
-  seeds: 3                  # per cell (the paper's protocol has 5)
   # The comparisons the paper makes, within each table, where both cells hold runs: P(X > Y)
   # on the final return and on the AUC. `each` stands for every other agent of the table.
   comparisons:
     - [conservative_bpql, each]
     - [bpql, conservative_bpql]
     - [dcac_rlrd, dcac]
-  # The early-return question: our conservative-BPQL (uniform {1..Δmax} delays, so a
-  # constant delay Δmax under the conservative agent) beside the authors' BPQL code at the
-  # same constant delay, on the mean of the evaluations at 25k..40k and the AUC to 40k.
-  early_return:
-    suite: early_return
-    agent: conservative_bpql
-    env: HalfCheetah-v5
-    delay: uniform1-5
-    until: 40000
-    anchor: benchmarks/results/learning/anchors/bpql_authors_halfcheetah_delay5.json
+  # Our conservative-BPQL (uniform {1..Δmax} delays, so a constant delay Δmax under the
+  # conservative agent) beside the authors' BPQL code at the same constant delay, per task:
+  # the early return (every run that reached 40k), the AUC to `frames` and, where both ran
+  # the whole budget, the final return. Each anchors file holds the authors' curves, one per
+  # seed, with how the code was run.
+  authors:
+    - env: HalfCheetah-v5
+      max_delay: 5
+      suite: early_return
+      agent: conservative_bpql
+      delay: uniform1-5
+      frames: 40000
+      measures: [early, auc]
+      anchors: [benchmarks/results/learning/anchors/bpql_authors_halfcheetah_delay5.json]
+    - env: Hopper-v5
+      max_delay: 5
+      suite: falls
+      agent: conservative_bpql
+      delay: uniform1-5
+      frames: 100000
+      measures: [early, auc, final_window]
+      anchors: [benchmarks/results/learning/anchors/bpql_authors_hopper_delay5.json]
+    - env: Walker2d-v5
+      max_delay: 5
+      suite: falls
+      agent: conservative_bpql
+      delay: uniform1-5
+      frames: 100000
+      measures: [early, auc, final_window]
+      anchors: [benchmarks/results/learning/anchors/bpql_authors_walker2d_delay5.json]
   # BPQL's code's choices one at a time (constant delay 5, 60k steps). The variant `today`
   # (the paper's Table 4 choices) is read off Table 1's BPQL runs (`baseline`), cut at 60k.
   ablation:
@@ -180,15 +199,16 @@ report:
     baseline: {env: HalfCheetah-v5, frames: 100000}
     tables: [table1_inverted_pendulum_d5, table1_hopper_d5, table1_walker2d_d5,
              table1_inverted_pendulum_d10, table1_hopper_d10, table1_walker2d_d10]
-  # Cells measured again after a change to their agent; the earlier runs are kept under
-  # benchmarks/results/learning/<root>/runs and shown beside the current ones.
+  # Superseded variants of an agent: their runs are kept under
+  # benchmarks/results/learning/<root>/runs and shown beside the current agent's.
   superseded:
     - root: superseded/dcac_on_time_terminal
       reason: >-
-        DC/AC's cells were measured again after two changes. Its target now stops before a
-        terminal step that the resampled actions could have changed (the earlier runs used
-        the behaviour policy's fall, and the rewards flushed with it, in the target), and a
-        training segment's cut is stored as a truncation, so that no replayed sub-trajectory
-        joins two episodes. HalfCheetah-v5 has no terminal steps, so only the second change
-        could reach its DC/AC cell, through the sub-trajectories that began within Δmax - 1
-        steps of a segment's end (about 4 in 5000 starts): that cell keeps its earlier runs.
+        DC/AC's superseded target against the current one. The superseded target used the
+        behaviour policy's fall, and the rewards flushed with it, even where the resampled
+        actions could have changed the terminal step, and stored a training segment's cut as
+        an ordinary step, so that a replayed sub-trajectory could join two episodes; the
+        current target stops before such a terminal step and stores the cut as a truncation.
+        HalfCheetah-v5 has no terminal steps, so only the second difference reaches its DC/AC
+        cell, through the sub-trajectories that begin within Δmax - 1 steps of a segment's
+        end (about 4 in 5000 starts): that cell's runs are the superseded target's.
