@@ -543,7 +543,10 @@ def test_the_authors_code_is_set_beside_ours_task_by_task(tmp_path, quick_bootst
     _anchor(tmp_path / "again.json", {1: [0.0] * 12})
     suite.write_text(SUITE + AUTHORS.format(cheetah=cheetah, pendulum=f"{pendulum}, "
                                             f"{tmp_path / 'again.json'}"))
-    with pytest.raises(ValueError, match=r"seed\(s\) \[1\] in more than one file"):
+    with pytest.raises(suites.SuiteError, match=r"seed\(s\) \[1\] in more than one anchors"):
+        report.build(suite, results, tmp_path / "out")
+    suite.write_text(SUITE + AUTHORS.format(cheetah=tmp_path / "nosuch.json", pendulum=pendulum))
+    with pytest.raises(suites.SuiteError, match=r"anchors file\(s\) .*nosuch.json.* do not exist"):
         report.build(suite, results, tmp_path / "out")
 
 

@@ -52,8 +52,9 @@ CHANGE_PATTERNS = [pattern.replace(" ", r"\s+") for pattern in CHANGE_PATTERNS]
 #: letter (so neither "1050" nor "effaced")
 COMMIT = r"(?-i:\b(?=[0-9a-f]*\d)(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}\b)"
 #: written by the code from the run records, which carry the commits they ran on
-#: (benchmarks/learning/report.py, benchmarks/same_training.py): hashes allowed there
-GENERATED = ("BENCHMARKS.md", "benchmarks/results/")
+#: (benchmarks/learning/report.py, benchmarks/same_training.py; docs/speed.md holds the
+#: speed benchmarks' results as they are): hashes allowed there
+GENERATED = ("BENCHMARKS.md", "benchmarks/results/", "docs/speed.md")
 
 
 def _files() -> list[Path]:

@@ -432,6 +432,10 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
     for spec in specs:
         ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
                       delay=spec["delay"])
+        missing = [file for file in spec["anchors"] if not (REPO / file).is_file()]
+        if missing:
+            raise SuiteError(f"report.authors ({spec['env']}): anchors file(s) {missing} do "
+                             "not exist; give paths from the repository's root")
         anchors = [json.loads((REPO / file).read_text()) for file in spec["anchors"]]
         pieces = [tidy.anchor_frames(a, file, spec["frames"])
                   for a, file in zip(anchors, spec["anchors"], strict=True)]
@@ -441,7 +445,8 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
             continue
         twice = theirs["seed"][theirs["seed"].duplicated()].tolist()
         if twice:
-            raise ValueError(f"anchors of {spec['env']}: seed(s) {twice} in more than one file")
+            raise SuiteError(f"report.authors ({spec['env']}): seed(s) {twice} in more than "
+                             "one anchors file")
         complete = theirs["reached"] >= spec["frames"]
         theirs.loc[complete, "auc"] = with_auc_until(theirs[complete], their_curves,
                                                      spec["frames"])["auc"]

@@ -8,7 +8,7 @@
 #   temperature_loss log_alpha (TorchRL's) | alpha (BPQL's code: -α (log π + H̄))
 #   update_order     joint (one step on the summed losses, TorchRL's convention) |
 #                    sequential (BPQL's code: critic step, then actor and α on the new critic)
-# 60k steps; the statistic is the mean evaluation at 25k..40k (the early return). A Hydra multirun alone:
+# 60k steps; the statistic is the mean evaluation at 20k..40k (the early return). A Hydra multirun alone:
 #   python recipes/train.py -m experiment=bench_sample_efficiency hydra/launcher=local
 # or as a resumable queue: python benchmarks/learning/sweep.py --suite sample_efficiency
 defaults:
