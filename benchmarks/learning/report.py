@@ -456,8 +456,11 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
         slug = spec["env"].split("-")[0].lower()
         figure = figures / f"authors_{slug}.png"
         plot_curves(figure, f"ours against the authors' code, {spec['env']}", {
-            label(spec["agent"]): curve(ours, evaluations, spec["frames"]),
-            label("bpql_authors"): curve(theirs[complete], their_curves, spec["frames"])})
+            f"{label(spec['agent'])}, {len(ours)} runs": curve(ours, evaluations,
+                                                               spec["frames"]),
+            f"{label('bpql_authors')}, the {int(complete.sum())} runs that reached "
+            f"{spec['frames'] // 1000}k": curve(theirs[complete], their_curves,
+                                                spec["frames"])})
         tasks.append({
             "env": spec["env"], "max_delay": spec["max_delay"], "frames": spec["frames"],
             "measures": list(measures),
