@@ -211,19 +211,23 @@ def test_each_integrity_flag_names_its_files_by_kind(tmp_path):
                       queue={"started_at_frames": 5000})  # resumed with no code history
     unknown = _record("sac", 3, [1.0, 2.0], versions=VERSIONS)  # no queue, no history
     bare = _record("sac", 4, [1.0, 2.0], queue={"started_at_frames": 0})  # no versions
-    paths = [_write(root, r) for r in (fine, recorded, resumed, unknown, bare)]
+    late = _record("sac", 5, [1.0, 2.0], versions=VERSIONS)  # its history begins at 5000
+    late["summary"]["code_history"] = [{**history[0], "from_frames": 5000}]
+    paths = [_write(root, r) for r in (fine, recorded, resumed, unknown, bare, late)]
     runs, _, problems = tidy.load({"s": root})
-    assert len(runs) == 5  # flagged files are kept
+    assert len(runs) == 6  # flagged files are kept
     kinds = {(Path(p.file).name, p.kind) for p in problems}
     assert kinds == {("seed2.json", tidy.FIRST_STRETCH_UNKNOWN),
                      ("seed3.json", tidy.FIRST_STRETCH_UNKNOWN),
+                     ("seed5.json", tidy.FIRST_STRETCH_UNKNOWN),
                      ("seed4.json", tidy.VERSIONS_MISSING)}
     what = {Path(p.file).name: p.what for p in problems}
-    assert what["seed2.json"].startswith("resumed with no code history")
+    assert what["seed2.json"].startswith("resumed with no code history of its first stretch")
+    assert what["seed5.json"] == what["seed2.json"]
     assert what["seed3.json"].startswith("no code history and no sweep queue")
     grouped = report.flags(problems)
     assert [(g["kind"], g["files"]) for g in grouped] == [
-        (tidy.FIRST_STRETCH_UNKNOWN, 2), (tidy.VERSIONS_MISSING, 1)]
+        (tidy.FIRST_STRETCH_UNKNOWN, 3), (tidy.VERSIONS_MISSING, 1)]
     assert grouped[1]["entries"] == [{"files": str(paths[4]), "what": what["seed4.json"]}]
     folder = paths[0].parent.as_posix()
     assert report._files(folder, ["seed10", "seed2", "seed0"]) == f"{folder}/seed{{0,2,10}}.json"
@@ -263,10 +267,14 @@ def test_a_cell_of_runs_on_different_code_says_so_beside_its_numbers(
     assert rows["bpql"]["code"]["commits"] == 1
     assert table["code"]["commits"] == 2 and table["code"]["files"] == 1
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
-    assert f"- {report.label('conservative_bpql')}: runs on 2 commits, the training code " \
-           "differing in 1 file between them, 3 runs without the commit of their first " \
-           "stretch\n" in text
-    assert f"- {report.label('bpql')}: runs on 1 commit, 3 runs without" in text
+    assert f"- {report.label('conservative_bpql')}: the records name 2 commits, the training " \
+           "code differing in 1 file between them; 3 runs name only their last stretch's\n" \
+           in text
+    assert f"- {report.label('bpql')}: the records name 1 commit; 3 runs name" in text
+    # beside each verdict: the pair's commits
+    versus = {(c["x"], c["y"]): c for c in table["comparisons"]}
+    pair = versus[(report.label("conservative_bpql"), report.label("normal_sac"))]
+    assert pair["auc"]["code"] == {"commits": 2, "files": 1, "unknown_first": 6}
 
 
 def test_the_verdicts_say_where_a_decided_one_contradicts_the_papers_order(
@@ -288,6 +296,31 @@ def test_the_verdicts_say_where_a_decided_one_contradicts_the_papers_order(
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert "| **worse** | X above (958.8 vs 32.2) · **contradicts** | the same |" in text
     assert text.index("## Verdicts") < text.index("## How to read the numbers")
+
+
+@pytest.mark.parametrize("suite, said", [
+    ("nosuch", "got 'nosuch'; allowed: cpu_scale (configs/benchmark/*.yaml with a report"),
+    ("falls", "got 'falls', a suite file with no report section; allowed: cpu_scale"),
+    ("EMPTY", "a suite file with no report section; allowed: cpu_scale")])
+def test_a_suite_the_report_cannot_read_is_refused_in_one_line(suite, said, tmp_path,
+                                                                monkeypatch, capsys):
+    if suite == "EMPTY":
+        suite = str(tmp_path / "empty.yaml")
+        Path(suite).write_text("")
+    monkeypatch.setattr(sys, "argv", ["report.py", "--render", "--suite", suite])
+    with pytest.raises(SystemExit) as stop:
+        report.main()
+    assert stop.value.code == 2
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "error" in x]
+    assert said in line
+
+
+def test_a_report_section_without_its_tables_is_refused_before_any_result_is_read(tmp_path):
+    suite = tmp_path / "s.yaml"
+    suite.write_text("blocks:\n  - [bench_reference_inverted_pendulum]\nreport:\n"
+                     "  comparisons: []\n")
+    with pytest.raises(suites.SuiteError, match=r"report.tables: got None; allowed: a list"):
+        report.build(suite, tmp_path / "results", tmp_path / "out")
 
 
 def test_a_fixed_temperature_is_named_beside_the_learner_choices_it_departs_from():
@@ -413,7 +446,8 @@ def test_the_report_computes_its_numbers_from_result_files_and_links_its_figures
     assert found["families"] == table["families"]
     assert found["smallest_p"] == [{"runs": [3, 3], "p": pytest.approx(0.1),
                                     "largest_family": 0}]
-    assert table["identity"] == {"shared": 3, "identical": 3, "differ": [], "simulated": []}
+    assert table["identity"] == {"shared": 3, "identical": 3, "differ": [], "apart": [],
+                                 "simulated": []}
     assert found["remaining"]["experiments"] == []  # the suite's two runs have result files
     (results / "another_suite" / "runs" / "sac" / "inverted_pendulum" / "none" /
      "seed0.json").unlink()
@@ -538,7 +572,9 @@ def test_the_authors_code_is_set_beside_ours_task_by_task(tmp_path, quick_bootst
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
     assert text.index("## Verdicts") < text.index("## Against the authors' BPQL code") < \
         text.index("## How to read the numbers")
-    assert "seed 2 at 40k, seed 3 at 30k" in text
+    assert "in the early return only:\nseed 2 at 40k." in text
+    assert "in no measure:\nseed 3 at 30k." in text
+    assert "Their command: `python main.py`." in text
     assert "1.00 [1.00, 1.00], Holm p 0.400, not decided at 3 vs 2 runs" in text
     _anchor(tmp_path / "again.json", {1: [0.0] * 12})
     suite.write_text(SUITE + AUTHORS.format(cheetah=cheetah, pendulum=f"{pendulum}, "

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 import stats
 import tidy
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from store import REPO, RESULTS
 from suites import (
     SuiteError,
@@ -136,7 +136,11 @@ def identity(a: pd.DataFrame, b: pd.DataFrame) -> dict:
     a, b = a.set_index("seed"), b.set_index("seed")
     shared = sorted(set(a.index) & set(b.index))
     differ = [int(s) for s in shared if a.loc[s, "returns"] != b.loc[s, "returns"]]
+    apart = [s for s in differ
+             if set(a.loc[s, "commits"]) != set(b.loc[s, "commits"])
+             or a.loc[s, "cpu"] != b.loc[s, "cpu"] or a.loc[s, "versions"] != b.loc[s, "versions"]]
     return {"shared": len(shared), "identical": len(shared) - len(differ), "differ": differ,
+            "apart": apart,
             "simulated": [int(s) for s in a.index[a["arrivals_simulated"]]]}
 
 
@@ -248,9 +252,11 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
                     choices = [", ".join(sorted({learner_choices_label(c) for c in
                                                  cells[a]["choices"].dropna()})) or "–"
                                for a in (x, other)]
+                    pair = code_of(pd.concat([cells[x], cells[other]]))
                     for measure in found.values():
                         if measure is not None:
                             measure["paper"] = order
+                            measure["code"] = pair
                             measure["choices"] = None if choices[0] == choices[1] else \
                                 f"X: {choices[0]}; Y: {choices[1]}"
                     comparisons.append({"x": label(x), "y": label(other), **found})
@@ -401,8 +407,8 @@ def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
                 row["baseline_normalized"] = stats.interval(theirs)
                 row["loses_more"] = _named(
                     stats.improvement(theirs.to_numpy(), normal.to_numpy()),
-                    (f"{label(spec['agent'])} on {baseline['env']}",
-                     f"{label(spec['agent'])} here"), task_of(table))
+                    (f"{label(spec['agent'])}, normalized, on {baseline['env']}",
+                     f"{label(spec['agent'])}, normalized, on this task"), task_of(table))
         rows.append(row)
     where = SECTIONS["ends_early"]
     found = [family(f"{where} · longer episodes", "episode_length",
@@ -432,10 +438,6 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
     for spec in specs:
         ours = select(runs, suite=spec["suite"], agent=spec["agent"], env=spec["env"],
                       delay=spec["delay"])
-        missing = [file for file in spec["anchors"] if not (REPO / file).is_file()]
-        if missing:
-            raise SuiteError(f"report.authors ({spec['env']}): anchors file(s) {missing} do "
-                             "not exist; give paths from the repository's root")
         anchors = [json.loads((REPO / file).read_text()) for file in spec["anchors"]]
         pieces = [tidy.anchor_frames(a, file, spec["frames"])
                   for a, file in zip(anchors, spec["anchors"], strict=True)]
@@ -760,11 +762,16 @@ def verdicts(comparisons: list[dict]) -> dict:
     shown = [c for c in comparisons if c["verdict"] in (stats.BETTER, stats.WORSE)
              or c["where"] == SECTIONS["authors"]]
     shown.sort(key=lambda c: (c["where"] != SECTIONS["authors"], c["verdict"] != stats.WORSE))
+    notes: list[str] = []
     for c in shown:
         order = (c.get("paper") or "").split(" (")[0]
         c["contradicts"] = (order == "X above" and c["verdict"] == stats.WORSE) or \
             (order == "Y above" and c["verdict"] == stats.BETTER)
-    return {"shown": shown, "others": len(comparisons) - len(shown),
+        if c.get("choices"):
+            if c["choices"] not in notes:
+                notes.append(c["choices"])
+            c["choices_note"] = notes.index(c["choices"]) + 1
+    return {"shown": shown, "others": len(comparisons) - len(shown), "notes": notes,
             "better": sum(c["verdict"] == stats.BETTER for c in comparisons),
             "worse": sum(c["verdict"] == stats.WORSE for c in comparisons),
             "all": len(comparisons)}
@@ -821,12 +828,30 @@ def window_evaluations(runs: pd.DataFrame) -> list[dict]:
     return found
 
 
+def check_report_spec(spec: dict) -> None:
+    """Refuses a report section that lacks what every report reads, or whose anchors files
+    are missing, in one line (:class:`SuiteError`), before any result is read."""
+    for key in ("tables", "comparisons"):
+        if not isinstance(spec.get(key), list):
+            raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a list "
+                             "(see configs/benchmark/cpu_scale.yaml)")
+    for task in spec.get("authors", []):
+        missing = [file for file in task.get("anchors", []) if not (REPO / file).is_file()]
+        if missing:
+            found = sorted(p.relative_to(REPO).as_posix() for p in
+                           (RESULTS / "anchors").glob("*.json"))
+            raise SuiteError(f"report.authors ({task.get('env')}): anchors file(s) {missing} "
+                             f"do not exist; allowed: paths from the repository's root, such "
+                             f"as {', '.join(found) or 'none here'}")
+
+
 def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
           output: Path = REPO) -> dict:
     """Computes every section, writes ``BENCHMARKS.json`` and ``BENCHMARKS.md`` into
     ``output`` and the figures under ``results/<suite>/plots``; returns the findings.
     ``suite``: a suite's name or its file's path."""
     spec = report_spec(suite)
+    check_report_spec(spec)
     others = sorted({t["suite"] for t in spec["tables"] if "suite" in t})
     remaining = [remaining_section(s, results) for s in [suite, *others]]
     suite = suite_path(suite).stem
@@ -885,6 +910,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     found["smallest_p"] = smallest_p_values(found["families"])
     found["verdicts"] = verdicts(comparisons_in(found))
     found["flags"] = flags(problems)
+    found["left_out"] = sum(len(p.file.split(", ")) for p in problems if p.kind == tidy.LEFT_OUT)
     found["other_results"] = list(result_tables(output, speed=False).values())
     found = json.loads(json.dumps(found, default=lambda v: _jsonable(v, output)))
     output.mkdir(parents=True, exist_ok=True)
@@ -942,12 +968,13 @@ def render(found: dict, output: Path = REPO) -> None:
 
 
 def _relinked(path: Path, output: Path) -> str:
-    """A speed benchmark's Markdown (its links are from its own folder), with its image
-    links made relative to ``output``."""
-    return re.sub(r"(!\[[^\]]*\]\()([^)]+)\)",
+    """A benchmark's Markdown (its links are from its own folder), with its image links
+    made relative to ``output`` and its headings three levels down (under the page's)."""
+    text = re.sub(r"(!\[[^\]]*\]\()([^)]+)\)",
                   lambda m: f"{m[1]}"
                   f"{Path(os.path.relpath(path.parent / m[2], output)).as_posix()})",
                   path.read_text().strip())
+    return re.sub(r"^(#{1,3}) ", lambda m: "#" * (len(m[1]) + 3) + " ", text, flags=re.M)
 
 
 def _jsonable(value: Any, output: Path) -> Any:
@@ -1021,6 +1048,20 @@ def plot_curves(path: Path, title: str, curves: dict[str, dict]) -> None:
           for name, c in curves.items()})
 
 
+def _has_report(path: Path) -> bool:
+    try:
+        text = OmegaConf.load(path)
+    except Exception:  # any file OmegaConf cannot read has no report section
+        return False
+    return isinstance(text, DictConfig) and "report" in text
+
+
+def report_suites() -> list[str]:
+    """The suites (``configs/benchmark/*.yaml``) that have a report section."""
+    return sorted(p.stem for p in (REPO / "configs" / "benchmark").glob("*.yaml")
+                  if _has_report(p))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cpu_scale",
@@ -1028,6 +1069,16 @@ def main() -> int:
     parser.add_argument("--render", action="store_true",
                         help="only fill the template from the committed BENCHMARKS.json")
     args = parser.parse_args()
+    reporting = report_suites()
+    try:
+        path = suite_path(args.suite)
+    except SuiteError:
+        path = None
+    if path is None or not _has_report(path):
+        parser.error(f"--suite: got {args.suite!r}"
+                     f"{'' if path is None else ', a suite file with no report section'}; "
+                     f"allowed: {', '.join(reporting)} (configs/benchmark/*.yaml with a report "
+                     "section) or the path of such a file")
     if args.render:
         render(json.loads((REPO / "BENCHMARKS.json").read_text()))
         write_speed()

@@ -190,10 +190,10 @@ def _first_stretch(history: list[dict[str, Any]], queue: dict[str, Any] | None) 
     started = (queue or {}).get("started_at_frames")
     if started == 0:
         return "known"
-    if started is None:
+    if started is None and not history:
         return "no code history and no sweep queue: whether it was resumed cannot be told"
-    return "resumed with no code history: the commit it trained on before its last resume " \
-           "is unknown"
+    return "resumed with no code history of its first stretch: the commit it trained on " \
+           "first is unknown"
 
 
 def learner_choices(config: dict[str, Any]) -> str | None:
