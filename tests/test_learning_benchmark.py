@@ -575,6 +575,8 @@ def test_the_authors_code_is_set_beside_ours_task_by_task(tmp_path, quick_bootst
     assert "in the early return only:\nseed 2 at 40k." in text
     assert "in no measure:\nseed 3 at 30k." in text
     assert "Their command: `python main.py`." in text
+    # the AUC at 3 vs 1: the bootstrap cannot resample their one run
+    assert "1.00 (one run on a side: no interval), Holm p" in text
     assert "1.00 [1.00, 1.00], Holm p 0.400, not decided at 3 vs 2 runs" in text
     _anchor(tmp_path / "again.json", {1: [0.0] * 12})
     suite.write_text(SUITE + AUTHORS.format(cheetah=cheetah, pendulum=f"{pendulum}, "

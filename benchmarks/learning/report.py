@@ -950,7 +950,8 @@ def _environment() -> jinja2.Environment:
     environment = jinja2.Environment(loader=jinja2.FileSystemLoader(HERE),
                                      undefined=jinja2.StrictUndefined, trim_blocks=True,
                                      lstrip_blocks=True, keep_trailing_newline=True)
-    environment.filters.update(num=_num, ival=_ival, pi=_pi, label=label, pvalue=_p)
+    environment.filters.update(num=_num, ival=_ival, pi=_pi, p_ci=_p_ci, label=label,
+                               pvalue=_p)
     environment.tests["mixed"] = mixed_code
     return environment
 
@@ -1009,8 +1010,15 @@ def _pi(found: dict | None) -> str:
     with its CI, the Holm-adjusted p-value of the exact test and the verdict."""
     if found is None:
         return "–"
-    return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}], " \
-           f"Holm p {_p(found['p_holm'])}, {found['verdict']}"
+    return f"{_p_ci(found)}, Holm p {_p(found['p_holm'])}, {found['verdict']}"
+
+
+def _p_ci(found: dict) -> str:
+    """``P [low, high]`` of a probability of improvement; no interval where a side holds one
+    run (the bootstrap cannot resample it)."""
+    if min(found["n"]) < 2:
+        return f"{found['p']:.2f} (one run on a side: no interval)"
+    return f"{found['p']:.2f} [{found['ci'][0]:.2f}, {found['ci'][1]:.2f}]"
 
 
 def plot(path: Path, title: str, axes: tuple[str, str], lines: dict[str, dict]) -> None:
