@@ -910,6 +910,27 @@ def test_a_bad_seeds_per_process_is_refused_naming_it(tmp_path, value):
         suites.load_suite(path)
 
 
+def test_a_checkpoint_without_its_progress_file_still_counts_its_frames(tmp_path):
+    """A process stopped between writing its checkpoint and its progress file: the frames
+    are the checkpoint's, not 0 (a resume is never recorded as a start from nothing)."""
+    import torch
+
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0], algo: sac}")
+    (job,) = [j for _, _, jobs in suites.load_suite(suite, extra) for j in jobs]
+    assert job.run_dir.is_relative_to(tmp_path)
+    job.run_dir.mkdir(parents=True)
+    assert suites.frames_done(job) == 0
+    torch.save({"frames": 300, "updates": 1}, job.run_dir / "checkpoint.pt")
+    assert suites.frames_done(job) == 300  # no progress file yet
+    (job.run_dir / "progress.json").write_text(json.dumps({"frames": 300}))
+    assert suites.frames_done(job) == 300
+    time.sleep(0.01)
+    torch.save({"frames": 400, "updates": 2}, job.run_dir / "checkpoint.pt")
+    assert suites.frames_done(job) == 400  # the progress file is older than the checkpoint
+    (job.run_dir / "checkpoint.pt").write_bytes(b"")
+    assert suites.frames_done(job) is None  # a checkpoint that tells nothing: not 0
+
+
 def test_a_runs_speed_is_the_median_of_its_stretches_so_a_pause_does_not_set_it():
     evaluations = [{"frames": 5000 * k, "wall_clock": w}
                    for k, w in enumerate([100.0, 200.0, 3800.0, 3900.0, 4000.0], start=1)]

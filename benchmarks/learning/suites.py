@@ -242,14 +242,26 @@ def processes(jobs: list[Job], seeds_per_process: int) -> list[list[Job]]:
             for i in range(0, len(group), seeds_per_process)]
 
 
-def frames_done(job: Job) -> int:
-    """Frames a resumable job has behind it, from its last checkpoint's progress file."""
+def frames_done(job: Job) -> int | None:
+    """Frames a resumable job has behind it: its last checkpoint's progress file, or the
+    checkpoint itself where the progress file is missing or older (a process stopped
+    between writing the two); 0 without a checkpoint; None where a checkpoint is there but
+    neither tells its frames."""
     from torchrl_delay.training.loop import PROGRESS_NAME
 
-    path = job.run_dir / PROGRESS_NAME
-    if not (path.exists() and (job.run_dir / "checkpoint.pt").exists()):
+    path, checkpoint = job.run_dir / PROGRESS_NAME, job.run_dir / "checkpoint.pt"
+    if not checkpoint.exists():
         return 0
-    return int(json.loads(path.read_text())["frames"])
+    if path.exists() and path.stat().st_mtime_ns >= checkpoint.stat().st_mtime_ns:
+        return int(json.loads(path.read_text())["frames"])
+    import pickle
+
+    import torch
+
+    try:
+        return int(torch.load(checkpoint, map_location="cpu", weights_only=False)["frames"])
+    except (OSError, EOFError, RuntimeError, KeyError, TypeError, pickle.UnpicklingError):
+        return None
 
 
 def estimate_s(unit: list[Job], rates: dict[tuple[str, str, int], float]) -> float:
@@ -258,7 +270,7 @@ def estimate_s(unit: list[Job], rates: dict[tuple[str, str, int], float]) -> flo
     job = unit[0]
     rate = rates.get((job.env_id, job.kind, len(unit)))
     rate = rate if rate is not None else single_rate(job.env_id, job.kind, rates) / len(unit)
-    return 1.1 * max(job.frames - frames_done(job) for job in unit) / rate + 30.0
+    return 1.1 * max(job.frames - (frames_done(job) or 0) for job in unit) / rate + 30.0
 
 
 def load_suite(path: Path, extra: list[str] = ()
