@@ -323,6 +323,25 @@ def test_a_report_section_without_its_tables_is_refused_before_any_result_is_rea
         report.build(suite, tmp_path / "results", tmp_path / "out")
 
 
+def test_a_cell_whose_runs_are_a_superseded_variants_says_so_beside_its_table(
+        tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    suite.write_text(SUITE + """  superseded:
+    - root: old
+      reason: an earlier target
+      kept: [{agent: normal_sac, env: InvertedPendulum-v5}]
+""")
+    for seed in range(2):  # the superseded variant's own runs, under their root
+        _write(results / "old", _record("normal_sac", seed, [1.0, 2.0, 3.0, 4.0]))
+    found = report.build(suite, results, tmp_path / "out")
+    rows = {r["agent"]: r for r in found["tables"][0]["rows"]}
+    assert rows["normal_sac"]["superseded"] and not rows["conservative_bpql"]["superseded"]
+    (superseded,) = found["superseded"]
+    assert superseded["rows"][0]["seeds"] == "2 / 3"
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert f"{report.label('normal_sac')}: the runs of a superseded variant" in text
+
+
 def test_a_fixed_temperature_is_named_beside_the_learner_choices_it_departs_from():
     table4 = report.LEARNER_CHOICES["Table 4's"]
     assert "fixed_alpha=False" in table4

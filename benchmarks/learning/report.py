@@ -236,6 +236,10 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     references = reference_means(cells)
     paper = paper_figures(table["env"], table["max_delay"], cells)
     rows = [cell_row(a, c, references, paper) for a, c in cells.items()]
+    kept = {(k["agent"], k["env"]) for entry in spec.get("superseded", [])
+            for k in entry.get("kept", [])}
+    for row in rows:
+        row["superseded"] = (row["agent"], table["env"]) in kept
     comparisons = []
     # one comparison is counted once in its family: a pair listed on its own is not also
     # taken among "each"

@@ -212,3 +212,4 @@ report:
         HalfCheetah-v5 has no terminal steps, so only the second difference reaches its DC/AC
         cell, through the sub-trajectories that begin within Δmax - 1 steps of a segment's
         end (about 4 in 5000 starts): that cell's runs are the superseded target's.
+      kept: [{agent: dcac, env: HalfCheetah-v5}]   # cells of the tables whose runs are its
