@@ -252,7 +252,9 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
                 found = compare(cells[x], cells[other], ("final_window", "auc"),
                                 (label(x), label(other)), task_of(table))
                 if found is not None:
-                    order = paper_order(paper.get(x, [None])[0], paper.get(other, [None])[0])
+                    paper_x, paper_y = paper.get(x, [None])[0], paper.get(other, [None])[0]
+                    order = paper_order(paper_x, paper_y)
+                    sign = None if order is None else int(np.sign(paper_x - paper_y))
                     choices = [", ".join(sorted({learner_choices_label(c) for c in
                                                  cells[a]["choices"].dropna()})) or "–"
                                for a in (x, other)]
@@ -260,6 +262,7 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
                     for measure in found.values():
                         if measure is not None:
                             measure["paper"] = order
+                            measure["paper_sign"] = sign
                             measure["code"] = pair
                             measure["choices"] = None if choices[0] == choices[1] else \
                                 f"X: {choices[0]}; Y: {choices[1]}"
@@ -458,7 +461,6 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
                                                      spec["frames"])["auc"]
         ours = with_auc_until(ours, evaluations, spec["frames"])
         measures = tuple(spec["measures"])
-        task = f"{spec['env']}, Δ {spec['max_delay']}"
         slug = spec["env"].split("-")[0].lower()
         figure = figures / f"authors_{slug}.png"
         plot_curves(figure, f"ours against the authors' code, {spec['env']}", {
@@ -478,14 +480,15 @@ def authors_section(specs: list[dict], runs: pd.DataFrame, evaluations: pd.DataF
             "theirs_reached": {int(s): int(r) for s, r in zip(theirs["seed"],
                                                               theirs["reached"], strict=True)},
             "improvement": compare(ours, theirs, measures,
-                                   (label(spec["agent"]), label("bpql_authors")), task),
+                                   (label(spec["agent"]), label("bpql_authors")),
+                                   task_of(spec)),
             "extra_steps": _extra_steps(anchors, spec["max_delay"]),
             "what": anchors[0]["what"], "command": anchors[0]["command"],
             "anchors": spec["anchors"], "figure": figure, "suite": spec["suite"],
             "versions": sorted(ours["versions"].unique()), "code": code_of(ours)})
     if not tasks:
         return None
-    return {"tasks": tasks, "early": list(tidy.EARLY),
+    return {"tasks": tasks,
             "families": families(SECTIONS["authors"], [t["improvement"] for t in tasks],
                                  ("early", "auc", "final_window"))}
 
@@ -767,10 +770,10 @@ def verdicts(comparisons: list[dict]) -> dict:
              or c["where"] == SECTIONS["authors"]]
     shown.sort(key=lambda c: (c["where"] != SECTIONS["authors"], c["verdict"] != stats.WORSE))
     notes: list[str] = []
+    opposite = {stats.WORSE: 1, stats.BETTER: -1}  # the paper's order a verdict reverses
     for c in shown:
-        order = (c.get("paper") or "").split(" (")[0]
-        c["contradicts"] = (order == "X above" and c["verdict"] == stats.WORSE) or \
-            (order == "Y above" and c["verdict"] == stats.BETTER)
+        c["contradicts"] = c.get("paper_sign") is not None and \
+            c["paper_sign"] == opposite.get(c["verdict"])
         if c.get("choices"):
             if c["choices"] not in notes:
                 notes.append(c["choices"])
@@ -914,7 +917,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     found["smallest_p"] = smallest_p_values(found["families"])
     found["verdicts"] = verdicts(comparisons_in(found))
     found["flags"] = flags(problems)
-    found["left_out"] = sum(len(p.file.split(", ")) for p in problems if p.kind == tidy.LEFT_OUT)
+    found["left_out"] = next((g["files"] for g in found["flags"] if g["kind"] == tidy.LEFT_OUT),
+                             0)
     found["other_results"] = list(result_tables(output, speed=False).values())
     found = json.loads(json.dumps(found, default=lambda v: _jsonable(v, output)))
     output.mkdir(parents=True, exist_ok=True)
