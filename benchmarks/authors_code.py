@@ -5,15 +5,16 @@
     python benchmarks/authors_code.py store --env Hopper-v5 --logs DIR [DIR ...] \\
         --anchors benchmarks/results/learning/anchors/bpql_authors_hopper_delay5.json
 
-``run`` starts their ``main.py`` (a checkout of github jangwonkim-cocel/BPQL at
-:data:`PINNED`; another commit only with ``--allow-other-commit``) once a seed, one after the
-other, on its defaults at a constant observation delay ``--delay`` and no action delay, one
-thread, with ``benchmarks/authors_shim`` (``gym`` as gymnasium) on ``PYTHONPATH``. Each run
-works in a scratch folder under ``--logs`` (their code appends to ``./log/``), prints its log
-to ``<logs>/<env>_seed<S>.log`` and keeps a record beside it (``<env>_seed<S>.json``: the
-command, their commit, the versions, its process and start; at its end the exit status and
-wall clock). A seed whose record says it ended well is skipped; their code cannot resume, so a
-stopped seed's log moves to ``<logs>/stopped/`` and the seed starts again.
+``run`` starts their ``main.py`` (a checkout of github jangwonkim-cocel/BPQL at the commit
+``results/learning/anchors/authors_code.json`` names; another commit only with ``--allow-
+other-commit``) once a seed, one after the other, on its defaults at a constant observation
+delay ``--delay`` and no action delay, one thread, with ``benchmarks/authors_shim`` (``gym``
+as gymnasium) on ``PYTHONPATH``. Each run works in a scratch folder under ``--logs`` (their
+code appends to ``./log/``), prints its log to ``<logs>/<env>_seed<S>.log`` and keeps a
+record beside it (``<env>_seed<S>.json``: the command, their commit, the versions, its
+process and start; at its end the exit status and wall clock). A seed whose record says it
+ended well is skipped; their code cannot resume, so a stopped seed's log moves to
+``<logs>/stopped/`` and the seed starts again.
 
 ``store`` reads every log of ``--env`` under the ``--logs`` folders (their ``stopped/`` too)
 beside the runs the anchors file holds, and keeps per seed the run that reached the most
@@ -39,8 +40,10 @@ from typing import Any
 
 from torchrl_delay.checks import OneLineParser
 
-#: the authors' commit the anchors are of
-PINNED = "5ae799ed9f206fcb475f0c55835acc9051ccbab2"
+#: the authors' repository and the commit the anchors are of
+AUTHORS_CODE = json.loads((Path(__file__).resolve().parent / "results" / "learning" / "anchors"
+                           / "authors_code.json").read_text())
+PINNED = AUTHORS_CODE["commit"]
 SHIM = Path(__file__).resolve().parent / "authors_shim"
 #: one evaluation line of their log
 EVALUATION = re.compile(r"Eval +\| +Total Steps (\d+) +\| +Episodes (\d+) +\| +Average Reward "

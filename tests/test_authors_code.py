@@ -108,7 +108,7 @@ def test_store_keeps_per_seed_the_run_that_reached_the_most_frames(tmp_path):
     assert runs[3] == held["runs"][1]
     assert said == [f"{logs / 'Hopper-v5_seed4.log'}: no evaluation yet, not stored"]
     # the report reads the file: seed 2 stopped at 45k enters the early return only
-    frame, curves = tidy.anchor_frames(result, "anchors.json", 100000)
+    frame, _ = tidy.anchor_frames(result, "anchors.json", 100000)
     frame = frame.set_index("seed")
     assert frame.loc[2, "early"] == 2.0 and frame.loc[2, "final_window"] != \
         frame.loc[2, "final_window"]
