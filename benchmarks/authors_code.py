@@ -6,15 +6,15 @@
         --anchors benchmarks/results/learning/anchors/bpql_authors_hopper_delay5.json
 
 ``run`` starts their ``main.py`` (a checkout of github jangwonkim-cocel/BPQL at the commit
-``results/learning/anchors/authors_code.json`` names; another commit only with ``--allow-
-other-commit``) once a seed, one after the other, on its defaults at a constant observation
-delay ``--delay`` and no action delay, one thread, with ``benchmarks/authors_shim`` (``gym``
-as gymnasium) on ``PYTHONPATH``. Each run works in a scratch folder under ``--logs`` (their
-code appends to ``./log/``), prints its log to ``<logs>/<env>_seed<S>.log`` and keeps a
-record beside it (``<env>_seed<S>.json``: the command, their commit, the versions, its
-process and start; at its end the exit status and wall clock). A seed whose record says it
-ended well is skipped; their code cannot resume, so a stopped seed's log moves to
-``<logs>/stopped/`` and the seed starts again.
+``results/learning/anchors/authors_code.json`` names; another commit only with
+``--allow-other-commit``) once a seed, one after the other, on its defaults at a constant
+observation delay ``--delay`` and no action delay, one thread, with
+``benchmarks/authors_shim`` (``gym`` as gymnasium) on ``PYTHONPATH``. Each run works in a
+scratch folder under ``--logs`` (their code appends to ``./log/``), prints its log to
+``<logs>/<env>_seed<S>.log`` and keeps a record beside it (``<env>_seed<S>.json``: the
+command, their commit, the versions, its process and start; at its end the exit status and
+wall clock). A seed whose record says it ended well is skipped; their code cannot resume, so
+a stopped seed's log moves to ``<logs>/stopped/`` and the seed starts again.
 
 ``store`` reads every log of ``--env`` under the ``--logs`` folders (their ``stopped/`` too)
 beside the runs the anchors file holds, and keeps per seed the run that reached the most
