@@ -112,10 +112,6 @@ def read_log(log: Path) -> tuple[dict[str, Any], list[dict[str, float]]]:
             "seed": int(header[4])}, found
 
 
-def evaluations(log: Path) -> list[dict[str, float]]:
-    return read_log(log)[1]
-
-
 def training_process(env: str, seed: int, proc: Path = Path("/proc")) -> int | None:
     """The process of their ``main.py`` training ``env`` at ``seed`` on this machine, if any
     (from ``/proc``: any such process, whoever started it)."""
@@ -134,6 +130,11 @@ def training_process(env: str, seed: int, proc: Path = Path("/proc")) -> int | N
 
 def _value(argv: list[str], flag: str) -> str | None:
     return argv[argv.index(flag) + 1] if flag in argv[:-1] else None
+
+
+def write_json(path: Path, value: dict[str, Any]) -> None:
+    """A record or anchors file as this tool writes it: indented JSON and a line break."""
+    path.write_text(json.dumps(value, indent=1) + "\n")
 
 
 def read_record(path: Path) -> dict[str, Any]:
@@ -189,17 +190,17 @@ def run_seed(code: Path, env: str, seed: int, logs: Path, frames: int, delay: in
     with open(log, "w") as out:
         child = subprocess.Popen(command, cwd=scratch, stdout=out, stderr=subprocess.STDOUT,
                                  env={**os.environ, **variables})
-        record_path.write_text(json.dumps(record | {"pid": child.pid}, indent=1) + "\n")
+        write_json(record_path, record | {"pid": child.pid})
         try:
             rc = child.wait()
         except KeyboardInterrupt:
             child.terminate()
             child.wait()
             record |= {"stopped": True, "wall_s": round(time.time() - start, 1)}
-            record_path.write_text(json.dumps(record, indent=1) + "\n")
+            write_json(record_path, record)
             raise
     record |= {"rc": rc, "wall_s": round(time.time() - start, 1)}
-    record_path.write_text(json.dumps(record, indent=1) + "\n")
+    write_json(record_path, record)
     return "done" if rc == 0 else f"failed (exit status {rc}; log: {log})"
 
 
@@ -283,7 +284,7 @@ def store(env: str, folders: list[Path], anchors: Path, frames: int, delay: int)
                  f"reached {kept['frames_reached']}" for where, run in runs
                  if run is not kept and where != str(anchors)]
     anchors.parent.mkdir(parents=True, exist_ok=True)
-    anchors.write_text(json.dumps(held, indent=1) + "\n")
+    write_json(anchors, held)
     return said
 
 

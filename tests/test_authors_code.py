@@ -223,7 +223,7 @@ def test_run_runs_each_seed_once_in_a_scratch_folder_and_restarts_a_stopped_one(
     assert record["rc"] == 0 and record["commit"] is None and record["frames_asked"] == 20000
     assert record["variables"]["OMP_NUM_THREADS"] == "1"
     assert set(record["versions"]) == {"torch", "gymnasium", "mujoco", "numpy", "python"}
-    assert [e["mean"] for e in authors_code.evaluations(logs / "Hopper-v5_seed1.log")] == [
+    assert [e["mean"] for e in authors_code.read_log(logs / "Hopper-v5_seed1.log")[1]] == [
         101.0, 201.0, 301.0, 401.0]
     stopped = sorted(p.name for p in (logs / "stopped").iterdir())
     assert [name.split(".")[0] for name in stopped] == ["Hopper-v5_seed2"] * 2  # log, record
