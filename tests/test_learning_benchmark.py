@@ -607,6 +607,72 @@ def test_the_authors_code_is_set_beside_ours_task_by_task(tmp_path, quick_bootst
         report.build(suite, results, tmp_path / "out")
 
 
+APART = """  apart:
+    title: "one change at a time"
+    env: InvertedPendulum-v5
+    max_delay: 5
+    delay: uniform1-5
+    frames: 20000
+    measures: [auc, final_window]
+    cells:
+      bpql: {suite: dcac_defaults, agent: conservative_bpql, label: "the defaults"}
+      dcac: {suite: dcac_defaults, agent: dcac, label: "the defaults"}
+      dcac_own: {suite: another_suite, agent: dcac, label: "its own"}
+      %s
+    comparisons: [[bpql, dcac], [dcac, dcac_own]%s]
+"""
+DEFAULTS = {"init": "orthogonal", "alpha_init": 1.0, "temperature_loss": "alpha",
+            "update_order": "sequential", "fixed_alpha": False}
+DCAC_OWN = {"init": "default", "alpha_init": 0.2, "temperature_loss": "log_alpha",
+            "update_order": "joint", "fixed_alpha": True}
+
+
+def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
+        tmp_path, quick_bootstrap):
+    suite, results = _fixture(tmp_path)
+    suite.write_text(SUITE + APART % ("", ""))
+    for seed in range(5):
+        for root, algo, curve, config in (
+                ("dcac_defaults", "conservative_bpql", [100.0, 200.0, 300.0, 400.0], DEFAULTS),
+                ("dcac_defaults", "dcac", [10.0, 20.0, 30.0, 40.0], DEFAULTS),
+                ("another_suite", "dcac", [10.0, 20.0, 30.0, 40.0], DCAC_OWN)):
+            shift = seed if root == "dcac_defaults" else seed + 0.5  # interleaved seeds
+            _write(results / root, _record(algo, seed, [v + shift for v in curve],
+                                           config=config))
+    found = report.build(suite, results, tmp_path / "out")
+    apart = found["apart"]
+    rows = {r["name"]: r for r in apart["rows"]}
+    assert rows["DC/AC, its own"]["choices"] == (
+        "Table 4's but α fixed at 0.2 (no temperature loss): PyTorch's default "
+        "initialisation, α fixed at 0.2, one summed optimiser step")
+    assert rows["DC/AC, the defaults"]["choices"] == (
+        "the library's defaults: orthogonal initialisation, zero biases, α learned from "
+        "α₀ = 1.0 by the -α (log π + H̄) loss, a critic step, then the actor and α")
+    algorithm, choices = apart["comparisons"]
+    assert algorithm["differs"] == "the algorithm"
+    assert choices["differs"] == "the learner choices"
+    # every run above: exact p 2 / C(10, 5), Holm over the family's two comparisons
+    assert algorithm["auc"]["p_value"] == pytest.approx(2 / 252)
+    assert algorithm["auc"]["p_holm"] == pytest.approx(4 / 252)
+    assert algorithm["auc"]["verdict"] == stats.BETTER and algorithm["auc"]["choices"] is None
+    assert choices["auc"]["verdict"] == "not decided at 5 vs 5 runs"
+    assert choices["auc"]["choices"] == f"X: {rows['DC/AC, the defaults']['choices']}; " \
+                                        f"Y: {rows['DC/AC, its own']['choices']}"
+    assert [(f["where"], f["size"]) for f in apart["families"]] == [
+        (report.SECTIONS["apart"], 2)] * 2
+    shown = {(c["x"], c["y"], c["measure"]) for c in found["verdicts"]["shown"]}
+    assert ("conservative-BPQL (random), the defaults", "DC/AC, the defaults", "AUC") in shown
+    text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
+    assert "## one change at a time" in text
+    assert "| DC/AC, the defaults | DC/AC, its own | the learner choices |" in text
+    assert (tmp_path / "out" / apart["figure"]).is_file()
+    suite.write_text(SUITE + APART % ("", ", [dcac, nosuch]"))
+    with pytest.raises(suites.SuiteError,
+                       match=r"report.apart.comparisons: \['dcac', 'nosuch'\] names "
+                             r"\['nosuch'\], not a cell; allowed: bpql, dcac, dcac_own$"):
+        report.build(suite, results, tmp_path / "out")
+
+
 def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bootstrap):
     suite, results = _fixture(tmp_path)
     suite.write_text(SUITE + """    - title: "a plug-in beside ours"

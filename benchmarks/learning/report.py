@@ -255,9 +255,7 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
                     paper_x, paper_y = paper.get(x, [None])[0], paper.get(other, [None])[0]
                     order = paper_order(paper_x, paper_y)
                     sign = None if order is None else int(np.sign(paper_x - paper_y))
-                    choices = [", ".join(sorted({learner_choices_label(c) for c in
-                                                 cells[a]["choices"].dropna()})) or "–"
-                               for a in (x, other)]
+                    choices = [cell_choices(cells[a]) for a in (x, other)]
                     pair = code_of(pd.concat([cells[x], cells[other]]))
                     for measure in found.values():
                         if measure is not None:
@@ -344,6 +342,71 @@ def learner_choices_label(choices: str | None) -> str:
             alpha = re.search(r"alpha_init=(\S+)", choices)[1]
             return f"{name} but α fixed at {alpha} (no temperature loss)"
     return choices or "–"
+
+
+#: the learner choices' values in words (:func:`choices_in_words`)
+CHOICE_WORDS = {"init": {"default": "PyTorch's default initialisation",
+                         "orthogonal": "orthogonal initialisation, zero biases"},
+                "temperature_loss": {"alpha": "-α (log π + H̄)", "log_alpha": "-log α (log π + H̄)"},
+                "update_order": {"joint": "one summed optimiser step",
+                                 "sequential": "a critic step, then the actor and α"}}
+
+
+def choices_in_words(choices: str | None) -> str:
+    """A run's learner choices in full: their name (:func:`learner_choices_label`) and each
+    choice in words."""
+    if choices is None:
+        return "–"
+    values = dict(word.split("=", 1) for word in choices.split())
+    words = {k: CHOICE_WORDS[k].get(values.get(k), f"{k}={values.get(k)}") for k in CHOICE_WORDS}
+    alpha = f"α fixed at {values['alpha_init']}" if values.get("fixed_alpha") == "True" else \
+        f"α learned from α₀ = {values.get('alpha_init')} by the {words['temperature_loss']} loss"
+    return f"{learner_choices_label(choices)}: {words['init']}, {alpha}, {words['update_order']}"
+
+
+def cell_choices(cell: pd.DataFrame) -> str:
+    """The learner choices of a cell's runs, in full (:func:`choices_in_words`)."""
+    return "; ".join(sorted({choices_in_words(c) for c in cell["choices"].dropna()})) or "–"
+
+
+def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
+                  figure: Path) -> dict:
+    """Cells of one task set side by side so that each comparison changes one thing: the
+    algorithm on one set of learner choices, or the learner choices of one algorithm. Each
+    comparison says what differs between its two cells, read from their runs' records."""
+    where = {"env": spec["env"], "delay": spec["delay"], "total_frames": spec["frames"]}
+    cells = {name: select(runs, suite=c["suite"], agent=c["agent"], **where)
+             for name, c in spec["cells"].items()}
+    names = {name: f"{label(c['agent'])}, {c['label']}" for name, c in spec["cells"].items()}
+    measures = tuple(spec["measures"])
+    task = task_of(spec)
+    rows = [{"name": names[n], "suite": spec["cells"][n]["suite"], "seeds": c["seed"].tolist(),
+             "choices": cell_choices(c), "code": code_of(c),
+             **{m: stats.interval(c[m]) for m in measures}}
+            for n, c in cells.items() if not c.empty]
+    comparisons = []
+    for x, y in spec["comparisons"]:
+        found = compare(cells[x], cells[y], measures, (names[x], names[y]), task)
+        if found is None:
+            continue
+        choices = [cell_choices(cells[n]) for n in (x, y)]
+        differs = [what for what, apart in (
+            ("the algorithm", spec["cells"][x]["agent"] != spec["cells"][y]["agent"]),
+            ("the learner choices", choices[0] != choices[1])) if apart]
+        for measure in found.values():
+            if measure is not None:
+                measure |= {"code": code_of(pd.concat([cells[x], cells[y]])),
+                            "choices": None if choices[0] == choices[1] else
+                            f"X: {choices[0]}; Y: {choices[1]}"}
+        comparisons.append({"x": names[x], "y": names[y],
+                            "differs": " and ".join(differs) or "nothing", **found})
+    plot_curves(figure, f"{spec['title']}, {task}",
+                {names[n]: curve(c, evaluations) for n, c in cells.items() if not c.empty})
+    return {"title": spec["title"], "task": task, "frames": spec["frames"],
+            "measures": list(measures), "rows": rows, "comparisons": comparisons,
+            "missing": [names[n] for n, c in cells.items() if c.empty], "figure": figure,
+            "suites": sorted({c["suite"] for c in spec["cells"].values()}),
+            "families": families(SECTIONS["apart"], comparisons, measures)}
 
 
 def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
@@ -735,6 +798,7 @@ def versions_section(runs: pd.DataFrame) -> dict:
 
 
 SECTIONS = {"authors": "Against the authors' BPQL code",
+            "apart": "Algorithm and learner choices apart",
             "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
             "fig3": "Figure 3", "quantile": "Quantile cut-off",
             "superseded": "Superseded variants", "ends_early": "Where episodes end early"}
@@ -842,6 +906,12 @@ def check_report_spec(spec: dict) -> None:
         if not isinstance(spec.get(key), list):
             raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a list "
                              "(see configs/benchmark/cpu_scale.yaml)")
+    apart = spec.get("apart", {})
+    for pair in apart.get("comparisons", []):
+        unknown = [name for name in pair if name not in apart.get("cells", {})]
+        if unknown:
+            raise SuiteError(f"report.apart.comparisons: {pair} names {unknown}, not a cell; "
+                             f"allowed: {', '.join(apart.get('cells', {})) or 'none defined'}")
     for task in spec.get("authors", []):
         missing = [file for file in task.get("anchors", []) if not (REPO / file).is_file()]
         if missing:
@@ -859,7 +929,9 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     ``suite``: a suite's name or its file's path."""
     spec = report_spec(suite)
     check_report_spec(spec)
-    others = sorted({t["suite"] for t in spec["tables"] if "suite" in t})
+    others = sorted({t["suite"] for t in spec["tables"] if "suite" in t}
+                    | {c["suite"] for c in spec.get("apart", {}).get("cells", {}).values()}
+                    - {suite_path(suite).stem})
     remaining = [remaining_section(s, results) for s in [suite, *others]]
     suite = suite_path(suite).stem
     roots = {s: results / s for s in [suite, *others]}
@@ -867,6 +939,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
         if key in spec:
             roots[spec[key]["suite"]] = results / spec[key]["suite"]
     roots |= {a["suite"]: results / a["suite"] for a in spec.get("authors", [])}
+    roots |= {c["suite"]: results / c["suite"]
+              for c in spec.get("apart", {}).get("cells", {}).values()}
     roots |= {s["root"]: results / s["root"] for s in spec.get("superseded", [])}
     roots |= {t["references"]: results / t["references"] for t in spec["tables"]
               if "references" in t}
@@ -899,6 +973,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
         found["fig3"] = fig3_section(spec["fig3"], main, figures / "fig3.png")
     if "quantile" in spec:
         found["quantile"] = quantile_section(spec["quantile"], main)
+    if "apart" in spec:
+        found["apart"] = apart_section(spec["apart"], runs, evaluations, figures / "apart.png")
     if "ends_early" in spec:
         found["ends_early"] = ends_early_section(spec["ends_early"], spec["tables"], runs, suite)
     found["superseded"] = [superseded_section(s, runs, main)

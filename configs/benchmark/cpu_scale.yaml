@@ -59,6 +59,25 @@ report:
       frames: 100000
       measures: [early, auc, final_window]
       anchors: [benchmarks/results/learning/anchors/bpql_authors_walker2d_delay5.json]
+  # DC/AC on two sets of learner choices beside conservative-BPQL and conservative-SAC on
+  # one of them, so that each comparison changes one thing: the algorithm, or DC/AC's
+  # learner choices. The report reads what differs from the runs' records.
+  apart:
+    title: DC/AC, algorithm and learner choices apart
+    env: Hopper-v5
+    max_delay: 5
+    delay: uniform1-5
+    frames: 100000
+    measures: [early, auc, final_window]
+    cells:
+      dcac_defaults: {suite: dcac_defaults, agent: dcac, label: "the library's defaults"}
+      dcac_own: {suite: falls, agent: dcac, label: "its authors' code's choices"}
+      conservative_bpql: {suite: falls, agent: conservative_bpql, label: "the library's defaults"}
+      conservative_sac: {suite: falls, agent: conservative_sac, label: "the library's defaults"}
+    comparisons:   # [X, Y]: P(X > Y)
+      - [conservative_bpql, dcac_defaults]
+      - [conservative_sac, dcac_defaults]
+      - [dcac_defaults, dcac_own]
   # BPQL's code's choices one at a time (constant delay 5, 60k steps). The variant `today`
   # (the paper's Table 4 choices) is read off Table 1's BPQL runs (`baseline`), cut at 60k.
   ablation:
