@@ -669,8 +669,15 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
     suite.write_text(SUITE + APART % ("", ", [dcac, nosuch]"))
     with pytest.raises(suites.SuiteError,
                        match=r"report.apart.comparisons: \['dcac', 'nosuch'\] names "
-                             r"\['nosuch'\], not a cell; allowed: bpql, dcac, dcac_own$"):
+                             r"\['nosuch'\], not a cell; allowed: pairs \[X, Y\] of bpql, "
+                             r"dcac, dcac_own$"):
         report.build(suite, results, tmp_path / "out")
+    for text, said in (("measures: [auc, final_window]", "measures: [auc, last]"),
+                       ('label: "its own"}', "}"), ("    frames: 20000\n", "")):
+        suite.write_text(SUITE + (APART % ("", "")).replace(text, said, 1))
+        with pytest.raises(suites.SuiteError, match=r"^report\.apart(\.measures: got \['last'\]"
+                           r"|\.cells\.dcac_own: got|: frames missing)"):
+            report.build(suite, results, tmp_path / "out")
 
 
 def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bootstrap):

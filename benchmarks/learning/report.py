@@ -899,6 +899,33 @@ def window_evaluations(runs: pd.DataFrame) -> list[dict]:
     return found
 
 
+APART_KEYS = ("title", "env", "max_delay", "delay", "frames", "measures", "cells",
+              "comparisons")
+
+
+def check_apart_spec(apart: Any) -> None:
+    """Refuses a ``report.apart`` section that :func:`apart_section` cannot read, in one
+    line (:class:`SuiteError`)."""
+    missing = [k for k in APART_KEYS if k not in apart] if isinstance(apart, dict) else APART_KEYS
+    if missing:
+        raise SuiteError(f"report.apart: {', '.join(missing)} missing; allowed: a mapping "
+                         f"with {', '.join(APART_KEYS)} (see configs/benchmark/cpu_scale.yaml)")
+    wrong = [m for m in apart["measures"] if m not in ("early", "auc", "final_window")]
+    if wrong:
+        raise SuiteError(f"report.apart.measures: got {wrong}; allowed: early, auc, "
+                         "final_window")
+    for name, cell in apart["cells"].items():
+        if not isinstance(cell, dict) or {"suite", "agent", "label"} - set(cell):
+            raise SuiteError(f"report.apart.cells.{name}: got {cell!r}; allowed: a mapping "
+                             "with suite, agent and label")
+    for pair in apart["comparisons"]:
+        unknown = [n for n in pair if n not in apart["cells"]] if isinstance(pair, list) \
+            and len(pair) == 2 else pair
+        if unknown:
+            raise SuiteError(f"report.apart.comparisons: {pair} names {unknown}, not a cell; "
+                             f"allowed: pairs [X, Y] of {', '.join(apart['cells'])}")
+
+
 def check_report_spec(spec: dict) -> None:
     """Refuses a report section that lacks what every report reads, or whose anchors files
     are missing, in one line (:class:`SuiteError`), before any result is read."""
@@ -906,12 +933,8 @@ def check_report_spec(spec: dict) -> None:
         if not isinstance(spec.get(key), list):
             raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a list "
                              "(see configs/benchmark/cpu_scale.yaml)")
-    apart = spec.get("apart", {})
-    for pair in apart.get("comparisons", []):
-        unknown = [name for name in pair if name not in apart.get("cells", {})]
-        if unknown:
-            raise SuiteError(f"report.apart.comparisons: {pair} names {unknown}, not a cell; "
-                             f"allowed: {', '.join(apart.get('cells', {})) or 'none defined'}")
+    if "apart" in spec:
+        check_apart_spec(spec["apart"])
     for task in spec.get("authors", []):
         missing = [file for file in task.get("anchors", []) if not (REPO / file).is_file()]
         if missing:
