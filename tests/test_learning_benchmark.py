@@ -319,7 +319,8 @@ def test_a_report_section_without_its_tables_is_refused_before_any_result_is_rea
     suite = tmp_path / "s.yaml"
     suite.write_text("blocks:\n  - [bench_reference_inverted_pendulum]\nreport:\n"
                      "  comparisons: []\n")
-    with pytest.raises(suites.SuiteError, match=r"report.tables: got None; allowed: a list"):
+    with pytest.raises(suites.SuiteError,
+                       match=r"report.tables: got None; allowed: a non-empty list"):
         report.build(suite, tmp_path / "results", tmp_path / "out")
 
 
@@ -659,25 +660,57 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
     assert choices["auc"]["choices"] == f"X: {rows['DC/AC, the defaults']['choices']}; " \
                                         f"Y: {rows['DC/AC, its own']['choices']}"
     assert [(f["where"], f["size"]) for f in apart["families"]] == [
-        (report.SECTIONS["apart"], 2)] * 2
+        ("one change at a time", 2)] * 2
     shown = {(c["x"], c["y"], c["measure"]) for c in found["verdicts"]["shown"]}
     assert ("conservative-BPQL (random), the defaults", "DC/AC, the defaults", "AUC") in shown
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
-    assert "## one change at a time" in text
-    assert "| DC/AC, the defaults | DC/AC, its own | the learner choices |" in text
+    section = text[text.index("## one change at a time"):].split("\n## ")[0]
+    table = [line for line in section.splitlines() if line.startswith("| X | Y |")
+             or line.startswith("| DC/AC, the defaults | DC/AC, its own")]
+    assert table == ["| X | Y | differs | P(X > Y), AUC | P(X > Y), final return (last 10 %) |",
+                     f"| DC/AC, the defaults | DC/AC, its own | the learner choices | "
+                     f"{report._pi(choices['auc'])} | {report._pi(choices['final_window'])} |"]
+    assert "\n|---|---|---|---|---|\n| conservative-BPQL" in section
     assert (tmp_path / "out" / apart["figure"]).is_file()
-    suite.write_text(SUITE + APART % ("", ", [dcac, nosuch]"))
-    with pytest.raises(suites.SuiteError,
-                       match=r"report.apart.comparisons: \['dcac', 'nosuch'\] names "
-                             r"\['nosuch'\], not a cell; allowed: pairs \[X, Y\] of bpql, "
-                             r"dcac, dcac_own$"):
+    # a cell that no run of its suite makes, where the suite has no run left: refused
+    suite.write_text(SUITE + APART % ("typo: {suite: another_suite, agent: dcca, label: x}", ""))
+    with pytest.raises(suites.SuiteError, match=r"^report.apart.cells.typo: no result file of "
+                       r"the another_suite suite is dcca on InvertedPendulum-v5"):
         report.build(suite, results, tmp_path / "out")
-    for text, said in (("measures: [auc, final_window]", "measures: [auc, last]"),
-                       ('label: "its own"}', "}"), ("    frames: 20000\n", "")):
-        suite.write_text(SUITE + (APART % ("", "")).replace(text, said, 1))
-        with pytest.raises(suites.SuiteError, match=r"^report\.apart(\.measures: got \['last'\]"
-                           r"|\.cells\.dcac_own: got|: frames missing)"):
-            report.build(suite, results, tmp_path / "out")
+
+
+def _apart_spec(change: str = "", pairs: str = "") -> dict:
+    return OmegaConf.to_container(OmegaConf.create(
+        "apart:\n" + (APART % (change, pairs)).split("apart:\n", 1)[1]))["apart"]
+
+
+@pytest.mark.parametrize(("spec", "said"), [
+    ([], r"report.apart: got \[\]; allowed: a mapping with title"),
+    ({**_apart_spec(), "colour": "red"}, r"report.apart: got \[.*'colour'.*\]; allowed: exactly"),
+    ({**_apart_spec(), "max_delay": "five"}, r"report.apart.max_delay: got 'five'; allowed: a "
+                                             r"positive integer"),
+    ({**_apart_spec(), "measures": "auc"}, r"report.apart.measures: got 'auc'; allowed: a list"),
+    ({**_apart_spec(), "measures": None}, r"report.apart.measures: got None"),
+    ({**_apart_spec(), "measures": ["auc", "last"]}, r"measures: got \['auc', 'last'\]; allowed:"
+                                                     r" a list of distinct measures among early"),
+    ({**_apart_spec(), "cells": [1, 2]}, r"report.apart.cells: got \[1, 2\]; allowed: a mapping"),
+    (_apart_spec("x: {suite: 5, agent: dcac, label: x}"),
+     r"report.apart.cells.x: got \{'suite': 5.*\}; allowed: a mapping of suite, agent, label"),
+    (_apart_spec("x: {suite: falls, agent: dcac, label: x, seeds: [0]}"),
+     r"report.apart.cells.x: got"),
+    (_apart_spec("x: {suite: nosuch, agent: dcac, label: x}"),
+     r"report.apart.cells.x.suite: got 'nosuch'; allowed: .*falls.* or another_suite$"),
+    (_apart_spec(pairs=", [dcac, dcac]"), r"comparisons: got \['dcac', 'dcac'\]; allowed: a pair"),
+    (_apart_spec(pairs=", [dcac_own, dcac]"), r"comparisons: got \['dcac_own', 'dcac'\]; allowed:"
+                                              r" .*each pair once in either order$"),
+    (_apart_spec(pairs=", [bpql, dcac, dcac_own]"), r"comparisons: got \['bpql', 'dcac', "
+                                                    r"'dcac_own'\]; allowed: a pair \[X, Y\]"),
+    (_apart_spec(pairs=", [dcac, nosuch]"), r"comparisons: got \['dcac', 'nosuch'\]; allowed: a "
+                                            r"pair \[X, Y\] of two distinct cells of bpql, dcac,"),
+])
+def test_a_bad_apart_section_is_refused_in_one_line_naming_its_key(spec, said):
+    with pytest.raises(suites.SuiteError, match=said):
+        report.check_apart_spec(spec, "another_suite")
 
 
 def test_a_table_reads_its_references_from_the_suite_it_names(tmp_path, quick_bootstrap):

@@ -38,6 +38,7 @@ from suites import (
     measured_rates,
     processes,
     report_spec,
+    suite_names,
     suite_path,
     suite_seeds_per_process,
 )
@@ -369,14 +370,24 @@ def cell_choices(cell: pd.DataFrame) -> str:
     return "; ".join(sorted({choices_in_words(c) for c in cell["choices"].dropna()})) or "–"
 
 
-def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
-                  figure: Path) -> dict:
-    """Cells of one task set side by side so that each comparison changes one thing: the
-    algorithm on one set of learner choices, or the learner choices of one algorithm. Each
-    comparison says what differs between its two cells, read from their runs' records."""
+def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, figure: Path,
+                  runs_left: dict[str, int]) -> dict:
+    """Cells of one task side by side, each comparison one pair: the algorithm on one set
+    of learner choices, or the learner choices of one algorithm. What differs between a
+    pair's cells (the algorithm, the learner choices, the training code) is read from their
+    runs' records. A cell with no run is refused where its suite (``runs_left``: its runs
+    without a result file) has no run left to make one."""
     where = {"env": spec["env"], "delay": spec["delay"], "total_frames": spec["frames"]}
     cells = {name: select(runs, suite=c["suite"], agent=c["agent"], **where)
              for name, c in spec["cells"].items()}
+    for name, cell in cells.items():
+        suite = spec["cells"][name]["suite"]
+        if cell.empty and not runs_left.get(suite):
+            raise SuiteError(
+                f"report.apart.cells.{name}: no result file of the {suite} suite is "
+                f"{spec['cells'][name]['agent']} on {spec['env']}, delay {spec['delay']}, "
+                f"{spec['frames']} frames, and it has no run left to make one; allowed: a "
+                "cell its suite's runs make")
     names = {name: f"{label(c['agent'])}, {c['label']}" for name, c in spec["cells"].items()}
     measures = tuple(spec["measures"])
     task = task_of(spec)
@@ -390,23 +401,27 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame,
         if found is None:
             continue
         choices = [cell_choices(cells[n]) for n in (x, y)]
+        code = code_of(pd.concat([cells[x], cells[y]]))
+        commits = [set(c for run in cells[n]["commits"] for c in run) for n in (x, y)]
         differs = [what for what, apart in (
             ("the algorithm", spec["cells"][x]["agent"] != spec["cells"][y]["agent"]),
-            ("the learner choices", choices[0] != choices[1])) if apart]
+            ("the learner choices", choices[0] != choices[1]),
+            ("the training code", commits[0] != commits[1] and code["files"] != 0)) if apart]
         for measure in found.values():
             if measure is not None:
-                measure |= {"code": code_of(pd.concat([cells[x], cells[y]])),
-                            "choices": None if choices[0] == choices[1] else
+                measure |= {"code": code, "choices": None if choices[0] == choices[1] else
                             f"X: {choices[0]}; Y: {choices[1]}"}
         comparisons.append({"x": names[x], "y": names[y],
-                            "differs": " and ".join(differs) or "nothing", **found})
+                            "differs": ", ".join(differs) or "nothing recorded", **found})
     plot_curves(figure, f"{spec['title']}, {task}",
                 {names[n]: curve(c, evaluations) for n, c in cells.items() if not c.empty})
     return {"title": spec["title"], "task": task, "frames": spec["frames"],
             "measures": list(measures), "rows": rows, "comparisons": comparisons,
-            "missing": [names[n] for n, c in cells.items() if c.empty], "figure": figure,
-            "suites": sorted({c["suite"] for c in spec["cells"].values()}),
-            "families": families(SECTIONS["apart"], comparisons, measures)}
+            "missing": [{"cell": names[n], "suite": spec["cells"][n]["suite"],
+                         "runs_left": runs_left.get(spec["cells"][n]["suite"], 0)}
+                        for n, c in cells.items() if c.empty],
+            "figure": figure, "suites": sorted({c["suite"] for c in spec["cells"].values()}),
+            "families": families(spec["title"], comparisons, measures)}
 
 
 def ends_early_section(spec: dict, tables: list[dict], runs: pd.DataFrame,
@@ -798,7 +813,6 @@ def versions_section(runs: pd.DataFrame) -> dict:
 
 
 SECTIONS = {"authors": "Against the authors' BPQL code",
-            "apart": "Algorithm and learner choices apart",
             "ablation": "BPQL's code's choices", "rerun": "Table 1 on the library's defaults",
             "fig3": "Figure 3", "quantile": "Quantile cut-off",
             "superseded": "Superseded variants", "ends_early": "Where episodes end early"}
@@ -901,40 +915,66 @@ def window_evaluations(runs: pd.DataFrame) -> list[dict]:
 
 APART_KEYS = ("title", "env", "max_delay", "delay", "frames", "measures", "cells",
               "comparisons")
+APART_MEASURES = ("early", "auc", "final_window")
+CELL_KEYS = ("suite", "agent", "label")
 
 
-def check_apart_spec(apart: Any) -> None:
+def check_apart_spec(apart: Any, own: str) -> None:
     """Refuses a ``report.apart`` section that :func:`apart_section` cannot read, in one
-    line (:class:`SuiteError`)."""
-    missing = [k for k in APART_KEYS if k not in apart] if isinstance(apart, dict) else APART_KEYS
-    if missing:
-        raise SuiteError(f"report.apart: {', '.join(missing)} missing; allowed: a mapping "
-                         f"with {', '.join(APART_KEYS)} (see configs/benchmark/cpu_scale.yaml)")
-    wrong = [m for m in apart["measures"] if m not in ("early", "auc", "final_window")]
-    if wrong:
-        raise SuiteError(f"report.apart.measures: got {wrong}; allowed: early, auc, "
-                         "final_window")
-    for name, cell in apart["cells"].items():
-        if not isinstance(cell, dict) or {"suite", "agent", "label"} - set(cell):
-            raise SuiteError(f"report.apart.cells.{name}: got {cell!r}; allowed: a mapping "
-                             "with suite, agent and label")
-    for pair in apart["comparisons"]:
-        unknown = [n for n in pair if n not in apart["cells"]] if isinstance(pair, list) \
-            and len(pair) == 2 else pair
-        if unknown:
-            raise SuiteError(f"report.apart.comparisons: {pair} names {unknown}, not a cell; "
-                             f"allowed: pairs [X, Y] of {', '.join(apart['cells'])}")
+    line (:class:`SuiteError`): its keys, each cell's (its suite: a suite file's name, or
+    ``own``, the report's own suite), the measures, and the comparisons (pairs of two
+    distinct cells, each pair once in either order)."""
+    def refuse(where: str, got: Any, allowed: str) -> None:
+        raise SuiteError(f"report.apart{where}: got {got!r}; allowed: {allowed}")
+
+    if not isinstance(apart, dict):
+        refuse("", apart, f"a mapping with {', '.join(APART_KEYS)} (see "
+                          "configs/benchmark/cpu_scale.yaml)")
+    if set(apart) != set(APART_KEYS):
+        refuse("", sorted(apart), f"exactly the keys {', '.join(APART_KEYS)}")
+    for key in ("title", "env", "delay"):
+        if not isinstance(apart[key], str):
+            refuse(f".{key}", apart[key], "a string")
+    for key in ("max_delay", "frames"):
+        if isinstance(apart[key], bool) or not isinstance(apart[key], int) or apart[key] < 1:
+            refuse(f".{key}", apart[key], "a positive integer")
+    measures = apart["measures"]
+    if not isinstance(measures, list) or not measures or len(set(measures)) < len(measures) \
+            or set(measures) - set(APART_MEASURES):
+        refuse(".measures", measures, f"a list of distinct measures among "
+                                      f"{', '.join(APART_MEASURES)}")
+    cells = apart["cells"]
+    if not isinstance(cells, dict) or len(cells) < 2:
+        refuse(".cells", cells, "a mapping of two cells or more, name: {suite, agent, label}")
+    for name, cell in cells.items():
+        if not isinstance(cell, dict) or set(cell) != set(CELL_KEYS) \
+                or not all(isinstance(v, str) for v in cell.values()):
+            refuse(f".cells.{name}", cell, f"a mapping of {', '.join(CELL_KEYS)} to strings")
+        if cell["suite"] not in {*suite_names(), own}:
+            refuse(f".cells.{name}.suite", cell["suite"], f"{', '.join(suite_names())} "
+                                                          f"(configs/benchmark/*.yaml) or {own}")
+    pairs = apart["comparisons"]
+    if not isinstance(pairs, list) or not pairs:
+        refuse(".comparisons", pairs, "a list of pairs [X, Y] of cells")
+    seen: set[frozenset] = set()
+    for pair in pairs:
+        if not (isinstance(pair, list) and len(pair) == 2
+                and all(isinstance(n, str) and n in cells for n in pair)
+                and pair[0] != pair[1] and frozenset(pair) not in seen):
+            refuse(".comparisons", pair, f"a pair [X, Y] of two distinct cells of "
+                   f"{', '.join(cells)}, each pair once in either order")
+        seen.add(frozenset(pair))
 
 
-def check_report_spec(spec: dict) -> None:
+def check_report_spec(spec: dict, own: str) -> None:
     """Refuses a report section that lacks what every report reads, or whose anchors files
     are missing, in one line (:class:`SuiteError`), before any result is read."""
     for key in ("tables", "comparisons"):
-        if not isinstance(spec.get(key), list):
-            raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a list "
-                             "(see configs/benchmark/cpu_scale.yaml)")
+        if not isinstance(spec.get(key), list) or not spec[key]:
+            raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a non-empty "
+                             "list (see configs/benchmark/cpu_scale.yaml)")
     if "apart" in spec:
-        check_apart_spec(spec["apart"])
+        check_apart_spec(spec["apart"], own)
     for task in spec.get("authors", []):
         missing = [file for file in task.get("anchors", []) if not (REPO / file).is_file()]
         if missing:
@@ -951,7 +991,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     ``output`` and the figures under ``results/<suite>/plots``; returns the findings.
     ``suite``: a suite's name or its file's path."""
     spec = report_spec(suite)
-    check_report_spec(spec)
+    check_report_spec(spec, suite_path(suite).stem)
     others = sorted({t["suite"] for t in spec["tables"] if "suite" in t}
                     | {c["suite"] for c in spec.get("apart", {}).get("cells", {}).values()}
                     - {suite_path(suite).stem})
@@ -997,7 +1037,9 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     if "quantile" in spec:
         found["quantile"] = quantile_section(spec["quantile"], main)
     if "apart" in spec:
-        found["apart"] = apart_section(spec["apart"], runs, evaluations, figures / "apart.png")
+        found["apart"] = apart_section(
+            spec["apart"], runs, evaluations, figures / "apart.png",
+            {r["suite"]: sum(e["runs"] for e in r["experiments"]) for r in remaining})
     if "ends_early" in spec:
         found["ends_early"] = ends_early_section(spec["ends_early"], spec["tables"], runs, suite)
     found["superseded"] = [superseded_section(s, runs, main)
