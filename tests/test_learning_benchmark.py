@@ -315,6 +315,23 @@ def test_a_suite_the_report_cannot_read_is_refused_in_one_line(suite, said, tmp_
     assert said in line
 
 
+@pytest.mark.parametrize("args, said", [
+    (["--results", "NOSUCH"], "--results: got '{tmp}/NOSUCH', not a folder; allowed: a folder"),
+    (["--output", "FILE"], "--output: got '{tmp}/FILE', a file; allowed: a folder"),
+    (["--render", "--output", "."], "--render: no BENCHMARKS.json in '{tmp}'; allowed: an "
+                                    "--output folder that holds one")])
+def test_a_bad_results_or_output_folder_is_refused_in_one_line(args, said, tmp_path,
+                                                                monkeypatch, capsys):
+    (tmp_path / "FILE").write_text("")
+    args = [str(tmp_path / a) if a in ("NOSUCH", "FILE", ".") else a for a in args]
+    monkeypatch.setattr(sys, "argv", ["report.py", *args])
+    with pytest.raises(SystemExit) as stop:
+        report.main()
+    assert stop.value.code == 2
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if "error" in x]
+    assert said.format(tmp=tmp_path) in line
+
+
 def test_a_report_section_without_its_tables_is_refused_before_any_result_is_read(tmp_path):
     suite = tmp_path / "s.yaml"
     suite.write_text("blocks:\n  - [bench_reference_inverted_pendulum]\nreport:\n"

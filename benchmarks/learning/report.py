@@ -790,7 +790,10 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
                                 "seeds_per_process": max(map(len, units)),
                                 "core_hours": sum(estimate_s(u, rates) for u in units) / 3600,
                                 "suite": path.stem})
-    return {"suite": path.stem, "core_hours": sum(e["core_hours"] for e in experiments),
+    file = path.resolve()
+    return {"suite": path.stem, "file": file.relative_to(REPO).as_posix()
+            if file.is_relative_to(REPO) else str(file),
+            "core_hours": sum(e["core_hours"] for e in experiments),
             "experiments": experiments}
 
 
@@ -1048,7 +1051,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     found["cost"] = cost_section(main, spec["protocol"]) if "protocol" in spec else None
     found["remaining"] = {"core_hours": sum(r["core_hours"] for r in remaining),
                           "experiments": [e for r in remaining for e in r["experiments"]],
-                          "suites": [r["suite"] for r in remaining if r["experiments"]]}
+                          "suites": [r["file"] for r in remaining if r["experiments"]]}
     found["versions"] = versions_section(runs)
     found["families"] = [f for k in ("tables", *SECTIONS) if found.get(k)
                          for f in comparisons_families(found[k])]
@@ -1223,8 +1226,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cpu_scale",
                         help="configs/benchmark/<suite>.yaml, or a suite file's path")
+    parser.add_argument("--results", type=Path, default=RESULTS,
+                        help="the result files' root: each suite's runs are read from "
+                             "RESULTS/<suite file's name>/runs (default: %(default)s)")
+    parser.add_argument("--output", type=Path, default=REPO,
+                        help="where BENCHMARKS.md, BENCHMARKS.json and docs/speed.md are "
+                             "written (default: the repository's root); the figures go under "
+                             "RESULTS/<suite>/plots")
     parser.add_argument("--render", action="store_true",
-                        help="only fill the template from the committed BENCHMARKS.json")
+                        help="only fill the template from OUTPUT/BENCHMARKS.json")
     args = parser.parse_args()
     reporting = report_suites()
     try:
@@ -1236,15 +1246,23 @@ def main() -> int:
                      f"{'' if path is None else ', a suite file with no report section'}; "
                      f"allowed: {', '.join(reporting)} (configs/benchmark/*.yaml with a report "
                      "section) or the path of such a file")
+    if not args.results.is_dir():
+        parser.error(f"--results: got {str(args.results)!r}, not a folder; allowed: a folder "
+                     f"of suites' result files, such as {RESULTS.relative_to(REPO)}")
+    if args.output.exists() and not args.output.is_dir():
+        parser.error(f"--output: got {str(args.output)!r}, a file; allowed: a folder")
     if args.render:
-        render(json.loads((REPO / "BENCHMARKS.json").read_text()))
-        write_speed()
+        if not (args.output / "BENCHMARKS.json").is_file():
+            parser.error(f"--render: no BENCHMARKS.json in {str(args.output)!r}; allowed: "
+                         "an --output folder that holds one")
+        render(json.loads((args.output / "BENCHMARKS.json").read_text()), args.output)
+        write_speed(args.output)
         return 0
     try:
-        found = build(args.suite)
+        found = build(args.suite, args.results, args.output)
     except SuiteError as error:
         parser.error(f"--suite: {error}")
-    print(f"wrote BENCHMARKS.md and BENCHMARKS.json ({found['runs']} runs, "
+    print(f"wrote BENCHMARKS.md and BENCHMARKS.json in {args.output} ({found['runs']} runs, "
           f"{len(found['problems'])} problems)")
     return 0
 
