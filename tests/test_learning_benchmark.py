@@ -1221,9 +1221,27 @@ def test_the_list_counts_a_run_training_elsewhere_apart_from_the_done_ones(
     with hold_run_lock(jobs[1].run_dir):
         sweep.list_jobs(suite, results, 2, 1, extra)
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("bench_reference_inverted_pendulum: 1 of 3 done, "
+    assert out[0].startswith("bench_reference_inverted_pendulum seed=0,1,2 algo=sac: 1 of 3 done, "
                              "1 training in another process; ")
     assert [line.split()[0] for line in out[1:4]] == ["done", "running", "new"]
+
+
+@pytest.mark.parametrize(("seeds_per_process", "parallel", "hours"), [
+    (1, 2, 1.5), (1, 1, 3.0), (3, 2, 3.0), (2, 2, 2.0)])
+def test_the_lists_time_left_is_no_sooner_than_its_longest_process(
+        seeds_per_process, parallel, hours, tmp_path, capsys, monkeypatch):
+    """Three runs of an hour each as a process alone, and a process of k seeds k hours:
+    three processes two at a time take 1.5 h by the sum, one process of three 3 h."""
+    monkeypatch.setattr(sweep, "measured_rates", lambda results_root: {})
+    monkeypatch.setattr(sweep, "estimate_s", lambda unit, rates: 3600.0 * len(unit))
+    suite, extra, results, _, _ = _three_seeds(tmp_path)
+    sweep.list_jobs(suite, results, parallel, seeds_per_process, extra)
+    out = capsys.readouterr().out.splitlines()
+    processes = -(-3 // seeds_per_process)
+    assert out[0].endswith(f"~3.0 process-hours left in {processes} "
+                           f"process{'es' if processes > 1 else ''}")
+    assert out[-1] == (f"about {hours:.1f} h left at up to {parallel} "
+                       f"process{'es' if parallel > 1 else ''} at once")
 
 
 def _alive_with(text: str) -> list[str]:

@@ -236,20 +236,24 @@ def sweep(suite: str | Path, results_root: Path, launcher: str = "local", parall
 def list_jobs(suite: str | Path, results_root: Path, parallel: int, seeds_per_process: int,
               extra: list[str] = ()) -> None:
     rates = measured_rates(results_root)
-    total = 0.0
-    for name, _, jobs in load_suite(suite_path(suite), extra):
+    wall = 0.0
+    for name, only, jobs in load_suite(suite_path(suite), extra):
         states = {job.name: status(job, results_root) for job in jobs}
         left = [job for job in jobs if states[job.name] in ("new", "resumable")]
-        seconds = sum(estimate_s(unit, rates) for unit in processes(left, seeds_per_process))
-        total += seconds
+        units = [estimate_s(unit, rates) for unit in processes(left, seeds_per_process)]
+        # the entry's processes, `parallel` at once: no sooner than its longest one
+        wall += max(sum(units) / parallel, max(units, default=0.0))
         done = sum(state in ("done", "finished") for state in states.values())
         running = sum(state == "running" for state in states.values())
-        print(f"{name}: {done} of {len(jobs)} done"
+        part = "".join(f" {key}={','.join(map(str, values))}" for key, values in only.items())
+        print(f"{name}{part}: {done} of {len(jobs)} done"
               f"{f', {running} training in another process' if running else ''}; "
-              f"~{seconds / 3600:.1f} process-hours left")
+              f"~{sum(units) / 3600:.1f} process-hours left in {len(units)} "
+              f"process{'es' if len(units) != 1 else ''}")
         for job in jobs:
             print(f"  {states[job.name]:9s} {job.name}")
-    print(f"about {total / 3600 / parallel:.1f} h left at {parallel} processes at once")
+    print(f"about {wall / 3600:.1f} h left at up to {parallel} "
+          f"process{'es' if parallel != 1 else ''} at once")
 
 
 def main() -> int:
