@@ -648,7 +648,8 @@ DCAC_OWN = {"init": "default", "alpha_init": 0.2, "temperature_loss": "log_alpha
 def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
         tmp_path, quick_bootstrap):
     suite, results = _fixture(tmp_path)
-    suite.write_text(SUITE + APART % ("", ""))
+    suite.write_text(SUITE + APART % ("later: {suite: dcac_defaults, agent: vdpo, label: later}",
+                                      ""))
     for seed in range(5):
         for root, algo, curve, config in (
                 ("dcac_defaults", "conservative_bpql", [100.0, 200.0, 300.0, 400.0], DEFAULTS),
@@ -688,6 +689,11 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
                      f"| DC/AC, the defaults | DC/AC, its own | the learner choices | "
                      f"{report._pi(choices['auc'])} | {report._pi(choices['final_window'])} |"]
     assert "\n|---|---|---|---|---|\n| conservative-BPQL" in section
+    # a cell whose suite has runs left: said, with how many
+    assert apart["missing"] == [{"cell": "VDPO (constant Δmax), later", "suite": "dcac_defaults",
+                                 "runs_left": 5}]
+    assert "No runs yet: VDPO (constant Δmax), later (the `dcac_defaults` suite, 5 runs " \
+           "left).\nSee" in section
     assert (tmp_path / "out" / apart["figure"]).is_file()
     # a cell that no run of its suite makes, where the suite has no run left: refused
     suite.write_text(SUITE + APART % ("typo: {suite: another_suite, agent: dcca, label: x}", ""))
