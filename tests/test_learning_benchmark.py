@@ -695,11 +695,15 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
     assert "No runs yet: VDPO (constant Δmax), later (the `dcac_defaults` suite, 5 runs " \
            "left).\nSee" in section
     assert (tmp_path / "out" / apart["figure"]).is_file()
-    # a cell that no run of its suite makes, where the suite has no run left: refused
+    # a cell that no run of its suite makes, where the suite has no run left: refused, and
+    # nothing written
     suite.write_text(SUITE + APART % ("typo: {suite: another_suite, agent: dcca, label: x}", ""))
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.raises(suites.SuiteError, match=r"^report.apart.cells.typo: no result file of "
                        r"the another_suite suite is dcca on InvertedPendulum-v5"):
         report.build(suite, results, tmp_path / "out")
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()
+            and p != suite} == {p: t for p, t in before.items() if p != suite}
 
 
 def _apart_spec(change: str = "", pairs: str = "") -> dict:

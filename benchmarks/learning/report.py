@@ -370,13 +370,10 @@ def cell_choices(cell: pd.DataFrame) -> str:
     return "; ".join(sorted({choices_in_words(c) for c in cell["choices"].dropna()})) or "–"
 
 
-def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, figure: Path,
-                  runs_left: dict[str, int]) -> dict:
-    """Cells of one task side by side, each comparison one pair: the algorithm on one set
-    of learner choices, or the learner choices of one algorithm. What differs between a
-    pair's cells (the algorithm, the learner choices, the training code) is read from their
-    runs' records. A cell with no run is refused where its suite (``runs_left``: its runs
-    without a result file) has no run left to make one."""
+def apart_cells(spec: dict, runs: pd.DataFrame, runs_left: dict[str, int]
+                ) -> dict[str, pd.DataFrame]:
+    """The ``report.apart`` section's cells, by name. A cell with no run is refused where
+    its suite (``runs_left``: its runs without a result file) has no run left to make one."""
     where = {"env": spec["env"], "delay": spec["delay"], "total_frames": spec["frames"]}
     cells = {name: select(runs, suite=c["suite"], agent=c["agent"], **where)
              for name, c in spec["cells"].items()}
@@ -388,6 +385,16 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, fig
                 f"{spec['cells'][name]['agent']} on {spec['env']}, delay {spec['delay']}, "
                 f"{spec['frames']} frames, and it has no run left to make one; allowed: a "
                 "cell its suite's runs make")
+    return cells
+
+
+def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, figure: Path,
+                  runs_left: dict[str, int]) -> dict:
+    """Cells of one task side by side, each comparison one pair: the algorithm on one set
+    of learner choices, or the learner choices of one algorithm. What differs between a
+    pair's cells (the algorithm, the learner choices, the training code) is read from their
+    runs' records (the cells: :func:`apart_cells`)."""
+    cells = apart_cells(spec, runs, runs_left)
     names = {name: f"{label(c['agent'])}, {c['label']}" for name, c in spec["cells"].items()}
     measures = tuple(spec["measures"])
     task = task_of(spec)
@@ -1011,6 +1018,9 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     roots |= {t["references"]: results / t["references"] for t in spec["tables"]
               if "references" in t}
     runs, evaluations, problems = tidy.load(roots)
+    runs_left = {r["suite"]: sum(e["runs"] for e in r["experiments"]) for r in remaining}
+    if "apart" in spec:  # refuses a cell no run makes before anything is written
+        apart_cells(spec["apart"], runs, runs_left)
     figures = results / suite / "plots"
     main = runs[runs["suite"] == suite]
     found: dict[str, Any] = {"suite": suite, "runs": len(main),
@@ -1040,9 +1050,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     if "quantile" in spec:
         found["quantile"] = quantile_section(spec["quantile"], main)
     if "apart" in spec:
-        found["apart"] = apart_section(
-            spec["apart"], runs, evaluations, figures / "apart.png",
-            {r["suite"]: sum(e["runs"] for e in r["experiments"]) for r in remaining})
+        found["apart"] = apart_section(spec["apart"], runs, evaluations,
+                                       figures / "apart.png", runs_left)
     if "ends_early" in spec:
         found["ends_early"] = ends_early_section(spec["ends_early"], spec["tables"], runs, suite)
     found["superseded"] = [superseded_section(s, runs, main)
