@@ -317,13 +317,24 @@ def test_a_suite_the_report_cannot_read_is_refused_in_one_line(suite, said, tmp_
 
 @pytest.mark.parametrize("args, said", [
     (["--results", "NOSUCH"], "--results: got '{tmp}/NOSUCH', not a folder; allowed: a folder"),
-    (["--output", "FILE"], "--output: got '{tmp}/FILE', a file; allowed: a folder"),
-    (["--render", "--output", "."], "--render: no BENCHMARKS.json in '{tmp}'; allowed: an "
-                                    "--output folder that holds one")])
+    (["--results", ""], "--results: got an empty path; allowed: a folder"),
+    (["--output", "FILE"], "--output: got '{tmp}/FILE', a file or a path under one; allowed"),
+    (["--output", "FILE/under"], "--output: got '{tmp}/FILE/under', a file or a path under one"),
+    (["--render", "--output", "."], "--render: {tmp}/BENCHMARKS.json cannot be rendered "
+                                    "(FileNotFoundError); allowed: an --output folder"),
+    (["--render", "--output", "EMPTY_JSON"], "--render: {tmp}/json/BENCHMARKS.json cannot be "
+                                             "rendered (UndefinedError)"),
+    (["--suite", "NOSUCH.yaml"], "--suite: got '{tmp}/NOSUCH.yaml', no such file; allowed: "),
+    (["--suite", "BAD.yaml"], "--suite: got '{tmp}/BAD.yaml', not readable as YAML")])
 def test_a_bad_results_or_output_folder_is_refused_in_one_line(args, said, tmp_path,
                                                                 monkeypatch, capsys):
     (tmp_path / "FILE").write_text("")
-    args = [str(tmp_path / a) if a in ("NOSUCH", "FILE", ".") else a for a in args]
+    (tmp_path / "BAD.yaml").write_text("report: [")
+    (tmp_path / "json").mkdir()
+    (tmp_path / "json" / "BENCHMARKS.json").write_text("{}")
+    paths = {"EMPTY_JSON": tmp_path / "json"}
+    args = [a if a.startswith("--") or a == "" else str(paths.get(a, tmp_path / a))
+            for a in args]
     monkeypatch.setattr(sys, "argv", ["report.py", *args])
     with pytest.raises(SystemExit) as stop:
         report.main()
@@ -679,6 +690,7 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
                                         f"Y: {rows['DC/AC, its own']['choices']}"
     assert [(f["where"], f["size"]) for f in apart["families"]] == [
         ("one change at a time", 2)] * 2
+    assert all(f in found["families"] for f in apart["families"])  # and in the report's list
     shown = {(c["x"], c["y"], c["measure"]) for c in found["verdicts"]["shown"]}
     assert ("conservative-BPQL (random), the defaults", "DC/AC, the defaults", "AUC") in shown
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()
@@ -728,6 +740,14 @@ def _apart_spec(change: str = "", pairs: str = "") -> dict:
     (_apart_spec("x: {suite: nosuch, agent: dcac, label: x}"),
      r"report.apart.cells.x.suite: got 'nosuch'; allowed: .*falls.* or another_suite$"),
     (_apart_spec(pairs=", [dcac, dcac]"), r"comparisons: got \['dcac', 'dcac'\]; allowed: a pair"),
+    ({**_apart_spec(), "measures": [["auc"]]}, r"report.apart.measures: got \[\['auc'\]\]"),
+    ({**_apart_spec(), "title": ""}, r"report.apart.title: got ''; allowed: a non-empty string"),
+    ({**_apart_spec(), "cells": {5: {}, "b": {}}}, r"report.apart.cells: got .*each name a str"),
+    (_apart_spec("x: {suite: falls, agent: dcac, label: 'a | b'}"),
+     r"report.apart.cells.x: got .*without '\|' or line breaks$"),
+    (_apart_spec("x: {suite: dcac_defaults, agent: dcac, label: again}"),
+     r"report.apart.cells.x: got .*; allowed: a cell other than dcac's \(the same suite and "
+     r"agent\)$"),
     (_apart_spec(pairs=", [dcac_own, dcac]"), r"comparisons: got \['dcac_own', 'dcac'\]; allowed:"
                                               r" .*each pair once in either order$"),
     (_apart_spec(pairs=", [bpql, dcac, dcac_own]"), r"comparisons: got \['bpql', 'dcac', "
@@ -1149,6 +1169,23 @@ def _tiny_suite(tmp_path: Path, only: str) -> tuple[Path, list[str]]:
     path.write_text(f"blocks:\n  - [{{experiment: bench_reference_inverted_pendulum, "
                     f"only: {only}}}]\n")
     return path, [*TINY, f"runs_root={tmp_path / 'runs'}"]
+
+
+@pytest.mark.parametrize(("override", "said"), [
+    ("seed=7", "the overrides seed are set by bench_reference_inverted_pendulum's own sweep"),
+    ("experiment=bench_falls", "the overrides experiment are set by"),
+    ("+algo=sac", "the overrides algo are set by")])
+def test_an_override_of_a_key_the_suite_sweeps_is_refused(override, said, tmp_path):
+    """Every job would otherwise write one run folder, or run another experiment."""
+    suite, extra = _tiny_suite(tmp_path, "{seed: [0, 1]}")
+    with pytest.raises(suites.SuiteError, match=re.escape(said)):
+        suites.load_suite(suite, [*extra, override])
+
+
+def test_an_only_that_is_not_a_mapping_is_refused_naming_it(tmp_path):
+    suite, extra = _tiny_suite(tmp_path, "5")
+    with pytest.raises(suites.SuiteError, match=r"block 0: only: got 5; allowed: a mapping"):
+        suites.load_suite(suite, extra)
 
 
 def test_the_sweep_runs_a_multirun_stacks_seeds_exports_and_skips_finished_runs(

@@ -43,6 +43,7 @@ from suites import (
     suite_seeds_per_process,
 )
 
+from torchrl_delay.checks import OneLineParser
 from torchrl_delay.training.records import VERSIONED
 
 HERE = Path(__file__).resolve().parent
@@ -411,7 +412,7 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, fig
         code = code_of(pd.concat([cells[x], cells[y]]))
         commits = [set(c for run in cells[n]["commits"] for c in run) for n in (x, y)]
         differs = [what for what, apart in (
-            ("the algorithm", spec["cells"][x]["agent"] != spec["cells"][y]["agent"]),
+            ("the algorithm", set(cells[x]["algo"]) != set(cells[y]["algo"])),
             ("the learner choices", choices[0] != choices[1]),
             ("the training code", commits[0] != commits[1] and code["files"] != 0)) if apart]
         for measure in found.values():
@@ -797,9 +798,7 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
                                 "seeds_per_process": max(map(len, units)),
                                 "core_hours": sum(estimate_s(u, rates) for u in units) / 3600,
                                 "suite": path.stem})
-    file = path.resolve()
-    return {"suite": path.stem, "file": file.relative_to(REPO).as_posix()
-            if file.is_relative_to(REPO) else str(file),
+    return {"suite": path.stem, "file": _shown_path(path),
             "core_hours": sum(e["core_hours"] for e in experiments),
             "experiments": experiments}
 
@@ -943,23 +942,34 @@ def check_apart_spec(apart: Any, own: str) -> None:
     if set(apart) != set(APART_KEYS):
         refuse("", sorted(apart), f"exactly the keys {', '.join(APART_KEYS)}")
     for key in ("title", "env", "delay"):
-        if not isinstance(apart[key], str):
-            refuse(f".{key}", apart[key], "a string")
+        if not isinstance(apart[key], str) or not apart[key].strip() or "\n" in apart[key]:
+            refuse(f".{key}", apart[key], "a non-empty string on one line")
     for key in ("max_delay", "frames"):
         if isinstance(apart[key], bool) or not isinstance(apart[key], int) or apart[key] < 1:
             refuse(f".{key}", apart[key], "a positive integer")
     measures = apart["measures"]
-    if not isinstance(measures, list) or not measures or len(set(measures)) < len(measures) \
-            or set(measures) - set(APART_MEASURES):
+    if not isinstance(measures, list) or not measures \
+            or not all(isinstance(m, str) and m in APART_MEASURES for m in measures) \
+            or len(set(measures)) < len(measures):
         refuse(".measures", measures, f"a list of distinct measures among "
                                       f"{', '.join(APART_MEASURES)}")
     cells = apart["cells"]
-    if not isinstance(cells, dict) or len(cells) < 2:
-        refuse(".cells", cells, "a mapping of two cells or more, name: {suite, agent, label}")
+    if not isinstance(cells, dict) or len(cells) < 2 \
+            or not all(isinstance(n, str) for n in cells):
+        refuse(".cells", cells, "a mapping of two cells or more, name: {suite, agent, label}, "
+                                "each name a string")
+    seen_cells: dict[tuple, str] = {}
     for name, cell in cells.items():
-        if not isinstance(cell, dict) or set(cell) != set(CELL_KEYS) \
-                or not all(isinstance(v, str) for v in cell.values()):
-            refuse(f".cells.{name}", cell, f"a mapping of {', '.join(CELL_KEYS)} to strings")
+        if not isinstance(cell, dict) or set(cell) != set(CELL_KEYS) or not all(
+                isinstance(v, str) and v.strip() and not set(v) & set("|\n")
+                for v in cell.values()):
+            refuse(f".cells.{name}", cell, f"a mapping of {', '.join(CELL_KEYS)} to non-empty "
+                                           "strings without '|' or line breaks")
+        key = (cell["suite"], cell["agent"])
+        if key in seen_cells:
+            refuse(f".cells.{name}", cell, f"a cell other than {seen_cells[key]}'s (the same "
+                                           "suite and agent)")
+        seen_cells[key] = name
         if cell["suite"] not in {*suite_names(), own}:
             refuse(f".cells.{name}.suite", cell["suite"], f"{', '.join(suite_names())} "
                                                           f"(configs/benchmark/*.yaml) or {own}")
@@ -979,6 +989,9 @@ def check_apart_spec(apart: Any, own: str) -> None:
 def check_report_spec(spec: dict, own: str) -> None:
     """Refuses a report section that lacks what every report reads, or whose anchors files
     are missing, in one line (:class:`SuiteError`), before any result is read."""
+    if not isinstance(spec, dict):
+        raise SuiteError(f"report: got {spec!r}; allowed: a mapping with tables and "
+                         "comparisons (see configs/benchmark/cpu_scale.yaml)")
     for key in ("tables", "comparisons"):
         if not isinstance(spec.get(key), list) or not spec[key]:
             raise SuiteError(f"report.{key}: got {spec.get(key)!r}; allowed: a non-empty "
@@ -1024,6 +1037,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     figures = results / suite / "plots"
     main = runs[runs["suite"] == suite]
     found: dict[str, Any] = {"suite": suite, "runs": len(main),
+                             "results": _shown_path(results),
                              "reps": stats.REPS, "curve_reps": stats.CURVE_REPS,
                              "alpha": stats.ALPHA, "early": list(tidy.EARLY),
                              "comparisons": [[label(x), "each other agent of the block"
@@ -1062,7 +1076,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
                           "experiments": [e for r in remaining for e in r["experiments"]],
                           "suites": [r["file"] for r in remaining if r["experiments"]]}
     found["versions"] = versions_section(runs)
-    found["families"] = [f for k in ("tables", *SECTIONS) if found.get(k)
+    found["families"] = [f for k in ("tables", "apart", *SECTIONS) if found.get(k)
                          for f in comparisons_families(found[k])]
     undecided = [c for c in comparisons_in(found) if "verdict" not in c]
     if undecided:
@@ -1137,6 +1151,12 @@ def _relinked(path: Path, output: Path) -> str:
                   f"{Path(os.path.relpath(path.parent / m[2], output)).as_posix()})",
                   path.read_text().strip())
     return re.sub(r"^(#{1,3}) ", lambda m: "#" * (len(m[1]) + 3) + " ", text, flags=re.M)
+
+
+def _shown_path(path: Path) -> str:
+    """A path as the report names it: from the repository's root where it lies inside."""
+    path = path.resolve()
+    return path.relative_to(REPO).as_posix() if path.is_relative_to(REPO) else str(path)
 
 
 def _jsonable(value: Any, output: Path) -> Any:
@@ -1217,28 +1237,46 @@ def plot_curves(path: Path, title: str, curves: dict[str, dict]) -> None:
           for name, c in curves.items()})
 
 
-def _has_report(path: Path) -> bool:
+def _report_problem(path: Path) -> str | None:
+    """Why a suite file has no report section to read (None: it has one)."""
+    if not path.is_file():
+        return "no such file"
     try:
         text = OmegaConf.load(path)
-    except Exception:  # any file OmegaConf cannot read has no report section
-        return False
-    return isinstance(text, DictConfig) and "report" in text
+    except Exception as error:
+        return f"not readable as YAML ({type(error).__name__})"
+    return None if isinstance(text, DictConfig) and "report" in text else \
+        "a suite file with no report section"
 
 
 def report_suites() -> list[str]:
     """The suites (``configs/benchmark/*.yaml``) that have a report section."""
     return sorted(p.stem for p in (REPO / "configs" / "benchmark").glob("*.yaml")
-                  if _has_report(p))
+                  if _report_problem(p) is None)
+
+
+def _folder(parser: argparse.ArgumentParser, flag: str, raw: str, exists: bool) -> Path:
+    """The folder ``raw`` names; refuses an empty path, or one that is or lies under a file
+    (``exists``: it must be a folder already)."""
+    path = Path(raw)
+    if not raw.strip():
+        parser.error(f"{flag}: got an empty path; allowed: a folder")
+    if any(p.is_file() for p in (path, *path.parents)):
+        parser.error(f"{flag}: got {raw!r}, a file or a path under one; allowed: a folder")
+    if exists and not path.is_dir():
+        parser.error(f"{flag}: got {raw!r}, not a folder; allowed: a folder of suites' "
+                     f"result files, such as {RESULTS.relative_to(REPO)}")
+    return path
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cpu_scale",
                         help="configs/benchmark/<suite>.yaml, or a suite file's path")
-    parser.add_argument("--results", type=Path, default=RESULTS,
+    parser.add_argument("--results", default=str(RESULTS),
                         help="the result files' root: each suite's runs are read from "
                              "RESULTS/<suite file's name>/runs (default: %(default)s)")
-    parser.add_argument("--output", type=Path, default=REPO,
+    parser.add_argument("--output", default=str(REPO),
                         help="where BENCHMARKS.md, BENCHMARKS.json and docs/speed.md are "
                              "written (default: the repository's root); the figures go under "
                              "RESULTS/<suite>/plots")
@@ -1250,28 +1288,27 @@ def main() -> int:
         path = suite_path(args.suite)
     except SuiteError:
         path = None
-    if path is None or not _has_report(path):
-        parser.error(f"--suite: got {args.suite!r}"
-                     f"{'' if path is None else ', a suite file with no report section'}; "
+    problem = "" if path is None else _report_problem(path)
+    if problem is not None:
+        parser.error(f"--suite: got {args.suite!r}{', ' + problem if problem else ''}; "
                      f"allowed: {', '.join(reporting)} (configs/benchmark/*.yaml with a report "
                      "section) or the path of such a file")
-    if not args.results.is_dir():
-        parser.error(f"--results: got {str(args.results)!r}, not a folder; allowed: a folder "
-                     f"of suites' result files, such as {RESULTS.relative_to(REPO)}")
-    if args.output.exists() and not args.output.is_dir():
-        parser.error(f"--output: got {str(args.output)!r}, a file; allowed: a folder")
+    results = _folder(parser, "--results", args.results, exists=True)
+    output = _folder(parser, "--output", args.output, exists=False)
     if args.render:
-        if not (args.output / "BENCHMARKS.json").is_file():
-            parser.error(f"--render: no BENCHMARKS.json in {str(args.output)!r}; allowed: "
-                         "an --output folder that holds one")
-        render(json.loads((args.output / "BENCHMARKS.json").read_text()), args.output)
-        write_speed(args.output)
+        try:
+            render(json.loads((output / "BENCHMARKS.json").read_text()), output)
+        except (OSError, ValueError, jinja2.TemplateError) as error:
+            parser.error(f"--render: {output / 'BENCHMARKS.json'} cannot be rendered "
+                         f"({type(error).__name__}); allowed: an --output folder that holds "
+                         "the BENCHMARKS.json this script wrote")
+        write_speed(output)
         return 0
     try:
-        found = build(args.suite, args.results, args.output)
+        found = build(args.suite, results, output)
     except SuiteError as error:
         parser.error(f"--suite: {error}")
-    print(f"wrote BENCHMARKS.md and BENCHMARKS.json in {args.output} ({found['runs']} runs, "
+    print(f"wrote BENCHMARKS.md and BENCHMARKS.json in {output} ({found['runs']} runs, "
           f"{len(found['problems'])} problems)")
     return 0
 

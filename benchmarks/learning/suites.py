@@ -164,6 +164,9 @@ def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
             "experiment", "only"}:
         raise SuiteError(f"{where}: got {entry!r}; allowed: an experiment name, or a mapping "
                          "with 'experiment' and optionally 'only' ({key: value or [values]})")
+    if not isinstance(entry.get("only") or {}, dict):
+        raise SuiteError(f"{where}: only: got {entry['only']!r}; allowed: a mapping "
+                         "{key: value or [values]}")
     only = {key: [str(v) for v in (values if isinstance(values, list) else [values])]
             for key, values in (entry.get("only") or {}).items()}
     return entry["experiment"], only
@@ -176,6 +179,10 @@ def entry_jobs(entry, block: int, where: str, extra: list[str] = ()
     name, only = _entry(entry, where)
     combos = expand(name, [e for e in extra if e.startswith("hydra.searchpath=")])
     keys = {item.split("=", 1)[0] for combo in combos for item in combo}
+    clash = sorted({e.split("=", 1)[0].lstrip("+~") for e in extra} & keys)
+    if clash:  # the jobs would all write one run folder, or run another experiment
+        raise SuiteError(f"{where}: the overrides {', '.join(clash)} are set by {name}'s own "
+                         f"sweep; allowed: overrides of keys {name} does not sweep")
     unknown = sorted(set(only) - keys)
     if unknown:
         raise SuiteError(f"{where}: only: {', '.join(unknown)} is not swept or set by {name}; "
