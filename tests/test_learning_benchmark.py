@@ -691,6 +691,11 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
     assert [(f["where"], f["size"]) for f in apart["families"]] == [
         ("one change at a time", 2)] * 2
     assert all(f in found["families"] for f in apart["families"])  # and in the report's list
+    # the paper's Table 1 order of two algorithms, none between one algorithm's two cells
+    paper = report.paper_figures("InvertedPendulum-v5", 5, ["conservative_bpql", "dcac"])
+    assert algorithm["auc"]["paper"] == report.paper_order(paper["conservative_bpql"][0],
+                                                           paper["dcac"][0]) is not None
+    assert choices["auc"]["paper"] is None
     shown = {(c["x"], c["y"], c["measure"]) for c in found["verdicts"]["shown"]}
     assert ("conservative-BPQL (random), the defaults", "DC/AC, the defaults", "AUC") in shown
     text = (tmp_path / "out" / "BENCHMARKS.md").read_text()

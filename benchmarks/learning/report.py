@@ -415,10 +415,15 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, fig
             ("the algorithm", set(cells[x]["algo"]) != set(cells[y]["algo"])),
             ("the learner choices", choices[0] != choices[1]),
             ("the training code", commits[0] != commits[1] and code["files"] != 0)) if apart]
+        agents = [spec["cells"][n]["agent"] for n in (x, y)]
+        paper = [p[0] for p in paper_figures(spec["env"], spec["max_delay"], agents).values()]
+        order = None if agents[0] == agents[1] else paper_order(*paper)
         for measure in found.values():
             if measure is not None:
                 measure |= {"code": code, "choices": None if choices[0] == choices[1] else
-                            f"X: {choices[0]}; Y: {choices[1]}"}
+                            f"X: {choices[0]}; Y: {choices[1]}", "paper": order,
+                            "paper_sign": None if order is None
+                            else int(np.sign(paper[0] - paper[1]))}
         comparisons.append({"x": names[x], "y": names[y],
                             "differs": ", ".join(differs) or "nothing recorded", **found})
     plot_curves(figure, f"{spec['title']}, {task}",
