@@ -657,8 +657,17 @@ DCAC_OWN = {"init": "default", "alpha_init": 0.2, "temperature_loss": "log_alpha
 
 
 def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
-        tmp_path, quick_bootstrap):
+        tmp_path, quick_bootstrap, monkeypatch):
     suite, results = _fixture(tmp_path)
+    remaining = report.remaining_section
+
+    def two_vdpo_runs_left(suite_file, results_root):  # as if its suite had them to make
+        found = remaining(suite_file, results_root)
+        if found["suite"] == "dcac_defaults":
+            found["cells"] += [("vdpo", "InvertedPendulum-v5", "uniform1-5", 20000)] * 2
+        return found
+
+    monkeypatch.setattr(report, "remaining_section", two_vdpo_runs_left)
     suite.write_text(SUITE + APART % ("later: {suite: dcac_defaults, agent: vdpo, label: later}",
                                       ""))
     for seed in range(5):
@@ -706,10 +715,10 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
                      f"| DC/AC, the defaults | DC/AC, its own | the learner choices | "
                      f"{report._pi(choices['auc'])} | {report._pi(choices['final_window'])} |"]
     assert "\n|---|---|---|---|---|\n| conservative-BPQL" in section
-    # a cell whose suite has runs left: said, with how many
+    # a cell whose suite has runs of it left: said, with how many
     assert apart["missing"] == [{"cell": "VDPO (constant Δmax), later", "suite": "dcac_defaults",
-                                 "runs_left": 5}]
-    assert "No runs yet: VDPO (constant Δmax), later (the `dcac_defaults` suite, 5 runs " \
+                                 "runs_left": 2}]
+    assert "No runs yet: VDPO (constant Δmax), later (the `dcac_defaults` suite, 2 runs " \
            "left).\nSee" in section
     assert (tmp_path / "out" / apart["figure"]).is_file()
     # a cell that no run of its suite makes, where the suite has no run left: refused, and
@@ -717,10 +726,20 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
     suite.write_text(SUITE + APART % ("typo: {suite: another_suite, agent: dcca, label: x}", ""))
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.raises(suites.SuiteError, match=r"^report.apart.cells.typo: no result file of "
-                       r"the another_suite suite is dcca on InvertedPendulum-v5"):
+                       r"the another_suite suite is dcca on InvertedPendulum-v5.*none of its "
+                       r"runs left makes one"):
         report.build(suite, results, tmp_path / "out")
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()
             and p != suite} == {p: t for p, t in before.items() if p != suite}
+
+
+def test_the_runs_a_suite_has_left_name_their_cells(tmp_path):
+    """Each run left is (agent, env, delay, frames), so that a cell's own count is known."""
+    (tmp_path / "dcac_defaults").mkdir()
+    found = report.remaining_section("dcac_defaults", tmp_path)
+    assert found["cells"] == [("dcac", "Hopper-v5", "uniform1-5", 100_000)] * 5
+    variants = report.remaining_section("sample_efficiency", tmp_path)["cells"]
+    assert ("bpql:orthogonal", "HalfCheetah-v5", "constant5", 60_000) in variants
 
 
 def _apart_spec(change: str = "", pairs: str = "") -> dict:

@@ -371,26 +371,33 @@ def cell_choices(cell: pd.DataFrame) -> str:
     return "; ".join(sorted({choices_in_words(c) for c in cell["choices"].dropna()})) or "–"
 
 
-def apart_cells(spec: dict, runs: pd.DataFrame, runs_left: dict[str, int]
+def runs_left_in(spec: dict, cell: dict, runs_left: dict[str, list[tuple]]) -> int:
+    """How many of a cell's runs its suite has left to make (``runs_left``: per suite, the
+    (agent, env, delay, frames) of each run without a result file)."""
+    return runs_left.get(cell["suite"], []).count(
+        (cell["agent"], spec["env"], spec["delay"], spec["frames"]))
+
+
+def apart_cells(spec: dict, runs: pd.DataFrame, runs_left: dict[str, list[tuple]]
                 ) -> dict[str, pd.DataFrame]:
     """The ``report.apart`` section's cells, by name. A cell with no run is refused where
-    its suite (``runs_left``: its runs without a result file) has no run left to make one."""
+    its suite has no run of it left to make (:func:`runs_left_in`)."""
     where = {"env": spec["env"], "delay": spec["delay"], "total_frames": spec["frames"]}
     cells = {name: select(runs, suite=c["suite"], agent=c["agent"], **where)
              for name, c in spec["cells"].items()}
     for name, cell in cells.items():
         suite = spec["cells"][name]["suite"]
-        if cell.empty and not runs_left.get(suite):
+        if cell.empty and not runs_left_in(spec, spec["cells"][name], runs_left):
             raise SuiteError(
                 f"report.apart.cells.{name}: no result file of the {suite} suite is "
                 f"{spec['cells'][name]['agent']} on {spec['env']}, delay {spec['delay']}, "
-                f"{spec['frames']} frames, and it has no run left to make one; allowed: a "
+                f"{spec['frames']} frames, and none of its runs left makes one; allowed: a "
                 "cell its suite's runs make")
     return cells
 
 
 def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, figure: Path,
-                  runs_left: dict[str, int]) -> dict:
+                  runs_left: dict[str, list[tuple]]) -> dict:
     """Cells of one task side by side, each comparison one pair: the algorithm on one set
     of learner choices, or the learner choices of one algorithm. What differs between a
     pair's cells (the algorithm, the learner choices, the training code) is read from their
@@ -431,7 +438,7 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, fig
     return {"title": spec["title"], "task": task, "frames": spec["frames"],
             "measures": list(measures), "rows": rows, "comparisons": comparisons,
             "missing": [{"cell": names[n], "suite": spec["cells"][n]["suite"],
-                         "runs_left": runs_left.get(spec["cells"][n]["suite"], 0)}
+                         "runs_left": runs_left_in(spec, spec["cells"][n], runs_left)}
                         for n, c in cells.items() if c.empty],
             "figure": figure, "suites": sorted({c["suite"] for c in spec["cells"].values()}),
             "families": families(spec["title"], comparisons, measures)}
@@ -792,18 +799,19 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
     results_root = results / path.stem
     rates = measured_rates(results_root)
     stack = suite_seeds_per_process(path)
-    experiments = []
+    experiments, cells = [], []
     for name, only, jobs in load_suite(path):
         left = [job for job in jobs if not (results_root / "runs" / job.run_dir.relative_to(
             job.runs_root)).with_suffix(".json").exists()]
         if left:
             units = processes(left, stack)
             name = " ".join([name, *(f"{k}={','.join(v)}" for k, v in only.items())])
+            cells += [(job.agent, job.env_id, job.delay, job.frames) for job in left]
             experiments.append({"name": name, "runs": len(left), "processes": len(units),
                                 "seeds_per_process": max(map(len, units)),
                                 "core_hours": sum(estimate_s(u, rates) for u in units) / 3600,
                                 "suite": path.stem})
-    return {"suite": path.stem, "file": _shown_path(path),
+    return {"suite": path.stem, "file": _shown_path(path), "cells": cells,
             "core_hours": sum(e["core_hours"] for e in experiments),
             "experiments": experiments}
 
@@ -1036,7 +1044,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     roots |= {t["references"]: results / t["references"] for t in spec["tables"]
               if "references" in t}
     runs, evaluations, problems = tidy.load(roots)
-    runs_left = {r["suite"]: sum(e["runs"] for e in r["experiments"]) for r in remaining}
+    runs_left = {r["suite"]: r.pop("cells") for r in remaining}
     if "apart" in spec:  # refuses a cell no run makes before anything is written
         apart_cells(spec["apart"], runs, runs_left)
     figures = results / suite / "plots"

@@ -53,6 +53,8 @@ class Job:
     seed: int
     block: int = 0
     stacks: bool = False  # whether its seeds can share one process (train.py seeds=[...])
+    agent: str = ""  # as the report names a cell's agent: algo.name[:variant]
+    delay: str = ""  # the delay config's name
 
     @property
     def name(self) -> str:
@@ -152,7 +154,9 @@ def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) ->
     return Job(experiment=experiment, overrides=overrides, run_dir=REPO / cfg.run_dir,
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
                env_id=cfg.env.id, kind=job_kind(cfg.algo.learner), seed=int(cfg.seed),
-               block=block, stacks=stacked)
+               block=block, stacks=stacked, delay=str(cfg.delay.name),
+               agent=cfg.algo.name if OmegaConf.select(cfg, "variant") is None
+               else f"{cfg.algo.name}:{cfg.variant}")
 
 
 def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
