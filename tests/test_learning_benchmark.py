@@ -731,6 +731,11 @@ def test_each_comparison_apart_says_whether_the_algorithm_or_the_choices_differ(
         report.build(suite, results, tmp_path / "out")
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()
             and p != suite} == {p: t for p, t in before.items() if p != suite}
+    # a Δmax other than the one the cells' runs record: refused, naming it
+    suite.write_text(SUITE + (APART % ("", "")).replace("max_delay: 5", "max_delay: 10"))
+    with pytest.raises(suites.SuiteError, match=r"^report.apart.max_delay: got 10, but the runs "
+                       r"of cell bpql record Δmax \[5\]; allowed: 5$"):
+        report.build(suite, results, tmp_path / "out")
 
 
 def test_the_runs_a_suite_has_left_name_their_cells(tmp_path):

@@ -393,6 +393,10 @@ def apart_cells(spec: dict, runs: pd.DataFrame, runs_left: dict[str, list[tuple]
                 f"{spec['cells'][name]['agent']} on {spec['env']}, delay {spec['delay']}, "
                 f"{spec['frames']} frames, and none of its runs left makes one; allowed: a "
                 "cell its suite's runs make")
+        recorded = sorted({int(d) for d in cell["max_delay"].dropna()})
+        if recorded and recorded != [spec["max_delay"]]:
+            raise SuiteError(f"report.apart.max_delay: got {spec['max_delay']}, but the runs "
+                             f"of cell {name} record Δmax {recorded}; allowed: {recorded[0]}")
     return cells
 
 
