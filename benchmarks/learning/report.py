@@ -32,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 from store import REPO, RESULTS
 from suites import (
     SuiteError,
+    entry_label,
     estimate_s,
     job_kind,
     load_suite,
@@ -254,18 +255,9 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
                 found = compare(cells[x], cells[other], ("final_window", "auc"),
                                 (label(x), label(other)), task_of(table))
                 if found is not None:
-                    paper_x, paper_y = paper.get(x, [None])[0], paper.get(other, [None])[0]
-                    order = paper_order(paper_x, paper_y)
-                    sign = None if order is None else int(np.sign(paper_x - paper_y))
-                    choices = [cell_choices(cells[a]) for a in (x, other)]
-                    pair = code_of(pd.concat([cells[x], cells[other]]))
-                    for measure in found.values():
-                        if measure is not None:
-                            measure["paper"] = order
-                            measure["paper_sign"] = sign
-                            measure["code"] = pair
-                            measure["choices"] = None if choices[0] == choices[1] else \
-                                f"X: {choices[0]}; Y: {choices[1]}"
+                    stamp(found, paper.get(x, [None])[0], paper.get(other, [None])[0],
+                          [cell_choices(cells[a]) for a in (x, other)],
+                          code_of(pd.concat([cells[x], cells[other]])))
                     comparisons.append({"x": label(x), "y": label(other), **found})
     found = {"title": table["title"], "slug": table["slug"], "rows": rows,
              "comparisons": comparisons, "max_delay": table["max_delay"],
@@ -293,6 +285,21 @@ def table_section(table: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, sp
     plot_curves(found["figure"], table["title"], {
         label(a): curve(c, evaluations) for a, c in cells.items() if not c.empty})
     return found
+
+
+def stamp(found: dict, paper_x: float | None, paper_y: float | None, choices: list[str],
+          code: dict) -> None:
+    """Writes into each measure of a comparison (:func:`compare`'s ``found``) what its
+    verdict row says beside it: the paper's order of the two agents and its sign, the two
+    cells' learner choices where they differ (:func:`cell_choices`), their code."""
+    order = paper_order(paper_x, paper_y)
+    said = {"paper": order,
+            "paper_sign": None if order is None else int(np.sign(paper_x - paper_y)),
+            "code": code,
+            "choices": None if choices[0] == choices[1] else f"X: {choices[0]}; Y: {choices[1]}"}
+    for measure in found.values():
+        if measure is not None:
+            measure |= said
 
 
 def paper_order(x: float | None, y: float | None) -> str | None:
@@ -400,13 +407,12 @@ def apart_cells(spec: dict, runs: pd.DataFrame, runs_left: dict[str, list[tuple]
     return cells
 
 
-def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, figure: Path,
-                  runs_left: dict[str, list[tuple]]) -> dict:
-    """Cells of one task side by side, each comparison one pair: the algorithm on one set
-    of learner choices, or the learner choices of one algorithm. What differs between a
-    pair's cells (the algorithm, the learner choices, the training code) is read from their
-    runs' records (the cells: :func:`apart_cells`)."""
-    cells = apart_cells(spec, runs, runs_left)
+def apart_section(spec: dict, cells: dict[str, pd.DataFrame], evaluations: pd.DataFrame,
+                  figure: Path, runs_left: dict[str, list[tuple]]) -> dict:
+    """Cells of one task side by side (``cells``: :func:`apart_cells`), each comparison one
+    pair: the algorithm on one set of learner choices, or the learner choices of one
+    algorithm. What differs between a pair's cells (the algorithm, the learner choices, the
+    training code) is read from their runs' records."""
     names = {name: f"{label(c['agent'])}, {c['label']}" for name, c in spec["cells"].items()}
     measures = tuple(spec["measures"])
     task = task_of(spec)
@@ -427,14 +433,9 @@ def apart_section(spec: dict, runs: pd.DataFrame, evaluations: pd.DataFrame, fig
             ("the learner choices", choices[0] != choices[1]),
             ("the training code", commits[0] != commits[1] and code["files"] != 0)) if apart]
         agents = [spec["cells"][n]["agent"] for n in (x, y)]
-        paper = [p[0] for p in paper_figures(spec["env"], spec["max_delay"], agents).values()]
-        order = None if agents[0] == agents[1] else paper_order(*paper)
-        for measure in found.values():
-            if measure is not None:
-                measure |= {"code": code, "choices": None if choices[0] == choices[1] else
-                            f"X: {choices[0]}; Y: {choices[1]}", "paper": order,
-                            "paper_sign": None if order is None
-                            else int(np.sign(paper[0] - paper[1]))}
+        paper = paper_figures(spec["env"], spec["max_delay"], agents)
+        stamp(found, *((None, None) if agents[0] == agents[1]  # no order within one agent
+                       else (paper[agents[0]][0], paper[agents[1]][0])), choices, code)
         comparisons.append({"x": names[x], "y": names[y],
                             "differs": ", ".join(differs) or "nothing recorded", **found})
     plot_curves(figure, f"{spec['title']}, {task}",
@@ -809,7 +810,7 @@ def remaining_section(suite: str | Path, results: Path) -> dict:
             job.runs_root)).with_suffix(".json").exists()]
         if left:
             units = processes(left, stack)
-            name = " ".join([name, *(f"{k}={','.join(v)}" for k, v in only.items())])
+            name = entry_label(name, only)
             cells += [(job.agent, job.env_id, job.delay, job.frames) for job in left]
             experiments.append({"name": name, "runs": len(left), "processes": len(units),
                                 "seeds_per_process": max(map(len, units)),
@@ -1031,12 +1032,13 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     ``output`` and the figures under ``results/<suite>/plots``; returns the findings.
     ``suite``: a suite's name or its file's path."""
     spec = report_spec(suite)
-    check_report_spec(spec, suite_path(suite).stem)
+    own = suite_path(suite).stem
+    check_report_spec(spec, own)
     others = sorted({t["suite"] for t in spec["tables"] if "suite" in t}
                     | {c["suite"] for c in spec.get("apart", {}).get("cells", {}).values()}
-                    - {suite_path(suite).stem})
+                    - {own})
     remaining = [remaining_section(s, results) for s in [suite, *others]]
-    suite = suite_path(suite).stem
+    suite = own
     roots = {s: results / s for s in [suite, *others]}
     for key in ("ablation", "rerun"):
         if key in spec:
@@ -1049,8 +1051,8 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
               if "references" in t}
     runs, evaluations, problems = tidy.load(roots)
     runs_left = {r["suite"]: r.pop("cells") for r in remaining}
-    if "apart" in spec:  # refuses a cell no run makes before anything is written
-        apart_cells(spec["apart"], runs, runs_left)
+    # refuses a cell no run makes before anything is written
+    apart = apart_cells(spec["apart"], runs, runs_left) if "apart" in spec else None
     figures = results / suite / "plots"
     main = runs[runs["suite"] == suite]
     found: dict[str, Any] = {"suite": suite, "runs": len(main),
@@ -1081,7 +1083,7 @@ def build(suite: str | Path = "cpu_scale", results: Path = RESULTS,
     if "quantile" in spec:
         found["quantile"] = quantile_section(spec["quantile"], main)
     if "apart" in spec:
-        found["apart"] = apart_section(spec["apart"], runs, evaluations,
+        found["apart"] = apart_section(spec["apart"], apart, evaluations,
                                        figures / "apart.png", runs_left)
     if "ends_early" in spec:
         found["ends_early"] = ends_early_section(spec["ends_early"], spec["tables"], runs, suite)

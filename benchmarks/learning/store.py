@@ -30,6 +30,12 @@ __all__ = ["REPO", "RESULTS", "export_run", "finished_summary", "load_results", 
            "run_rate"]
 
 
+def agent_name(algo: str, variant: str | None) -> str:
+    """A run's agent as the report names its cell: the algo's name, ``:variant`` where the
+    run is a named variant of it."""
+    return algo if variant is None else f"{algo}:{variant}"
+
+
 def result_path(results_root: Path, runs_root: Path, run_dir: Path) -> Path:
     """The result file of a run folder: the same relative path, as ``.json``."""
     relative = Path(run_dir).resolve().relative_to(Path(runs_root).resolve())

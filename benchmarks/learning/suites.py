@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import OmegaConf
-from store import REPO, load_results, run_rate
+from store import REPO, agent_name, load_results, run_rate
 
 from torchrl_delay.checks import ConfigError, first_lines
 
@@ -155,8 +155,7 @@ def _job(experiment: str, overrides: list[str], block: int, extra: list[str]) ->
                runs_root=REPO / cfg.runs_root, frames=int(cfg.total_frames),
                env_id=cfg.env.id, kind=job_kind(cfg.algo.learner), seed=int(cfg.seed),
                block=block, stacks=stacked, delay=str(cfg.delay.name),
-               agent=cfg.algo.name if OmegaConf.select(cfg, "variant") is None
-               else f"{cfg.algo.name}:{cfg.variant}")
+               agent=agent_name(cfg.algo.name, OmegaConf.select(cfg, "variant")))
 
 
 def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
@@ -174,6 +173,11 @@ def _entry(entry, where: str) -> tuple[str, dict[str, list[str]]]:
     only = {key: [str(v) for v in (values if isinstance(values, list) else [values])]
             for key, values in (entry.get("only") or {}).items()}
     return entry["experiment"], only
+
+
+def entry_label(name: str, only: dict[str, list[str]]) -> str:
+    """An entry as lists name it: its experiment and the part of its multirun it takes."""
+    return " ".join([name, *(f"{key}={','.join(values)}" for key, values in only.items())])
 
 
 def entry_jobs(entry, block: int, where: str, extra: list[str] = ()

@@ -39,6 +39,7 @@ from suites import (
     CONFIGS,
     Job,
     SuiteError,
+    entry_label,
     estimate_s,
     frames_done,
     load_suite,
@@ -245,8 +246,7 @@ def list_jobs(suite: str | Path, results_root: Path, parallel: int, seeds_per_pr
         wall += max(sum(units) / parallel, max(units, default=0.0))
         done = sum(state in ("done", "finished") for state in states.values())
         running = sum(state == "running" for state in states.values())
-        part = "".join(f" {key}={','.join(map(str, values))}" for key, values in only.items())
-        print(f"{name}{part}: {done} of {len(jobs)} done"
+        print(f"{entry_label(name, only)}: {done} of {len(jobs)} done"
               f"{f', {running} training in another process' if running else ''}; "
               f"~{sum(units) / 3600:.1f} process-hours left in {len(units)} "
               f"process{'es' if len(units) != 1 else ''}")

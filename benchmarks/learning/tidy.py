@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from store import REPO, load_results, run_rate
+from store import REPO, agent_name, load_results, run_rate
 
 from torchrl_delay.training.config import load_record
 from torchrl_delay.training.records import (  # VERSIONED: the packages a run records
@@ -205,11 +205,6 @@ def learner_choices(config: dict[str, Any]) -> str | None:
     return " ".join(f"{key}={config.get(key)}" for key in CHOICES)
 
 
-def _agent(config: dict[str, Any]) -> str:
-    variant = config.get("variant")
-    return config["algo"]["name"] if variant is None else f"{config['algo']['name']}:{variant}"
-
-
 def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[dict]]:
     """A result record's run row and its evaluation rows."""
     config, summary = record["config"], record["summary"]
@@ -220,7 +215,8 @@ def run_rows(record: dict[str, Any], suite: str, file: str) -> tuple[dict, list[
     history = summary.get("code_history") or []
     run = {
         "suite": suite, "file": file, "experiment": record.get("experiment"),
-        "agent": _agent(config), "algo": config["algo"]["name"],
+        "agent": agent_name(config["algo"]["name"], config.get("variant")),
+        "algo": config["algo"]["name"],
         "loss": config["algo"].get("learner", "sac"), "env": config["env"]["id"],
         "delay": config["delay"]["name"], "max_delay": summary.get("max_delay"),
         "seed": int(summary["seed"]), "total_frames": int(config["total_frames"]),
